@@ -6,16 +6,21 @@ Reward: 3 * integral(i dt) / integral(i^2 dt) over the recorded period [1/A]
 Four harmonics per axis, q1 DC fixed at 0, q2 DC within 20 deg, frequency in the action between
 0.25 and 1 Hz. The report ran it in simulation only.
 
-Choices where the report is silent: as energy_sil (noise distribution, the device's own gains,
-the 3 rad tracking limit, telemetry at 100 Hz). The ratio is scale-degenerate (u -> c u divides it by c).
+"Hyperparameter values are largely the same as in the energy minimisation experiment": this file
+is energy_sil with what table 5.3 changes (reward and punishment, policy learning rate, buffer,
+episodes, harmonics, the frequency in the action); its other choices are energy_sil's (noise
+distribution, the device's own gains, the 3 rad tracking limit, telemetry at 100 Hz). The ratio is scale-degenerate (u -> c u divides it by c).
 """
 
+import dataclasses
+
 from flaplab.action import ActionSpace, AxisSpec
-from flaplab.experiments import Q1_LIMIT_DEG, Q2_LIMIT_DEG, Controller, EpisodeTiming, Experiment
-from flaplab.optim.actor_critic import ActorCriticConfig
+from flaplab.experiments import Q1_LIMIT_DEG, Q2_LIMIT_DEG, load_experiment
 from flaplab.rewards import Punishment, Ratio
 
-EXPERIMENT = Experiment(
+BASE = load_experiment("energy_sil")
+
+EXPERIMENT = BASE.replace(
     name="ratio_1",
     source="report 5.3.3, table 5.3 (I), figure 5.12",
     action=ActionSpace(
@@ -25,25 +30,7 @@ EXPERIMENT = Experiment(
     ),
     reward=Ratio(reward_scalar=3.0),
     punishment=Punishment(constant=1.0, scalar_per_deg=0.0025),
-    optimiser="ac",
-    optimiser_config=ActorCriticConfig(
-        critic_layers=(400, 300, 300),
-        critic_lr=1e-2,
-        actor_lr=1.5e-1,
-        batch_size=1000,
-        buffer_size=6000,
-        warmup_episodes=500,
-        noise_scalar=0.3,
-    ),
+    optimiser_config=dataclasses.replace(BASE.optimiser_config, actor_lr=1.5e-1, buffer_size=6000),
     episodes=6000,
-    seed=0,
-    rig="sil",
-    sil_options="noise=1",
-    controller=Controller(
-        tracking_limit_rad=3.0,  # let fast in-bounds motions run and be scored (see the docstring)
-        telemetry_decimation=65,
-    ),
-    episode_timing=EpisodeTiming(unrecorded_half_periods=1, recorded_periods=1),
-    on_fault="punish",
     checkpoint_every=50,
 )
