@@ -18,12 +18,13 @@ build/optim.json:
     {"square_fixed"|"energy"|"ratio_small": {"seeds": K, "optimum": <exact or null>,
      "best_known": ..., "random_median": ..., "median_best": {"ac"|"random"|"cmaes"|"bo":
      {"<budget>": ...}}, plus "checks" (the issue's must-show criteria with their numbers),
-     "episodes" (per optimiser), "gap_closed", "experiment", "out_dir", "wall_s"}, "meta": {...}}
+     "episodes" (per optimiser), "gap_closed", "experiment", "out_dir", "updated", "jobs",
+     "wall_s", "load_average_start_end"}}  -- the top level holds the experiment keys only.
 
 The runs stay in build/bench-optim/<key>/ (run directories like any other, plus compare.json
 and compare.png); running the bench again continues an interrupted comparison and reuses
 finished runs. Wall-clock figures depend on what else the machine does (the load average at the
-start and end is recorded in meta).
+start and end is recorded beside each experiment's wall_s).
 
     python bench/optim.py [--seeds K] [--jobs J] [--out DIR] [--only square_fixed,energy]
                           [--quick]   (a smoke run: 2 seeds, short budgets; its own output dir)
@@ -141,7 +142,7 @@ def main(argv=None) -> int:
         if k not in EXPERIMENTS:
             ap.error(f"unknown key {k!r} (known: {', '.join(EXPERIMENTS)})")
     result = json.loads(result_path.read_text()) if result_path.exists() else {}
-    result.setdefault("meta", {})
+    result = {k: v for k, v in result.items() if k in EXPERIMENTS}  # drops the old "meta" key
     for key in keys:
         name = EXPERIMENTS[key]
         exp = load_experiment(name)
@@ -172,11 +173,11 @@ def main(argv=None) -> int:
             "experiment": name,
             "out_dir": str(spec.out_dir),
             "plot": s.get("plot"),
+            "updated": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "jobs": args.jobs,
             "wall_s": time.time() - t0,
             "load_average_start_end": [load0[0], os.getloadavg()[0]],
         }
-        result["meta"] = {"updated": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "jobs": args.jobs,
-                          "note": "wall_s measured on a shared 2-core machine; see load_average_start_end"}
         atomic_write_json(result_path, result)
         print(f"bench-optim: {key}: {json.dumps(result[key]['checks'])}", flush=True)
     print(f"--- {result_path}")
