@@ -9,7 +9,8 @@ Four harmonics per axis, q1 DC fixed at 0, q2 DC within 20 deg, frequency in the
 "Hyperparameter values are largely the same as in the energy minimisation experiment": this file
 is energy_sil with what table 5.3 changes (reward and punishment, policy learning rate, buffer,
 episodes, harmonics, the frequency in the action); its other choices are energy_sil's (noise
-distribution, the device's own gains, the 3 rad tracking limit, telemetry at 100 Hz). The ratio is scale-degenerate (u -> c u divides it by c).
+distribution, the device's own gains, the 3 rad tracking limit, telemetry at 100 Hz). The ratio
+is scale-degenerate (u -> c u divides it by c).
 """
 
 import dataclasses
