@@ -78,13 +78,19 @@ def checks(key: str, s: dict) -> dict:
         opt = s["optimum"]
         out = {
             "criterion": "best optimiser reaches >= 99% of the analytic optimum reward within 300 episodes "
-                         "(reward >= optimum / 0.99: at most 1% more error energy than the exact optimum)",
+            "(reward >= optimum / 0.99: at most 1% more error energy than the exact optimum)",
             "best_optimiser_300": n,
             "best_reward_300": v,
-            "fraction_of_optimum_300": (opt / v) if (v is not None and opt is not None and v < 0) else None,
-            "gap_closed_300": None if v is None else (v - s["random_median"]) / (s["best_known"] - s["random_median"]),
+            "fraction_of_optimum_300": (opt / v)
+            if (v is not None and opt is not None and v < 0)
+            else None,
+            "gap_closed_300": None
+            if v is None
+            else (v - s["random_median"]) / (s["best_known"] - s["random_median"]),
             "ac_1500": at("ac", 1500),
-            "ac_fraction_of_optimum_1500": (opt / at("ac", 1500)) if at("ac", 1500) and opt else None,
+            "ac_fraction_of_optimum_1500": (opt / at("ac", 1500))
+            if at("ac", 1500) and opt
+            else None,
         }
         out["met"] = bool(v is not None and opt is not None and v >= opt / 0.99)
     elif key == "energy":
@@ -92,12 +98,14 @@ def checks(key: str, s: dict) -> dict:
         span = s["best_known"] - s["random_median"]
         out = {
             "criterion": "best optimiser covers >= 95% of the gap from the median random reward to the best "
-                         "reward any method found, within 200 episodes",
+            "reward any method found, within 200 episodes",
             "best_optimiser_200": n,
             "best_reward_200": v,
             "gap_closed_200": None if v is None or span <= 0 else (v - s["random_median"]) / span,
             "ac_1300": at("ac", 1300),
-            "ac_gap_closed_1300": None if at("ac", 1300) is None or span <= 0 else (at("ac", 1300) - s["random_median"]) / span,
+            "ac_gap_closed_1300": None
+            if at("ac", 1300) is None or span <= 0
+            else (at("ac", 1300) - s["random_median"]) / span,
         }
         out["met"] = bool(out["gap_closed_200"] is not None and out["gap_closed_200"] >= 0.95)
     elif key == "ratio_small":
@@ -109,8 +117,13 @@ def checks(key: str, s: dict) -> dict:
             "random_3000": at("random", 3000),
             "ac_6000": at("ac", 6000),
         }
-        out["met"] = bool(v is not None and out["random_3000"] is not None and out["ac_6000"] is not None
-                          and v > out["random_3000"] and v > out["ac_6000"])
+        out["met"] = bool(
+            v is not None
+            and out["random_3000"] is not None
+            and out["ac_6000"] is not None
+            and v > out["random_3000"]
+            and v > out["ac_6000"]
+        )
     return out
 
 
@@ -128,7 +141,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=ROOT / "build" / "bench-optim")
     ap.add_argument("--result", type=Path, default=ROOT / "build" / "optim.json")
     ap.add_argument("--only", help="comma-separated keys of " + ", ".join(EXPERIMENTS))
-    ap.add_argument("--quick", action="store_true", help="smoke run: 2 seeds, short budgets, own output")
+    ap.add_argument(
+        "--quick", action="store_true", help="smoke run: 2 seeds, short budgets, own output"
+    )
     args = ap.parse_args(argv)
     os.environ.setdefault("FLAPLAB_ROOT", str(ROOT))
     from flaplab.compare import CompareSpec, compare, format_table

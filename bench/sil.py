@@ -51,10 +51,15 @@ def trajectories(n: int, seed: int, frequency_hz: float):
         q1[3:15] = rng.uniform(-0.03, 0.03, 12)
         q2[0] = rng.uniform(-0.1, 0.1)
         q2[1] = 0.3
-        yield P.LoadTrajectory(episode_id=k + 1, frequency_hz=frequency_hz, unrecorded_half_periods=1,
-                               recorded_periods=1, reserved=0,
-                               q1_coeffs_rad=tuple(float(v) for v in q1),
-                               q2_coeffs_rad=tuple(float(v) for v in q2))
+        yield P.LoadTrajectory(
+            episode_id=k + 1,
+            frequency_hz=frequency_hz,
+            unrecorded_half_periods=1,
+            recorded_periods=1,
+            reserved=0,
+            q1_coeffs_rad=tuple(float(v) for v in q1),
+            q2_coeffs_rad=tuple(float(v) for v in q2),
+        )
 
 
 def bench_sil(episodes: int, frequency_hz: float, seed: int) -> dict:
@@ -73,7 +78,9 @@ def bench_sil(episodes: int, frequency_hz: float, seed: int) -> dict:
     telemetry = 0
     results = []
     for k in range(episodes):
-        res = link.wait_for(P.EpisodeResult, timeout_s=30.0, where=lambda m, e=k + 1: m.episode_id == e)
+        res = link.wait_for(
+            P.EpisodeResult, timeout_s=30.0, where=lambda m, e=k + 1: m.episode_id == e
+        )
         results.append(res)
         if nxt < episodes:
             link.request(trajs[nxt])
@@ -85,9 +92,16 @@ def bench_sil(episodes: int, frequency_hz: float, seed: int) -> dict:
     counters = link.counters.as_dict()
     link.close()
     bad = [r for r in results if r.status != P.ResultStatus.COMPLETE]
-    return {"sim_s": sim_s, "wall_s": wall_s, "cpu_s": cpu_s, "episodes": episodes, "telemetry": telemetry,
-            "incomplete": len(bad), "link_crc_errors": counters["crc_errors"],
-            "link_dropped": counters["dropped"]}
+    return {
+        "sim_s": sim_s,
+        "wall_s": wall_s,
+        "cpu_s": cpu_s,
+        "episodes": episodes,
+        "telemetry": telemetry,
+        "incomplete": len(bad),
+        "link_crc_errors": counters["crc_errors"],
+        "link_dropped": counters["dropped"],
+    }
 
 
 def bench_idle_ticks(seconds: float) -> float:
@@ -104,7 +118,9 @@ def bench_idle_ticks(seconds: float) -> float:
 def bench_peer(frequency_hz: float, seed: int) -> peer.PeerEpisode:
     t = next(trajectories(1, seed, frequency_hz))
     gains = peer.PidfGains.matched()
-    peer.run_episode_scipy(t.q1_coeffs_rad, t.q2_coeffs_rad, 5.0, gains=gains, blend_s=0.01)  # compile
+    peer.run_episode_scipy(
+        t.q1_coeffs_rad, t.q2_coeffs_rad, 5.0, gains=gains, blend_s=0.01
+    )  # compile
     return peer.run_episode_scipy(t.q1_coeffs_rad, t.q2_coeffs_rad, frequency_hz, gains=gains)
 
 
@@ -130,24 +146,36 @@ def main(argv=None) -> int:
         # the same run per second of this process's CPU time: what one dedicated core gives
         # when the machine is shared (the wall figure above is then lower)
         "sil_realtime_factor_cpu": round(sil["sim_s"] / sil["cpu_s"], 1),
-        "sil_bench_detail": {**{k: (round(v, 3) if isinstance(v, float) else v) for k, v in sil.items()},
-                             "frequency_hz": args.frequency_hz, "telemetry_hz": 100,
-                             "peer_episode_s": pe.episode_s, "peer_wall_s": round(pe.wall_s, 3),
-                             "peer_rhs_evaluations": pe.rhs_evaluations,
-                             "load_average_1min": [round(load0, 2), round(load1, 2)],
-                             "cpus": os.cpu_count()},
+        "sil_bench_detail": {
+            **{k: (round(v, 3) if isinstance(v, float) else v) for k, v in sil.items()},
+            "frequency_hz": args.frequency_hz,
+            "telemetry_hz": 100,
+            "peer_episode_s": pe.episode_s,
+            "peer_wall_s": round(pe.wall_s, 3),
+            "peer_rhs_evaluations": pe.rhs_evaluations,
+            "load_average_1min": [round(load0, 2), round(load1, 2)],
+            "cpus": os.cpu_count(),
+        },
     }
     if sil["incomplete"]:
         print(f"bench/sil.py: {sil['incomplete']} episodes did not complete", file=sys.stderr)
         return 1
     merge_json(args.out, out)
-    print(f"sil_realtime_factor {out['sil_realtime_factor']}  ({sil['episodes']} episodes, "
-          f"{sil['sim_s']:.1f} s simulated in {sil['wall_s']:.2f} s, {sil['telemetry']} telemetry frames)")
-    print(f"peer_scipy_realtime_factor {out['peer_scipy_realtime_factor']}  "
-          f"({pe.episode_s:.1f} s in {pe.wall_s:.2f} s, {pe.rhs_evaluations} rhs evaluations)")
-    print(f"sil_realtime_factor_cpu {out['sil_realtime_factor_cpu']}  (per CPU second of this process)")
-    print(f"sil_idle_ns_per_tick {out['sil_idle_ns_per_tick']}  (load average {load0:.2f} -> {load1:.2f} "
-          f"on {os.cpu_count()} cores)")
+    print(
+        f"sil_realtime_factor {out['sil_realtime_factor']}  ({sil['episodes']} episodes, "
+        f"{sil['sim_s']:.1f} s simulated in {sil['wall_s']:.2f} s, {sil['telemetry']} telemetry frames)"
+    )
+    print(
+        f"peer_scipy_realtime_factor {out['peer_scipy_realtime_factor']}  "
+        f"({pe.episode_s:.1f} s in {pe.wall_s:.2f} s, {pe.rhs_evaluations} rhs evaluations)"
+    )
+    print(
+        f"sil_realtime_factor_cpu {out['sil_realtime_factor_cpu']}  (per CPU second of this process)"
+    )
+    print(
+        f"sil_idle_ns_per_tick {out['sil_idle_ns_per_tick']}  (load average {load0:.2f} -> {load1:.2f} "
+        f"on {os.cpu_count()} cores)"
+    )
     return 0
 
 

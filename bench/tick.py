@@ -23,15 +23,13 @@ from pathlib import Path
 
 from elftools.elf.elffile import ELFFile
 from unicorn import UC_ARCH_ARM, UC_HOOK_BLOCK, UC_HOOK_CODE, UC_MODE_MCLASS, UC_MODE_THUMB, Uc
-from unicorn.arm_const import UC_CPU_ARM_CORTEX_M0
-from unicorn.arm_const import UC_ARM_REG_LR, UC_ARM_REG_R0, UC_ARM_REG_SP
-
+from unicorn.arm_const import UC_ARM_REG_LR, UC_ARM_REG_R0, UC_ARM_REG_SP, UC_CPU_ARM_CORTEX_M0
 
 ROOT = Path(__file__).resolve().parents[1]
 ELF = ROOT / "build" / "arm" / "flaplab_core.elf"
-STACK_TOP = 0x2000_8000          # 32 KB of RAM like the SAMD21, for the stack
+STACK_TOP = 0x2000_8000  # 32 KB of RAM like the SAMD21, for the stack
 STACK_SIZE = 0x8000
-RETURN_ADDR = 0x0000_1000        # a halt address the calls return to
+RETURN_ADDR = 0x0000_1000  # a halt address the calls return to
 STATE_RECORD = 3
 
 
@@ -94,6 +92,7 @@ class Machine:
         def make(name):
             def on_entry(_uc, _addr, _size, _user):
                 hits[name] += 1
+
             return on_entry
 
         for n in hits:
@@ -117,10 +116,27 @@ class Machine:
 # Soft-float, double and division helpers of libgcc: none may run in a tick (the tick has no
 # float and no division; validation and config conversion run in loop context).
 TICK_FORBIDDEN = [
-    "__aeabi_fadd", "__aeabi_fsub", "__aeabi_fmul", "__aeabi_fdiv", "__aeabi_f2iz", "__aeabi_i2f",
-    "__aeabi_ui2f", "__aeabi_f2uiz", "__aeabi_fcmplt", "__aeabi_fcmpgt", "__aeabi_fcmpeq",
-    "__aeabi_dadd", "__aeabi_dmul", "__aeabi_ddiv", "__aeabi_idiv", "__aeabi_uidiv",
-    "__aeabi_idivmod", "__aeabi_uidivmod", "__aeabi_ldivmod", "__aeabi_uldivmod", "malloc",
+    "__aeabi_fadd",
+    "__aeabi_fsub",
+    "__aeabi_fmul",
+    "__aeabi_fdiv",
+    "__aeabi_f2iz",
+    "__aeabi_i2f",
+    "__aeabi_ui2f",
+    "__aeabi_f2uiz",
+    "__aeabi_fcmplt",
+    "__aeabi_fcmpgt",
+    "__aeabi_fcmpeq",
+    "__aeabi_dadd",
+    "__aeabi_dmul",
+    "__aeabi_ddiv",
+    "__aeabi_idiv",
+    "__aeabi_uidiv",
+    "__aeabi_idivmod",
+    "__aeabi_uidivmod",
+    "__aeabi_ldivmod",
+    "__aeabi_uldivmod",
+    "malloc",
 ]
 
 
@@ -189,10 +205,12 @@ def main() -> int:
     if bad:
         print(f"bench/tick.py: the tick called float/division routines: {bad}", file=sys.stderr)
         return 1
-    print(f"tick (Cortex-M0+, emulated, 7 harmonics on both axes, {r['tick_bench_record_ticks']} "
-          f"recorded ticks): mean {r['tick_instructions_mean']} instructions, max "
-          f"{r['tick_instructions_max']}, min {r['tick_instructions_min']} "
-          f"(goal mean <= 1500, max <= 2000)")
+    print(
+        f"tick (Cortex-M0+, emulated, 7 harmonics on both axes, {r['tick_bench_record_ticks']} "
+        f"recorded ticks): mean {r['tick_instructions_mean']} instructions, max "
+        f"{r['tick_instructions_max']}, min {r['tick_instructions_min']} "
+        f"(goal mean <= 1500, max <= 2000)"
+    )
     merge_json(args.out, r)
     return 0
 

@@ -36,8 +36,12 @@ EXPERIMENT = Experiment(
     name="energy_sil",
     source="report 5.3.2, table 5.2 (simulation), figures 5.9-5.11",
     action=ActionSpace(
-        q1=AxisSpec(harmonics=7, coeff_limit_deg=90.0, dc_limit_deg=0.0, position_limit_deg=Q1_LIMIT_DEG),
-        q2=AxisSpec(harmonics=7, coeff_limit_deg=20.0, dc_limit_deg=20.0, position_limit_deg=Q2_LIMIT_DEG),
+        q1=AxisSpec(
+            harmonics=7, coeff_limit_deg=90.0, dc_limit_deg=0.0, position_limit_deg=Q1_LIMIT_DEG
+        ),
+        q2=AxisSpec(
+            harmonics=7, coeff_limit_deg=20.0, dc_limit_deg=20.0, position_limit_deg=Q2_LIMIT_DEG
+        ),
         frequency_hz=0.5,
     ),
     reward=Energy(reward_scalar=5.0),

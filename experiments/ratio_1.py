@@ -25,8 +25,12 @@ EXPERIMENT = BASE.replace(
     name="ratio_1",
     source="report 5.3.3, table 5.3 (I), figure 5.12",
     action=ActionSpace(
-        q1=AxisSpec(harmonics=4, coeff_limit_deg=90.0, dc_limit_deg=0.0, position_limit_deg=Q1_LIMIT_DEG),
-        q2=AxisSpec(harmonics=4, coeff_limit_deg=20.0, dc_limit_deg=20.0, position_limit_deg=Q2_LIMIT_DEG),
+        q1=AxisSpec(
+            harmonics=4, coeff_limit_deg=90.0, dc_limit_deg=0.0, position_limit_deg=Q1_LIMIT_DEG
+        ),
+        q2=AxisSpec(
+            harmonics=4, coeff_limit_deg=20.0, dc_limit_deg=20.0, position_limit_deg=Q2_LIMIT_DEG
+        ),
         frequency_bounds_hz=(0.25, 1.0),
     ),
     reward=Ratio(reward_scalar=3.0),

@@ -22,7 +22,8 @@ BASE = load_experiment("square_fixed")
 EXPERIMENT = BASE.replace(
     name="square_free_1p",
     source="report 5.3.1, table 5.1, figures 5.5-5.6",
-    action=dataclasses.replace(BASE.action, frequency_hz=None,
-                               frequency_bounds_hz=(0.5 * F0_HZ, 2.0 * F0_HZ)),
+    action=dataclasses.replace(
+        BASE.action, frequency_hz=None, frequency_bounds_hz=(0.5 * F0_HZ, 2.0 * F0_HZ)
+    ),
     episodes=6000,
 )

@@ -35,8 +35,8 @@ coefficients to float32 when it is made, so the host checks exactly the numbers 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 
@@ -126,8 +126,10 @@ class Trajectory:
         }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Trajectory":
-        return cls(d["frequency_hz"], np.asarray(d["q1_coeffs_rad"]), np.asarray(d["q2_coeffs_rad"]))
+    def from_dict(cls, d: dict) -> Trajectory:
+        return cls(
+            d["frequency_hz"], np.asarray(d["q1_coeffs_rad"]), np.asarray(d["q2_coeffs_rad"])
+        )
 
 
 def fourier_eval(coeffs: np.ndarray, phase: np.ndarray) -> np.ndarray:
@@ -218,7 +220,9 @@ class ActionSpace:
 
     def __post_init__(self):
         if (self.frequency_hz is None) == (self.frequency_bounds_hz is None):
-            raise FlaplabError("give exactly one of frequency_hz (fixed) and frequency_bounds_hz (free)")
+            raise FlaplabError(
+                "give exactly one of frequency_hz (fixed) and frequency_bounds_hz (free)"
+            )
         if self.frequency_hz is not None and not self.frequency_hz > 0:
             raise FlaplabError(f"frequency_hz must be > 0, got {self.frequency_hz}")
         if self.frequency_bounds_hz is not None:
@@ -302,7 +306,9 @@ class ActionSpace:
         return np.asarray(out)
 
     # ---- the out-of-bounds decision (rule 8's trajectory rules + rule 12)
-    def check(self, traj: Trajectory, device_freq_range_hz: tuple[float, float] | None = None) -> LimitCheck:
+    def check(
+        self, traj: Trajectory, device_freq_range_hz: tuple[float, float] | None = None
+    ) -> LimitCheck:
         """Out of bounds or not, and by how many degrees; the firmware's decision on this trajectory.
 
         Rule order as the firmware's: non-finite, coefficient bound, frequency range, q1, q2.

@@ -19,8 +19,14 @@ from . import protocol as P
 from .errors import FlaplabError
 from .protocol import calib as C
 
-CALIB_RULES = {0: "magic", 1: "blob version", 2: "steps per revolution / length", 3: "direction", 4: "CRC",
-               5: "step size (monotonic, one turn)"}
+CALIB_RULES = {
+    0: "magic",
+    1: "blob version",
+    2: "steps per revolution / length",
+    3: "direction",
+    4: "CRC",
+    5: "step size (monotonic, one turn)",
+}
 
 
 def _nack_name(exc) -> str:
@@ -31,7 +37,9 @@ def _require_idle(link) -> None:
     status = link.request(P.GetStatus())
     state = getattr(status.state, "name", str(status.state))
     if state not in ("IDLE", "FAULT"):
-        raise FlaplabError(f"the device on {link.name} is {state}; calibration needs it at rest (IDLE)")
+        raise FlaplabError(
+            f"the device on {link.name} is {state}; calibration needs it at rest (IDLE)"
+        )
 
 
 def run_calibration(link, timeout_s: float = 120.0):
@@ -43,21 +51,29 @@ def run_calibration(link, timeout_s: float = 120.0):
         link.request(P.CalibRun())
     except NackError as exc:
         code = _nack_name(exc)
-        hint = {"UNSUPPORTED": "this device cannot calibrate (the SIL has no stepper to step)",
-                "FAULT_ACTIVE": "clear the latched faults first (they are shown by `flaplab info PORT`)",
-                "BUSY": "the device is moving; stop it first"}.get(code, "")
-        raise FlaplabError(f"the device on {link.name} refused CALIB_RUN: {code}" + (f"; {hint}" if hint else "")) from None
+        hint = {
+            "UNSUPPORTED": "this device cannot calibrate (the SIL has no stepper to step)",
+            "FAULT_ACTIVE": "clear the latched faults first (they are shown by `flaplab info PORT`)",
+            "BUSY": "the device is moving; stop it first",
+        }.get(code, "")
+        raise FlaplabError(
+            f"the device on {link.name} refused CALIB_RUN: {code}" + (f"; {hint}" if hint else "")
+        ) from None
     try:
         done = link.wait_for(P.CalibDone, timeout_s=timeout_s)
     except LinkTimeout:
         raise FlaplabError(f"no CALIB_DONE from {link.name} within {timeout_s:g} s") from None
     result = getattr(done.result, "name", str(done.result))
     if result != "OK":
-        what = {"DIRECTION": "one step did not increase the reading: check the motor wiring / direction",
-                "INVALID": "the measured table failed validation (steps of very unequal size)",
-                "ABORTED": "it was aborted"}.get(result, result)
-        raise FlaplabError(f"calibration on {link.name} failed: {result} ({what}); worst step deviation "
-                           f"{done.detail_value:.4g} rad over {done.steps} steps")
+        what = {
+            "DIRECTION": "one step did not increase the reading: check the motor wiring / direction",
+            "INVALID": "the measured table failed validation (steps of very unequal size)",
+            "ABORTED": "it was aborted",
+        }.get(result, result)
+        raise FlaplabError(
+            f"calibration on {link.name} failed: {result} ({what}); worst step deviation "
+            f"{done.detail_value:.4g} rad over {done.steps} steps"
+        )
     return done
 
 
@@ -72,9 +88,13 @@ def export_table(link) -> bytes:
         try:
             data = link.request(P.CalibRead(chunk=i))
         except NackError as exc:
-            raise FlaplabError(f"the device on {link.name} refused CALIB_READ({i}): {_nack_name(exc)}") from None
+            raise FlaplabError(
+                f"the device on {link.name} refused CALIB_READ({i}): {_nack_name(exc)}"
+            ) from None
         if data.chunk != i or (chunks is not None and data.chunks != chunks) or data.chunks == 0:
-            raise FlaplabError(f"the device on {link.name} answered CALIB_READ({i}) with chunk {data.chunk} of {data.chunks}")
+            raise FlaplabError(
+                f"the device on {link.name} answered CALIB_READ({i}) with chunk {data.chunk} of {data.chunks}"
+            )
         chunks = data.chunks
         parts.append(bytes(data.data))
         i += 1
@@ -103,10 +123,14 @@ def import_table(link, blob: bytes, steps_per_rev: int | None = None) -> C.Calib
             code = _nack_name(exc)
             if code == "CALIB_INVALID":
                 rule = CALIB_RULES.get(exc.detail_index, f"rule {exc.detail_index}")
-                raise FlaplabError(f"the device on {link.name} refused the table: it fails its {rule} check "
-                                   f"(rule {exc.detail_index}); nothing was stored") from None
-            raise FlaplabError(f"the device on {link.name} refused CALIB_WRITE({i}/{len(parts)}): {code}; "
-                               "nothing was stored") from None
+                raise FlaplabError(
+                    f"the device on {link.name} refused the table: it fails its {rule} check "
+                    f"(rule {exc.detail_index}); nothing was stored"
+                ) from None
+            raise FlaplabError(
+                f"the device on {link.name} refused CALIB_WRITE({i}/{len(parts)}): {code}; "
+                "nothing was stored"
+            ) from None
     return table
 
 

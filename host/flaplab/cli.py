@@ -19,15 +19,36 @@ from .errors import FlaplabError
 
 # name -> (module, one-line help). Add a row when you add a command module.
 COMMANDS: dict[str, tuple[str, str]] = {
-    "train": ("flaplab.commands.train", "run an experiment (train EXPERIMENT [--rig sil|PORT] [--episodes N] [--seed S] [--run DIR])"),
-    "resume": ("flaplab.commands.resume", "continue a stopped or killed run (resume DIR [--episodes N])"),
-    "plot": ("flaplab.commands.plot", "plot a run's rewards, trajectories and amplitudes (plot DIR)"),
+    "train": (
+        "flaplab.commands.train",
+        "run an experiment (train EXPERIMENT [--rig sil|PORT] [--episodes N] [--seed S] [--run DIR])",
+    ),
+    "resume": (
+        "flaplab.commands.resume",
+        "continue a stopped or killed run (resume DIR [--episodes N])",
+    ),
+    "plot": (
+        "flaplab.commands.plot",
+        "plot a run's rewards, trajectories and amplitudes (plot DIR)",
+    ),
     "info": ("flaplab.commands.info", "show a device's HELLO, config and status (info PORT)"),
-    "calibrate": ("flaplab.commands.calibrate", "run, export or import a board's calibration table (calibrate PORT run|export FILE|import FILE)"),
+    "calibrate": (
+        "flaplab.commands.calibrate",
+        "run, export or import a board's calibration table (calibrate PORT run|export FILE|import FILE)",
+    ),
     "flash": ("flaplab.commands.flash", "build and upload the Mechaduino firmware with PlatformIO"),
-    "sil": ("flaplab.commands.sil", "serve the SIL emulator on a pseudo-terminal (sil [--seed S] [--noise X] [--free|--speed X])"),
-    "rl": ("flaplab.commands.rl", "chapter 4: train DDPG on the pendulum (rl train --punishment end|step)"),
-    "compare": ("flaplab.commands.compare", "optimisers over seeds on one experiment (compare EXPERIMENT --optimisers ac,random,cmaes,bo --seeds K --episodes N)"),
+    "sil": (
+        "flaplab.commands.sil",
+        "serve the SIL emulator on a pseudo-terminal (sil [--seed S] [--noise X] [--free|--speed X])",
+    ),
+    "rl": (
+        "flaplab.commands.rl",
+        "chapter 4: train DDPG on the pendulum (rl train --punishment end|step)",
+    ),
+    "compare": (
+        "flaplab.commands.compare",
+        "optimisers over seeds on one experiment (compare EXPERIMENT --optimisers ac,random,cmaes,bo --seeds K --episodes N)",
+    ),
 }
 
 

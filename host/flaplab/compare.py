@@ -47,10 +47,11 @@ import math
 import os
 import sys
 import time
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 from urllib.parse import parse_qsl, urlencode
 
 import numpy as np
@@ -60,7 +61,30 @@ from .errors import FlaplabError
 #: The budgets of the table (plus the experiment's own budget).
 TABLE_BUDGETS = (100, 300, 1000, 3000)
 #: Budgets at which recommendations are evaluated (plus every table budget and each run's end).
-GRID = (10, 20, 30, 50, 75, 100, 150, 200, 250, 300, 400, 500, 750, 1000, 1300, 1500, 2000, 2500, 3000, 4000, 5000, 6000)
+GRID = (
+    10,
+    20,
+    30,
+    50,
+    75,
+    100,
+    150,
+    200,
+    250,
+    300,
+    400,
+    500,
+    750,
+    1000,
+    1300,
+    1500,
+    2000,
+    2500,
+    3000,
+    4000,
+    5000,
+    6000,
+)
 #: Tolerance of a replayed ask against the recorded action (flaplab.train uses the same).
 REPLAY_ATOL = 1e-9
 #: Cost order for scheduling (most expensive first).
@@ -109,8 +133,12 @@ def experiment_for(experiment, optimiser: str, on_sil: bool):
 
 def noise_free_sil_options(options: str) -> str:
     """The sil:// query with the sensor noise off (noise=0) and no link faults."""
-    pairs = [(k, v) for k, v in parse_qsl(options, keep_blank_values=True)
-             if k not in ("noise", "drop", "corrupt", "delay", "delay_ms", "silent_after", "reset_at", "seed")]
+    pairs = [
+        (k, v)
+        for k, v in parse_qsl(options, keep_blank_values=True)
+        if k
+        not in ("noise", "drop", "corrupt", "delay", "delay_ms", "silent_after", "reset_at", "seed")
+    ]
     return urlencode(pairs + [("noise", "0")])
 
 
@@ -160,8 +188,15 @@ def _recommend_from_checkpoint(run_dir: Path, episodes: int) -> np.ndarray | Non
     return np.asarray(opt.recommend(), dtype=np.float64).copy()
 
 
-def run_in_segments(exp, rig: str | None, budget: int, seed: int, run_dir: Path, grid: Sequence[int],
-                    log: Callable[[str], None]) -> dict[int, np.ndarray]:
+def run_in_segments(
+    exp,
+    rig: str | None,
+    budget: int,
+    seed: int,
+    run_dir: Path,
+    grid: Sequence[int],
+    log: Callable[[str], None],
+) -> dict[int, np.ndarray]:
     """A run of `budget` episodes in run_dir (planned for `budget` from its first episode: the
     actor-critic's noise schedule and every optimiser's budget rules see the whole budget),
     stopped at each grid budget to take the optimiser's recommendation from its checkpoint, then
@@ -174,22 +209,36 @@ def run_in_segments(exp, rig: str | None, budget: int, seed: int, run_dir: Path,
     recs: dict[int, np.ndarray] = {}
     if recs_path.exists():
         try:
-            recs = {int(k): np.asarray(v, dtype=np.float64) for k, v in json.loads(recs_path.read_text()).items()}
+            recs = {
+                int(k): np.asarray(v, dtype=np.float64)
+                for k, v in json.loads(recs_path.read_text()).items()
+            }
         except (OSError, ValueError, json.JSONDecodeError):
             recs = {}
     if (run_dir / "config.json").exists():
         run, _ = RunDir.open(run_dir)
         stored = run.config
-        same_experiment = json.loads(json.dumps(stored.get("experiment"))) == json.loads(json.dumps(exp.to_dict()))
-        if int(stored.get("budget", -1)) != budget or int(stored.get("seed", -1)) != seed or not same_experiment:
-            what = "another experiment or optimiser config" if not same_experiment else \
-                f"budget {stored.get('budget')}, seed {stored.get('seed')}"
+        same_experiment = json.loads(json.dumps(stored.get("experiment"))) == json.loads(
+            json.dumps(exp.to_dict())
+        )
+        if (
+            int(stored.get("budget", -1)) != budget
+            or int(stored.get("seed", -1)) != seed
+            or not same_experiment
+        ):
+            what = (
+                "another experiment or optimiser config"
+                if not same_experiment
+                else f"budget {stored.get('budget')}, seed {stored.get('seed')}"
+            )
             raise FlaplabError(f"{run_dir} holds another run ({what}); use another --out")
         done = len(run.episodes)
         run.close()
     else:
         # as flaplab.train.start_run creates it, but run in segments: one stop per grid budget
-        config = run_config(exp, seed, budget, rig_url(exp, rig, seed), compare={"grid": list(grid)})
+        config = run_config(
+            exp, seed, budget, rig_url(exp, rig, seed), compare={"grid": list(grid)}
+        )
         RunDir.create(run_dir, config, target_episodes=budget).close()
         done = 0
     for b in grid:
@@ -203,7 +252,9 @@ def run_in_segments(exp, rig: str | None, budget: int, seed: int, run_dir: Path,
         rec = _recommend_from_checkpoint(run_dir, b)
         if rec is not None:
             recs[b] = rec
-            atomic_write_json(recs_path, {str(k): [float(x) for x in v] for k, v in sorted(recs.items())})
+            atomic_write_json(
+                recs_path, {str(k): [float(x) for x in v] for k, v in sorted(recs.items())}
+            )
     missing = [b for b in grid if b not in recs]
     if missing:
         log(f"{run_dir.name}: replaying the run for the recommendations at {missing}")
@@ -226,14 +277,18 @@ def recommendations(run_dir: Path, grid: Sequence[int]) -> list[np.ndarray]:
     opt = build_optimiser(exp, int(run.config["seed"]), int(run.config["budget"]))
     wanted = set(int(b) for b in grid)
     if max(wanted) > len(run.episodes):
-        raise FlaplabError(f"{run_dir} holds {len(run.episodes)} episodes, fewer than the budget {max(wanted)}")
+        raise FlaplabError(
+            f"{run_dir} holds {len(run.episodes)} episodes, fewer than the budget {max(wanted)}"
+        )
     out: list[np.ndarray] = []
     for rec in run.episodes[: max(wanted)]:
         z = np.asarray(rec["action"], dtype=np.float64)
         asked = opt.ask()
         if asked.shape != z.shape or not np.allclose(asked, z, rtol=0.0, atol=REPLAY_ATOL):
-            raise FlaplabError(f"{run_dir}: replaying episode {rec['episode']}, the optimiser asks another action "
-                               "than the run recorded (other software versions or thread counts?)")
+            raise FlaplabError(
+                f"{run_dir}: replaying episode {rec['episode']}, the optimiser asks another action "
+                "than the run recorded (other software versions or thread counts?)"
+            )
         opt.tell(z, float(rec["reward"]))
         if rec["episode"] + 1 in wanted:
             out.append(np.asarray(opt.recommend(), dtype=np.float64).copy())
@@ -254,7 +309,11 @@ class NoiseFreeEvaluator:
                 exp = experiment.replace(sil_options=noise_free_sil_options(experiment.sil_options))
                 url, self.reruns = rig_url(exp, "sil", seed), 1
             else:
-                exp, url, self.reruns = experiment, rig_url(experiment, kind, seed), max(1, int(reruns))
+                exp, url, self.reruns = (
+                    experiment,
+                    rig_url(experiment, kind, seed),
+                    max(1, int(reruns)),
+                )
         else:
             exp, url, self.reruns = experiment, "shape", 1
         self.url = url
@@ -265,15 +324,25 @@ class NoiseFreeEvaluator:
         z = np.asarray(z, dtype=np.float64)
         key = z.tobytes()
         if key not in self._cache:
-            self._cache[key] = float(np.mean([self._evaluator(z).reward for _ in range(self.reruns)]))
+            self._cache[key] = float(
+                np.mean([self._evaluator(z).reward for _ in range(self.reruns)])
+            )
         return self._cache[key]
 
     def close(self) -> None:
         self._evaluator.close()
 
 
-def evaluate_run(run_dir: Path, exp, rig: str | None, seed: int, budget: int, extra: Sequence[int], reruns: int,
-                 log: Callable[[str], None] = lambda m: None) -> dict[str, Any]:
+def evaluate_run(
+    run_dir: Path,
+    exp,
+    rig: str | None,
+    seed: int,
+    budget: int,
+    extra: Sequence[int],
+    reruns: int,
+    log: Callable[[str], None] = lambda m: None,
+) -> dict[str, Any]:
     """Run (or finish) one run in segments, then evaluate its recommendations noise-free: the
     per-run result compare() aggregates (also written beside the run as <run>.eval.json)."""
     from .runs import RunDir
@@ -336,7 +405,9 @@ def _task(args: tuple) -> dict[str, Any]:
 # the comparison
 
 
-def compare(spec: CompareSpec, log: Callable[[str], None] | None = None, progress: bool = True) -> dict[str, Any]:
+def compare(
+    spec: CompareSpec, log: Callable[[str], None] | None = None, progress: bool = True
+) -> dict[str, Any]:
     """Run (or finish) every run of the comparison, evaluate, aggregate, write compare.json/png."""
     from .experiments import load_experiment
     from .runs import atomic_write_json
@@ -357,14 +428,34 @@ def compare(spec: CompareSpec, log: Callable[[str], None] | None = None, progres
         exp = experiment_for(base, name, on_sil=base.needs_rig and not on_board)
         budget = spec.budget_of(name, base)
         for seed in spec.seeds:
-            tasks.append((_COST.get(name, 1), name, seed, (exp.to_dict(), spec.rig, int(seed), budget,
-                          str(out / _run_name(name, seed)), tuple(spec.extra_budgets), spec.board_reruns,
-                          1 if jobs > 1 else 0)))
+            tasks.append(
+                (
+                    _COST.get(name, 1),
+                    name,
+                    seed,
+                    (
+                        exp.to_dict(),
+                        spec.rig,
+                        int(seed),
+                        budget,
+                        str(out / _run_name(name, seed)),
+                        tuple(spec.extra_budgets),
+                        spec.board_reruns,
+                        1 if jobs > 1 else 0,
+                    ),
+                )
+            )
     tasks.sort(key=lambda t: (t[0], t[2]))
     results: list[dict[str, Any]] = []
     from tqdm import tqdm
 
-    bar = tqdm(total=len(tasks), desc=f"compare {base.name}", unit="run", disable=not progress, file=sys.stderr)
+    bar = tqdm(
+        total=len(tasks),
+        desc=f"compare {base.name}",
+        unit="run",
+        disable=not progress,
+        file=sys.stderr,
+    )
     try:
         if jobs == 1:
             for _, name, seed, args in tasks:
@@ -387,7 +478,9 @@ def compare(spec: CompareSpec, log: Callable[[str], None] | None = None, progres
     try:
         summary["plot"] = str(plot_summary(summary, out / "compare.png"))
     except Exception as exc:  # a plot failure must not lose the figures
-        say(f"compare: plotting failed ({type(exc).__name__}: {exc}); the figures are in {out / 'compare.json'}")
+        say(
+            f"compare: plotting failed ({type(exc).__name__}: {exc}); the figures are in {out / 'compare.json'}"
+        )
     atomic_write_json(out / "compare.json", summary)
     return summary
 
@@ -405,16 +498,22 @@ def _random_median(base, spec: CompareSpec, results: list[dict[str, Any]]) -> tu
                 if z.tobytes() not in seen:
                     seen.add(z.tobytes())
                     rewards.append(reward)
-        return (float(np.median(rewards)),
-                f"median of the {len(rewards)} fresh random actions of the random-search runs")
-    exp = experiment_for(base, base.optimiser, on_sil=base.needs_rig and (spec.rig or base.rig) == "sil")
+        return (
+            float(np.median(rewards)),
+            f"median of the {len(rewards)} fresh random actions of the random-search runs",
+        )
+    exp = experiment_for(
+        base, base.optimiser, on_sil=base.needs_rig and (spec.rig or base.rig) == "sil"
+    )
     ev = NoiseFreeEvaluator(exp, spec.rig, 0, spec.board_reruns)
     try:
         rng = np.random.default_rng(0)
         values = [ev(exp.action.sample(rng)) for _ in range(spec.random_probe)]
     finally:
         ev.close()
-    return float(np.median(values)), f"median of {spec.random_probe} uniformly random actions, noise-free"
+    return float(
+        np.median(values)
+    ), f"median of {spec.random_probe} uniformly random actions, noise-free"
 
 
 def _quantiles(values: list[float]) -> dict[str, float]:
@@ -444,14 +543,22 @@ def summarise(base, spec: CompareSpec, results: list[dict[str, Any]], say=print)
             "seeds": sorted(r["seed"] for r in runs),
             "episodes": runs[0]["budget"],
             "curve": curve,
-            "median_best": {str(b): curve[str(b)]["noise_free"]["median"] for b in table_budgets if str(b) in curve},
+            "median_best": {
+                str(b): curve[str(b)]["noise_free"]["median"]
+                for b in table_budgets
+                if str(b) in curve
+            },
             "runs": [r["run"] for r in runs],
         }
     span = best_known - random_median
     for name, d in per_opt.items():
-        d["gap_closed"] = {b: (v - random_median) / span if span > 0 else None for b, v in d["median_best"].items()}
+        d["gap_closed"] = {
+            b: (v - random_median) / span if span > 0 else None for b, v in d["median_best"].items()
+        }
         if optimum is not None and optimum < 0:
-            d["fraction_of_optimum"] = {b: optimum / v if v < 0 else 1.0 for b, v in d["median_best"].items()}
+            d["fraction_of_optimum"] = {
+                b: optimum / v if v < 0 else 1.0 for b, v in d["median_best"].items()
+            }
     return {
         "experiment": base.name,
         "source": base.source,
@@ -488,8 +595,10 @@ def format_table(summary: dict[str, Any]) -> str:
         end = d["curve"][str(d["episodes"])]["noise_free"]["median"]
         cells.append(f"{end:>14.5g} @{d['episodes']:<6d}")
         lines.append(f"{name:10s}" + "".join(cells))
-    lines.append(f"optimum {summary['optimum']!r}, best known {summary['best_known']:.6g}, "
-                 f"random median {summary['random_median']:.6g} ({summary['random_median_from']})")
+    lines.append(
+        f"optimum {summary['optimum']!r}, best known {summary['best_known']:.6g}, "
+        f"random median {summary['random_median']:.6g} ({summary['random_median_from']})"
+    )
     lines.append("gap closed (reward - random median) / (best known - random median):")
     for name, d in summary["optimisers"].items():
         cells = []
@@ -517,8 +626,11 @@ def plot_summary(summary: dict[str, Any], path: Path) -> Path:
         order = np.argsort(xs)
         xs = xs[order]
         c = colours.get(name)
-        for ax, key, transform in ((axes[0], "noise_free", None), (axes[1], "noise_free", "regret"),
-                                   (axes[2], "best_observed", None)):
+        for ax, key, transform in (
+            (axes[0], "noise_free", None),
+            (axes[1], "noise_free", "regret"),
+            (axes[2], "best_observed", None),
+        ):
             q = [d["curve"][str(b)][key] for b in xs]
             med, lo, hi = (np.array([v[k] for v in q]) for k in ("median", "q25", "q75"))
             if transform == "regret":

@@ -84,7 +84,9 @@ class EpisodeTiming:
 
     def __post_init__(self):
         if not 0 <= self.unrecorded_half_periods <= 8 or not 1 <= self.recorded_periods <= 8:
-            raise FlaplabError("unrecorded_half_periods must be 0..8 and recorded_periods 1..8 (rule 8)")
+            raise FlaplabError(
+                "unrecorded_half_periods must be 0..8 and recorded_periods 1..8 (rule 8)"
+            )
 
 
 @dataclass(frozen=True)
@@ -108,34 +110,55 @@ class Experiment:
 
     def __post_init__(self):
         if self.on_fault not in ("stop", "punish"):
-            raise FlaplabError(f"experiment {self.name}: on_fault must be 'stop' or 'punish', got {self.on_fault!r}")
+            raise FlaplabError(
+                f"experiment {self.name}: on_fault must be 'stop' or 'punish', got {self.on_fault!r}"
+            )
         if self.rig not in RIG_KINDS:
-            raise FlaplabError(f"experiment {self.name}: rig must be one of {RIG_KINDS}, got {self.rig!r}")
+            raise FlaplabError(
+                f"experiment {self.name}: rig must be one of {RIG_KINDS}, got {self.rig!r}"
+            )
         if self.optimiser not in REGISTRY:
-            raise FlaplabError(f"experiment {self.name}: unknown optimiser {self.optimiser!r} (known: {', '.join(REGISTRY)})")
+            raise FlaplabError(
+                f"experiment {self.name}: unknown optimiser {self.optimiser!r} (known: {', '.join(REGISTRY)})"
+            )
         if self.optimiser_config.name != self.optimiser:
-            raise FlaplabError(f"experiment {self.name}: optimiser_config is for {self.optimiser_config.name!r}, not {self.optimiser!r}")
+            raise FlaplabError(
+                f"experiment {self.name}: optimiser_config is for {self.optimiser_config.name!r}, not {self.optimiser!r}"
+            )
         if self.episodes < 1 or self.checkpoint_every < 1:
-            raise FlaplabError(f"experiment {self.name}: episodes and checkpoint_every must be >= 1")
+            raise FlaplabError(
+                f"experiment {self.name}: episodes and checkpoint_every must be >= 1"
+            )
         needs_rig = not isinstance(self.reward, SquareWave)
         if needs_rig and self.rig == "shape":
-            raise FlaplabError(f"experiment {self.name}: a {self.reward.kind} reward needs a rig (sil or board)")
+            raise FlaplabError(
+                f"experiment {self.name}: a {self.reward.kind} reward needs a rig (sil or board)"
+            )
         if not needs_rig and self.rig != "shape":
-            raise FlaplabError(f"experiment {self.name}: the square-wave reward needs no rig; set rig='shape'")
+            raise FlaplabError(
+                f"experiment {self.name}: the square-wave reward needs no rig; set rig='shape'"
+            )
         if needs_rig:
             if self.punishment is None:
-                raise FlaplabError(f"experiment {self.name}: a rig experiment needs an out-of-bounds punishment")
-            if self.action.q1.position_limit_deg is None or self.action.q2.position_limit_deg is None:
-                raise FlaplabError(f"experiment {self.name}: a rig experiment needs position limits on both axes")
+                raise FlaplabError(
+                    f"experiment {self.name}: a rig experiment needs an out-of-bounds punishment"
+                )
+            if (
+                self.action.q1.position_limit_deg is None
+                or self.action.q2.position_limit_deg is None
+            ):
+                raise FlaplabError(
+                    f"experiment {self.name}: a rig experiment needs position limits on both axes"
+                )
 
     @property
     def needs_rig(self) -> bool:
         return self.rig != "shape"
 
-    def replace(self, **changes) -> "Experiment":
+    def replace(self, **changes) -> Experiment:
         return dataclasses.replace(self, **changes)
 
-    def with_optimiser(self, name: str, config: OptimiserConfig | None = None) -> "Experiment":
+    def with_optimiser(self, name: str, config: OptimiserConfig | None = None) -> Experiment:
         """The same experiment with another optimiser (its default config unless given)."""
         if config is None:
             config = REGISTRY[name][0]()
@@ -164,14 +187,16 @@ class Experiment:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "Experiment":
+    def from_dict(cls, d: dict[str, Any]) -> Experiment:
         try:
             a = d["action"]
             action = ActionSpace(
                 q1=_build(AxisSpec, a["q1"]),
                 q2=_build(AxisSpec, a["q2"]),
                 frequency_hz=a.get("frequency_hz"),
-                frequency_bounds_hz=None if a.get("frequency_bounds_hz") is None else tuple(a["frequency_bounds_hz"]),
+                frequency_bounds_hz=None
+                if a.get("frequency_bounds_hz") is None
+                else tuple(a["frequency_bounds_hz"]),
             )
             r = dict(d["reward"])
             reward = _build(REWARDS[r.pop("kind")], r)
@@ -197,7 +222,9 @@ class Experiment:
         except FlaplabError:
             raise
         except (KeyError, TypeError, ValueError) as exc:
-            raise FlaplabError(f"the stored experiment config is invalid ({type(exc).__name__}: {exc})") from None
+            raise FlaplabError(
+                f"the stored experiment config is invalid ({type(exc).__name__}: {exc})"
+            ) from None
 
 
 def _build(cls, d: dict[str, Any]):

@@ -57,8 +57,9 @@ from __future__ import annotations
 
 import collections
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, fields
-from typing import Any, Callable
+from typing import Any
 
 from . import protocol as P
 from .errors import FlaplabError
@@ -90,42 +91,44 @@ class NackError(LinkError):
         self.detail_index = nack.detail_index
         self.detail_value = nack.detail_value
         name = getattr(nack.code, "name", str(nack.code))
-        super().__init__(f"{request.NAME} refused by the device on {port}: {name} "
-                         f"(detail_index {nack.detail_index}, detail_value {nack.detail_value:g})")
+        super().__init__(
+            f"{request.NAME} refused by the device on {port}: {name} "
+            f"(detail_index {nack.detail_index}, detail_value {nack.detail_value:g})"
+        )
 
 
 @dataclass
 class LinkOptions:
-    hello_timeout_s: float = 3.0      # SPEC §8
-    hello_retry_s: float = 0.5        # GET_INFO period while waiting for HELLO
-    reply_timeout_s: float = 0.25     # per try
-    retries: int = 3                  # tries after the first one
+    hello_timeout_s: float = 3.0  # SPEC §8
+    hello_retry_s: float = 0.5  # GET_INFO period while waiting for HELLO
+    reply_timeout_s: float = 0.25  # per try
+    retries: int = 3  # tries after the first one
     keepalive_s: float | None = None  # None: watchdog_ms / 3 from the device's CONFIG
-    read_config: bool = True          # GET_CONFIG at open (for watchdog_ms)
-    max_queued: int = 100_000         # unsolicited messages kept
-    read_slice_s: float = 0.05        # longest single blocking read
-    min_read_s: float = 0.001         # shortest blocking read (a clock that moves in ticks
-                                      # must still move: waits may overshoot by this much)
+    read_config: bool = True  # GET_CONFIG at open (for watchdog_ms)
+    max_queued: int = 100_000  # unsolicited messages kept
+    read_slice_s: float = 0.05  # longest single blocking read
+    min_read_s: float = 0.001  # shortest blocking read (a clock that moves in ticks
+    # must still move: waits may overshoot by this much)
 
 
 @dataclass
 class LinkCounters:
     tx_frames: int = 0
-    rx_frames: int = 0          # valid frames received (before duplicate/seq handling)
+    rx_frames: int = 0  # valid frames received (before duplicate/seq handling)
     rx_bytes: int = 0
     crc_errors: int = 0
-    framing_errors: int = 0     # COBS, length and overflow errors
-    resyncs: int = 0            # valid frames decoded right after one or more bad ones
-    rejected: int = 0           # valid frames that are not valid messages (version/type/length)
-    dropped: int = 0            # gaps in the device's seq
-    duplicates: int = 0         # device frames repeating a seq already received
-    seq_resets: int = 0         # large backward jumps of the device seq (taken as a restart)
-    reboots: int = 0            # unsolicited HELLO after open
+    framing_errors: int = 0  # COBS, length and overflow errors
+    resyncs: int = 0  # valid frames decoded right after one or more bad ones
+    rejected: int = 0  # valid frames that are not valid messages (version/type/length)
+    dropped: int = 0  # gaps in the device's seq
+    duplicates: int = 0  # device frames repeating a seq already received
+    seq_resets: int = 0  # large backward jumps of the device seq (taken as a restart)
+    reboots: int = 0  # unsolicited HELLO after open
     retries: int = 0
     timeouts: int = 0
     nacks: int = 0
-    stale_replies: int = 0      # replies to no outstanding request
-    keepalives: int = 0         # PINGs sent by the link itself
+    stale_replies: int = 0  # replies to no outstanding request
+    keepalives: int = 0  # PINGs sent by the link itself
     unsolicited_overflow: int = 0
 
     def as_dict(self) -> dict[str, int]:
@@ -150,7 +153,7 @@ class Link:
         self._seq = 0
         self._last_rx_seq: int | None = None
         self._after_error = False
-        self._pending: int | None = None     # seq of the outstanding request
+        self._pending: int | None = None  # seq of the outstanding request
         self._reply: P.Message | None = None
         self._keepalive_seqs: set[int] = set()
         self._last_tx = self.clock()
@@ -162,7 +165,7 @@ class Link:
 
     # ------------------------------------------------------------------ opening and closing
     @classmethod
-    def open(cls, url: str, options: LinkOptions | None = None, **serial_kwargs) -> "Link":
+    def open(cls, url: str, options: LinkOptions | None = None, **serial_kwargs) -> Link:
         import serial
 
         if url.startswith("sil://"):
@@ -178,8 +181,9 @@ class Link:
         return cls.from_port(port, url, options)
 
     @classmethod
-    def from_port(cls, port: Any, name: str | None = None,
-                  options: LinkOptions | None = None) -> "Link":
+    def from_port(
+        cls, port: Any, name: str | None = None, options: LinkOptions | None = None
+    ) -> Link:
         """A link over an already open pyserial-compatible port (write, read, in_waiting,
         timeout, close; optionally clock()), after the handshake. Closes the port on failure."""
         link = cls(port, name or getattr(port, "name", None) or repr(port), options)
@@ -208,7 +212,8 @@ class Link:
                 raise HelloTimeout(
                     f"no HELLO from {self.name} within {opt.hello_timeout_s:g} s (GET_INFO sent "
                     f"{tries} times; {c.rx_bytes} bytes and {c.rx_frames} valid frames received). "
-                    "Is a flaplab device on this port, and running?")
+                    "Is a flaplab device on this port, and running?"
+                )
             if now >= next_try:
                 self._write(get_info)
                 tries += 1
@@ -237,15 +242,16 @@ class Link:
         except Exception:  # noqa: BLE001 - closing a dead port must not mask the real error
             pass
 
-    def __enter__(self) -> "Link":
+    def __enter__(self) -> Link:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
 
     # ------------------------------------------------------------------ requests
-    def request(self, msg: P.Message, timeout_s: float | None = None,
-                retries: int | None = None) -> P.Message:
+    def request(
+        self, msg: P.Message, timeout_s: float | None = None, retries: int | None = None
+    ) -> P.Message:
         if msg.SENDER != "host":
             raise LinkError(f"{msg.NAME} is not a host command")
         timeout = self.options.reply_timeout_s if timeout_s is None else timeout_s
@@ -275,21 +281,26 @@ class Link:
             self._pending, self._reply = None, None
         if reply is None:
             self.counters.timeouts += 1
-            raise LinkTimeout(f"{msg.NAME} (seq {seq}) got no reply from {self.name} after "
-                              f"{tries} tries of {timeout:g} s")
+            raise LinkTimeout(
+                f"{msg.NAME} (seq {seq}) got no reply from {self.name} after "
+                f"{tries} tries of {timeout:g} s"
+            )
         if isinstance(reply, P.Nack):
             self.counters.nacks += 1
             raise NackError(msg, reply, self.name)
         if msg.REPLY is not None and not isinstance(reply, msg.REPLY):
-            raise LinkError(f"{msg.NAME} was answered with {reply.NAME} by {self.name}, "
-                            f"expected {msg.REPLY.NAME}")
+            raise LinkError(
+                f"{msg.NAME} was answered with {reply.NAME} by {self.name}, "
+                f"expected {msg.REPLY.NAME}"
+            )
         if isinstance(msg, P.SetConfig):
             self._watchdog_ms = msg.watchdog_ms
         return reply
 
     # ------------------------------------------------------------------ unsolicited messages
-    def wait_for(self, *types: type, timeout_s: float,
-                 where: Callable[[P.Message], bool] | None = None) -> P.Message:
+    def wait_for(
+        self, *types: type, timeout_s: float, where: Callable[[P.Message], bool] | None = None
+    ) -> P.Message:
         """The first queued unsolicited message of `types` (any, if none given) accepted by
         `where`; reads (with keepalive) up to timeout_s for it, else LinkTimeout."""
         deadline = self.clock() + timeout_s
@@ -467,7 +478,8 @@ class Link:
         raise DeviceMismatch(
             f"the device on {self.name} speaks {theirs}; this host speaks protocol version "
             f"{P.PROTOCOL_VERSION} with schema hash 0x{P.SCHEMA_HASH:08x}. Flash matching "
-            "firmware (make flash) or use the flaplab that matches it.")
+            "firmware (make flash) or use the flaplab that matches it."
+        )
 
     def _check_hello(self, hello: P.Message) -> None:
         if hello.protocol_version != P.PROTOCOL_VERSION or hello.schema_hash != P.SCHEMA_HASH:
@@ -475,7 +487,8 @@ class Link:
                 f"the device on {self.name} speaks protocol version {hello.protocol_version} "
                 f"with schema hash 0x{hello.schema_hash:08x}; this host speaks protocol version "
                 f"{P.PROTOCOL_VERSION} with schema hash 0x{P.SCHEMA_HASH:08x}. Flash matching "
-                "firmware (make flash) or use the flaplab that matches it.")
+                "firmware (make flash) or use the flaplab that matches it."
+            )
 
 
 def open_link(url: str, **kw) -> Link:
@@ -483,5 +496,14 @@ def open_link(url: str, **kw) -> Link:
     return Link.open(url, LinkOptions(**kw))
 
 
-__all__ = ["DeviceMismatch", "HelloTimeout", "Link", "LinkCounters", "LinkError", "LinkOptions",
-           "LinkTimeout", "NackError", "open_link"]
+__all__ = [
+    "DeviceMismatch",
+    "HelloTimeout",
+    "Link",
+    "LinkCounters",
+    "LinkError",
+    "LinkOptions",
+    "LinkTimeout",
+    "NackError",
+    "open_link",
+]

@@ -29,7 +29,9 @@ from .runs import RunDir, _read_json
 FILTER_SAMPLES = 30  # the report's "uniform convolution of 30 samples wide"
 
 
-def uniform_filter(values: np.ndarray, width: int = FILTER_SAMPLES) -> tuple[np.ndarray, np.ndarray]:
+def uniform_filter(
+    values: np.ndarray, width: int = FILTER_SAMPLES
+) -> tuple[np.ndarray, np.ndarray]:
     """(x, filtered): the mean of each full window of `width` samples, placed at its centre."""
     v = np.asarray(values, dtype=np.float64)
     if len(v) < width:
@@ -46,13 +48,17 @@ def plot_run(run_dir: Path | str, out_dir: Path | str | None = None) -> list[Pat
         try:
             from .rl.plots import plot_run as rl_plot_run
         except ImportError as exc:
-            raise FlaplabError(f"{run_dir} is a chapter-4 (rl) run, and its plotting is unavailable ({exc})") from None
+            raise FlaplabError(
+                f"{run_dir} is a chapter-4 (rl) run, and its plotting is unavailable ({exc})"
+            ) from None
         return list(rl_plot_run(run_dir, out_dir))
     run, partial = RunDir.open(run_dir)
     if partial:
-        print(f"flaplab plot: note: {run_dir / 'episodes.jsonl'} ends in a cut-off line "
-              f"(episode {len(run.episodes)}, not recorded); plotting the {len(run.episodes)} complete episodes",
-              file=sys.stderr)
+        print(
+            f"flaplab plot: note: {run_dir / 'episodes.jsonl'} ends in a cut-off line "
+            f"(episode {len(run.episodes)}, not recorded); plotting the {len(run.episodes)} complete episodes",
+            file=sys.stderr,
+        )
     if not run.episodes:
         raise FlaplabError(f"{run_dir} has no recorded episode to plot yet")
     from .experiments import Experiment
@@ -66,7 +72,11 @@ def plot_run(run_dir: Path | str, out_dir: Path | str | None = None) -> list[Pat
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    paths = [_rewards(plt, run, exp, out), _trajectories(plt, run, exp, out), _amplitude(plt, run, exp, out)]
+    paths = [
+        _rewards(plt, run, exp, out),
+        _trajectories(plt, run, exp, out),
+        _amplitude(plt, run, exp, out),
+    ]
     return paths
 
 
@@ -91,7 +101,9 @@ def _rewards(plt, run: RunDir, exp, out: Path) -> Path:
         _shade_warmup(ax, exp, len(r))
     a_raw.plot(ep[scored], r[scored], ".", ms=3, color="C0", label="run and scored")
     if oob.any():
-        a_raw.plot(ep[oob], r[oob], ".", ms=3, color="C3", label="out of bounds (punished, not run)")
+        a_raw.plot(
+            ep[oob], r[oob], ".", ms=3, color="C3", label="out of bounds (punished, not run)"
+        )
     if faulted.any():
         a_raw.plot(ep[faulted], r[faulted], ".", ms=3, color="C1", label="faulted (punished)")
     a_raw.plot(ep, np.maximum.accumulate(r), "-", color="k", lw=1, label="best so far")
@@ -112,7 +124,9 @@ def _rewards(plt, run: RunDir, exp, out: Path) -> Path:
         lo = min(lo, float(np.min(r[faulted]))) if faulted.any() else lo
         pad = 0.1 * (hi - lo or 1.0)
         a_raw.set_ylim(lo - pad, hi + pad)
-        a_raw.set_title(f"{exp.name}: reward per episode (zoomed on the episodes that ran)", fontsize=10)
+        a_raw.set_title(
+            f"{exp.name}: reward per episode (zoomed on the episodes that ran)", fontsize=10
+        )
     for ax in (a_raw, a_f):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="lower right")
@@ -124,7 +138,9 @@ def _rewards(plt, run: RunDir, exp, out: Path) -> Path:
 
 
 def _traj_of(rec) -> Trajectory:
-    return Trajectory(rec["frequency_hz"], np.asarray(rec["q1_coeffs_rad"]), np.asarray(rec["q2_coeffs_rad"]))
+    return Trajectory(
+        rec["frequency_hz"], np.asarray(rec["q1_coeffs_rad"]), np.asarray(rec["q2_coeffs_rad"])
+    )
 
 
 def _trajectories(plt, run: RunDir, exp, out: Path) -> Path:

@@ -34,7 +34,6 @@ import numpy as np
 from .action import Trajectory
 from .errors import FlaplabError
 
-
 #: Coil current per Mechaduino effort count (A4954: I = VREF / (10 Rs); one 8-bit count ~ 8.6 mA).
 AMPS_PER_COUNT = 0.0086
 
@@ -98,7 +97,9 @@ def integral_p2(coeffs, w: float, t0: float, t1: float) -> float:
     s_diff, s_sum = _int_sin(N - M, w, t0, t1), _int_sin(N + M, w, t0, t1)
     aa = np.outer(a, a) * 0.5 * (c_diff + c_sum)
     bb = np.outer(b, b) * 0.5 * (c_diff - c_sum)
-    ab = np.outer(a, b) * (s_sum - s_diff)  # 2 * a_n b_m * cos(n) sin(m) = a_n b_m (sin(n+m) - sin(n-m))
+    ab = np.outer(a, b) * (
+        s_sum - s_diff
+    )  # 2 * a_n b_m * cos(n) sin(m) = a_n b_m (sin(n+m) - sin(n-m))
     return float(aa.sum() + bb.sum() + ab.sum())
 
 

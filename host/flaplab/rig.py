@@ -64,26 +64,41 @@ class RigError(FlaplabError):
 class OutOfBoundsNack(RigError):
     """The device refused a trajectory as out of bounds; it was not executed."""
 
-    def __init__(self, code_name: str, detail_index: int, detail_value: float, limit_rad: float | None, port: str):
+    def __init__(
+        self,
+        code_name: str,
+        detail_index: int,
+        detail_value: float,
+        limit_rad: float | None,
+        port: str,
+    ):
         self.code_name = code_name
         self.detail_index = detail_index
         self.detail_value = detail_value
         # Q1_LIMIT / Q2_LIMIT carry the firmware's bound: degrees over the limit
-        self.degrees_out = max(0.0, math.degrees(detail_value - limit_rad)) if limit_rad is not None and code_name in ("Q1_LIMIT", "Q2_LIMIT") else 0.0
-        super().__init__(f"the device on {port} refused the trajectory as out of bounds: {code_name} "
-                         f"(detail_index {detail_index}, detail_value {detail_value:g})")
+        self.degrees_out = (
+            max(0.0, math.degrees(detail_value - limit_rad))
+            if limit_rad is not None and code_name in ("Q1_LIMIT", "Q2_LIMIT")
+            else 0.0
+        )
+        super().__init__(
+            f"the device on {port} refused the trajectory as out of bounds: {code_name} "
+            f"(detail_index {detail_index}, detail_value {detail_value:g})"
+        )
 
 
 class EpisodeFaulted(RigError):
     """A fault ended the episode; the device soft-stopped (or cut effort) and latched it."""
 
-    def __init__(self, episode: "Episode | None", fault_bits: int, port: str):
+    def __init__(self, episode: Episode | None, fault_bits: int, port: str):
         self.episode = episode
         self.fault_bits = fault_bits
         self.fault_names = fault_names(fault_bits)
         eid = episode.episode_id if episode is not None else "?"
-        super().__init__(f"episode {eid} on {port} ended in a fault: {', '.join(self.fault_names) or 'unknown'}; "
-                         "inspect the rig, then continue with --clear-faults")
+        super().__init__(
+            f"episode {eid} on {port} ended in a fault: {', '.join(self.fault_names) or 'unknown'}; "
+            "inspect the rig, then continue with --clear-faults"
+        )
 
 
 def fault_names(bits: int) -> list[str]:
@@ -117,7 +132,12 @@ class Episode:
 
     def integrals_dict(self) -> dict[str, float]:
         i = self.integrals
-        return {"abs_u_counts_s": i.abs_u, "u_counts_s": i.u, "u2_counts2_s": i.u2, "duration_s": i.duration_s}
+        return {
+            "abs_u_counts_s": i.abs_u,
+            "u_counts_s": i.u,
+            "u2_counts2_s": i.u2,
+            "duration_s": i.duration_s,
+        }
 
     def result_dict(self) -> dict[str, Any]:
         return {
@@ -176,7 +196,7 @@ class Rig:
 
     # ---------------------------------------------------------------- session
     @classmethod
-    def open(cls, url: str, experiment=None, clear_faults: bool = False, options=None) -> "Rig":
+    def open(cls, url: str, experiment=None, clear_faults: bool = False, options=None) -> Rig:
         from .link import Link
 
         link = Link.open(url, options)
@@ -189,7 +209,7 @@ class Rig:
         return rig
 
     @classmethod
-    def attach(cls, link, experiment=None, clear_faults: bool = False) -> "Rig":
+    def attach(cls, link, experiment=None, clear_faults: bool = False) -> Rig:
         rig = cls(link)
         rig.setup(experiment, clear_faults=clear_faults)
         return rig
@@ -204,15 +224,19 @@ class Rig:
         status = self.link.request(P.GetStatus())
         state = _name(status.state)
         if state == "CALIBRATING":
-            raise RigError(f"the device on {self.name} is calibrating; wait for it to finish (or STOP it) and retry")
+            raise RigError(
+                f"the device on {self.name} is calibrating; wait for it to finish (or STOP it) and retry"
+            )
         if state in MOVING or state == "STOPPING":
             self.link.request(P.Stop())
             status = self._wait_state(("IDLE", "FAULT"), timeout_s=self._blend_s() + 5.0)
         if status.faults:
             names = ", ".join(fault_names(status.faults))
             if not clear_faults:
-                raise RigError(f"the device on {self.name} has latched faults ({names}); inspect the rig, "
-                               "then run again with --clear-faults to clear them")
+                raise RigError(
+                    f"the device on {self.name} has latched faults ({names}); inspect the rig, "
+                    "then run again with --clear-faults to clear them"
+                )
             self.clear_faults(status.faults)
             status = self.link.request(P.GetStatus())
         if experiment is not None:
@@ -224,16 +248,25 @@ class Rig:
         info, action = self.info, experiment.action
         need = max(action.q1.harmonics, action.q2.harmonics)
         if need > int(info.harmonics_per_axis):
-            raise RigError(f"experiment {experiment.name} needs {need} harmonics per axis; the device on "
-                           f"{self.name} holds {info.harmonics_per_axis}")
+            raise RigError(
+                f"experiment {experiment.name} needs {need} harmonics per axis; the device on "
+                f"{self.name} holds {info.harmonics_per_axis}"
+            )
         lo, hi = action.frequency_range_hz()
         if _f32(lo) < info.freq_min_hz or _f32(hi) > info.freq_max_hz:
-            raise RigError(f"experiment {experiment.name} needs {lo:g}-{hi:g} Hz; the device on {self.name} "
-                           f"runs {info.freq_min_hz:g}-{info.freq_max_hz:g} Hz")
-        for ax, hard, j in ((action.q1, info.q1_hard_limit_rad, 1), (action.q2, info.q2_hard_limit_rad, 2)):
+            raise RigError(
+                f"experiment {experiment.name} needs {lo:g}-{hi:g} Hz; the device on {self.name} "
+                f"runs {info.freq_min_hz:g}-{info.freq_max_hz:g} Hz"
+            )
+        for ax, hard, j in (
+            (action.q1, info.q1_hard_limit_rad, 1),
+            (action.q2, info.q2_hard_limit_rad, 2),
+        ):
             if ax.position_limit_deg is not None and ax.position_limit_rad32 > hard:
-                raise RigError(f"experiment {experiment.name} allows q{j} up to {ax.position_limit_deg:g} deg; "
-                               f"the device on {self.name} is hard-limited to {math.degrees(hard):.4g} deg")
+                raise RigError(
+                    f"experiment {experiment.name} allows q{j} up to {ax.position_limit_deg:g} deg; "
+                    f"the device on {self.name} is hard-limited to {math.degrees(hard):.4g} deg"
+                )
 
     def _configure(self, experiment) -> None:
         current = self.link.request(P.GetConfig())
@@ -250,15 +283,23 @@ class Rig:
 
             if isinstance(exc, NackError) and _name(exc.code) == "BAD_VALUE":
                 names = [f.name for f in P.SetConfig.SPEC.fields]
-                field_name = names[exc.detail_index] if 0 <= exc.detail_index < len(names) else f"#{exc.detail_index}"
-                raise RigError(f"the device on {self.name} refused the experiment's controller setting "
-                               f"{field_name} = {values.get(field_name)!r} (BAD_VALUE)") from None
+                field_name = (
+                    names[exc.detail_index]
+                    if 0 <= exc.detail_index < len(names)
+                    else f"#{exc.detail_index}"
+                )
+                raise RigError(
+                    f"the device on {self.name} refused the experiment's controller setting "
+                    f"{field_name} = {values.get(field_name)!r} (BAD_VALUE)"
+                ) from None
             raise
         got = self.link.request(P.GetConfig())
         for f in P.SetConfig.SPEC.fields:
             if getattr(got, f.name) != getattr(want, f.name):
-                raise RigError(f"the device on {self.name} reports {f.name} = {getattr(got, f.name)!r} after "
-                               f"SET_CONFIG {getattr(want, f.name)!r}")
+                raise RigError(
+                    f"the device on {self.name} reports {f.name} = {getattr(got, f.name)!r} after "
+                    f"SET_CONFIG {getattr(want, f.name)!r}"
+                )
         self.config = got
         self.link.config = got
         self._limits_rad = (got.q1_limit_rad, got.q2_limit_rad)
@@ -285,8 +326,10 @@ class Rig:
                 break  # other faults than the ones we were told to clear
             # the cause persisted (e.g. the tracking error during the soft stop): let it settle
             self.link.pump(self._blend_s() + 0.5)
-        raise RigError(f"the device on {self.name} still reports {', '.join(fault_names(status.faults))} "
-                       "after CLEAR_FAULTS (the cause is still present)")
+        raise RigError(
+            f"the device on {self.name} still reports {', '.join(fault_names(status.faults))} "
+            "after CLEAR_FAULTS (the cause is still present)"
+        )
 
     def _blend_s(self) -> float:
         return float(getattr(self.config, "blend_s", 1.0) or 1.0)
@@ -298,30 +341,47 @@ class Rig:
             if _name(status.state) in states:
                 return status
             if self.link.clock() >= deadline:
-                raise RigError(f"the device on {self.name} stays in {_name(status.state)} (waited {timeout_s:g} s "
-                               f"for {' or '.join(states)})")
+                raise RigError(
+                    f"the device on {self.name} stays in {_name(status.state)} (waited {timeout_s:g} s "
+                    f"for {' or '.join(states)})"
+                )
             self.link.pump(0.05)
 
     def session_record(self) -> dict[str, Any]:
         """What versions.json keeps about this session."""
+
         def msg_dict(m):
             if m is None:
                 return None
-            return {f.name: (_name(getattr(m, f.name)) if f.name in ("device_kind", "state") else getattr(m, f.name))
-                    for f in m.SPEC.fields if f.name != "re_seq"}
+            return {
+                f.name: (
+                    _name(getattr(m, f.name))
+                    if f.name in ("device_kind", "state")
+                    else getattr(m, f.name)
+                )
+                for f in m.SPEC.fields
+                if f.name != "re_seq"
+            }
 
         info = msg_dict(self.info)
         if info is not None:
             info["schema_hash"] = f"0x{self.info.schema_hash:08X}"
-        return {"rig": self.name, "hello": info, "config": msg_dict(self.config), "first_episode_id": self._next_id,
-                "cleared_faults": fault_names(self.cleared_faults)}
+        return {
+            "rig": self.name,
+            "hello": info,
+            "config": msg_dict(self.config),
+            "first_episode_id": self._next_id,
+            "cleared_faults": fault_names(self.cleared_faults),
+        }
 
     # ---------------------------------------------------------------- episodes
     def run_episode(self, trajectory: Trajectory, timing=None) -> Episode:
         from .link import NackError
 
         if not trajectory.is_finite():
-            raise RigError("refusing to send a trajectory with a non-finite coefficient or frequency")
+            raise RigError(
+                "refusing to send a trajectory with a non-finite coefficient or frequency"
+            )
         uh = getattr(timing, "unrecorded_half_periods", 1)
         rp = getattr(timing, "recorded_periods", 1)
         q1, q2 = trajectory.wire_coeffs()
@@ -329,9 +389,15 @@ class Rig:
         self._discard_stale_messages()
         for attempt in range(2):
             eid = self._next_id
-            load = P.LoadTrajectory(episode_id=eid, frequency_hz=trajectory.frequency_hz,
-                                    unrecorded_half_periods=uh, recorded_periods=rp, reserved=0,
-                                    q1_coeffs_rad=tuple(q1), q2_coeffs_rad=tuple(q2))
+            load = P.LoadTrajectory(
+                episode_id=eid,
+                frequency_hz=trajectory.frequency_hz,
+                unrecorded_half_periods=uh,
+                recorded_periods=rp,
+                reserved=0,
+                q1_coeffs_rad=tuple(q1),
+                q2_coeffs_rad=tuple(q2),
+            )
             try:
                 self._request_idempotent(load)
                 break
@@ -343,16 +409,22 @@ class Rig:
                 if code == "FAULT_ACTIVE":
                     status = self.link.request(P.GetStatus())
                     self._moving = False
-                    raise RigError(f"the device on {self.name} has latched faults "
-                                   f"({', '.join(fault_names(status.faults))}); episode {eid} was not loaded; "
-                                   "inspect the rig, then continue with --clear-faults") from None
+                    raise RigError(
+                        f"the device on {self.name} has latched faults "
+                        f"({', '.join(fault_names(status.faults))}); episode {eid} was not loaded; "
+                        "inspect the rig, then continue with --clear-faults"
+                    ) from None
                 if code in OOB_CODES:
                     limit = None
                     if self._limits_rad is not None:
                         limit = self._limits_rad[0] if code == "Q1_LIMIT" else self._limits_rad[1]
-                    raise OutOfBoundsNack(code, int(nack.detail_index), float(nack.detail_value), limit, self.name) from None
-                raise RigError(f"the device on {self.name} refused episode {eid}: {code} "
-                               f"(detail_index {nack.detail_index}, detail_value {nack.detail_value:g})") from None
+                    raise OutOfBoundsNack(
+                        code, int(nack.detail_index), float(nack.detail_value), limit, self.name
+                    ) from None
+                raise RigError(
+                    f"the device on {self.name} refused episode {eid}: {code} "
+                    f"(detail_index {nack.detail_index}, detail_value {nack.detail_value:g})"
+                ) from None
         self._next_id = eid + 1
         if not self._moving:
             try:
@@ -362,9 +434,11 @@ class Rig:
                 if code == "FAULT_ACTIVE":
                     status = self.link.request(P.GetStatus())
                     self._stop_quietly()
-                    raise RigError(f"the device on {self.name} has latched faults "
-                                   f"({', '.join(fault_names(status.faults))}); inspect the rig, then continue "
-                                   "with --clear-faults") from None
+                    raise RigError(
+                        f"the device on {self.name} has latched faults "
+                        f"({', '.join(fault_names(status.faults))}); inspect the rig, then continue "
+                        "with --clear-faults"
+                    ) from None
                 if code != "BUSY":  # BUSY: already moving, the load starts by itself
                     raise RigError(f"the device on {self.name} refused START: {code}") from None
             self._moving = True
@@ -394,7 +468,9 @@ class Rig:
             raise EpisodeFaulted(ep, ep.fault_bits, self.name)
         if status != "COMPLETE":
             self._moving = False
-            raise RigError(f"episode {eid} on {self.name} was {status} (a STOP or ESTOP from elsewhere?)")
+            raise RigError(
+                f"episode {eid} on {self.name} was {status} (a STOP or ESTOP from elsewhere?)"
+            )
         return ep
 
     def _request_idempotent(self, msg, attempts: int = 3):
@@ -407,8 +483,10 @@ class Rig:
                 return self.link.request(msg)
             except LinkTimeout:
                 if i == attempts - 1:
-                    raise RigError(f"the device on {self.name} does not answer {msg.NAME} "
-                                   f"({attempts} x the link's retries); is it connected and powered?") from None
+                    raise RigError(
+                        f"the device on {self.name} does not answer {msg.NAME} "
+                        f"({attempts} x the link's retries); is it connected and powered?"
+                    ) from None
 
     def _expected_s(self, f_hz: float, uh: int, rp: int) -> float:
         return self._blend_s() + (uh / 2.0 + rp) / f_hz
@@ -420,8 +498,12 @@ class Rig:
         timeout = 1.5 * expected + 2.0
         for round_ in range(4):
             try:
-                msg = self.link.wait_for(P.EpisodeResult, P.Hello, timeout_s=timeout,
-                                         where=lambda m: isinstance(m, P.Hello) or m.episode_id == eid)
+                msg = self.link.wait_for(
+                    P.EpisodeResult,
+                    P.Hello,
+                    timeout_s=timeout,
+                    where=lambda m: isinstance(m, P.Hello) or m.episode_id == eid,
+                )
             except LinkTimeout:
                 msg = None
             if isinstance(msg, P.Hello):
@@ -433,22 +515,28 @@ class Rig:
                 return self.link.request(P.GetResult(episode_id=eid)), True
             except NackError as nack:
                 if _name(nack.code) != "UNKNOWN_EPISODE":
-                    raise RigError(f"GET_RESULT({eid}) refused by {self.name}: {_name(nack.code)}") from None
+                    raise RigError(
+                        f"GET_RESULT({eid}) refused by {self.name}: {_name(nack.code)}"
+                    ) from None
             except LinkTimeout:
                 continue
             status = self.link.request(P.GetStatus())
             if int(status.active_episode_id) == eid and _name(status.state) in MOVING:
                 timeout = expected + 2.0  # still running (a slow clock?): wait once more
                 continue
-            raise RigError(f"episode {eid} on {self.name} neither finished nor runs (device state "
-                           f"{_name(status.state)}, faults {', '.join(fault_names(status.faults)) or 'none'})")
+            raise RigError(
+                f"episode {eid} on {self.name} neither finished nor runs (device state "
+                f"{_name(status.state)}, faults {', '.join(fault_names(status.faults)) or 'none'})"
+            )
         raise RigError(f"no result for episode {eid} from {self.name} after {4 * timeout:.3g} s")
 
     def _rebooted(self, when: str) -> None:
         self._moving = False
-        raise RigError(f"the device on {self.name} restarted (an unsolicited HELLO) {when}: it lost this "
-                       "session's settings and the episode did not finish; nothing was recorded for it. "
-                       "Check the rig's power and USB, then `flaplab resume RUN`")
+        raise RigError(
+            f"the device on {self.name} restarted (an unsolicited HELLO) {when}: it lost this "
+            "session's settings and the episode did not finish; nothing was recorded for it. "
+            "Check the rig's power and USB, then `flaplab resume RUN`"
+        )
 
     def _discard_stale_messages(self) -> None:
         """Unsolicited messages between episodes: telemetry of HOLD is not recorded; a FAULT or a
@@ -458,8 +546,10 @@ class Rig:
                 self._rebooted("between episodes")
             if isinstance(m, P.Fault):
                 self._moving = False
-                raise RigError(f"the device on {self.name} reported a fault between episodes: "
-                               f"{', '.join(fault_names(m.new_faults))}; inspect the rig, then continue with --clear-faults")
+                raise RigError(
+                    f"the device on {self.name} reported a fault between episodes: "
+                    f"{', '.join(fault_names(m.new_faults))}; inspect the rig, then continue with --clear-faults"
+                )
 
     def _collect_telemetry(self, eid: int) -> dict[str, np.ndarray]:
         rows = [m for m in self.link.drain() if isinstance(m, P.Telemetry) and m.episode_id == eid]

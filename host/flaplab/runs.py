@@ -34,9 +34,10 @@ import platform
 import subprocess
 import sys
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
@@ -119,8 +120,15 @@ def _finite_json(obj: Any) -> Any:
 
 def git_version(root: Path) -> dict[str, Any]:
     try:
-        commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True, timeout=5)
+        commit = subprocess.run(
+            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5
+        )
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
         if commit.returncode != 0:
             return {"git_commit": None, "git_dirty": None}
         return {"git_commit": commit.stdout.strip(), "git_dirty": bool(dirty.stdout.strip())}
@@ -132,7 +140,11 @@ def software_versions() -> dict[str, Any]:
     from . import __version__
     from .paths import repo_root
 
-    out: dict[str, Any] = {"flaplab": __version__, "python": platform.python_version(), "numpy": np.__version__}
+    out: dict[str, Any] = {
+        "flaplab": __version__,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+    }
     out.update(git_version(repo_root()))
     try:
         from . import protocol
@@ -177,11 +189,17 @@ def read_episodes(path: Path) -> LoadedEpisodes:
         try:
             rec = json.loads(line)
         except (json.JSONDecodeError, UnicodeDecodeError):
-            raise FlaplabError(f"{where} is not valid JSON: the run directory is corrupt (not a cut-off last line)") from None
+            raise FlaplabError(
+                f"{where} is not valid JSON: the run directory is corrupt (not a cut-off last line)"
+            ) from None
         if not isinstance(rec, dict) or any(k not in rec for k in REQUIRED_KEYS):
-            raise FlaplabError(f"{where} is not an episode record (needs {', '.join(REQUIRED_KEYS)})")
+            raise FlaplabError(
+                f"{where} is not an episode record (needs {', '.join(REQUIRED_KEYS)})"
+            )
         if rec["episode"] != len(records):
-            raise FlaplabError(f"{where} holds episode {rec['episode']!r}, expected {len(records)}: the run directory is corrupt")
+            raise FlaplabError(
+                f"{where} holds episode {rec['episode']!r}, expected {len(records)}: the run directory is corrupt"
+            )
         records.append(rec)
         pos += len(line) + 1
     # a tail is a partial write even if it parses: the newline is the line's last byte written
@@ -192,20 +210,30 @@ class RunDir:
     """One run directory (see the module docstring). Create with `RunDir.create`, reopen with
     `RunDir.open` (validates everything, changes nothing)."""
 
-    def __init__(self, path: Path, config: dict[str, Any], episodes: list[dict[str, Any]], state: dict[str, Any]):
+    def __init__(
+        self,
+        path: Path,
+        config: dict[str, Any],
+        episodes: list[dict[str, Any]],
+        state: dict[str, Any],
+    ):
         self.path = Path(path)
         self.config = config
         self.episodes = episodes
         self.state = state
         self._fh: io.BufferedWriter | None = None
-        self._good_bytes = (self.path / EPISODES).stat().st_size if (self.path / EPISODES).exists() else 0
+        self._good_bytes = (
+            (self.path / EPISODES).stat().st_size if (self.path / EPISODES).exists() else 0
+        )
 
     # ---- construction
     @classmethod
-    def create(cls, path: Path, config: dict[str, Any], target_episodes: int) -> "RunDir":
+    def create(cls, path: Path, config: dict[str, Any], target_episodes: int) -> RunDir:
         path = Path(path)
         if path.exists() and any(path.iterdir()):
-            raise FlaplabError(f"run directory {path} already exists and is not empty; use `flaplab resume {path}` or another --run")
+            raise FlaplabError(
+                f"run directory {path} already exists and is not empty; use `flaplab resume {path}` or another --run"
+            )
         path.mkdir(parents=True, exist_ok=True)
         (path / TELEMETRY).mkdir(exist_ok=True)
         config = dict(config)
@@ -219,7 +247,7 @@ class RunDir:
         return cls(path, config, [], state)
 
     @classmethod
-    def open(cls, path: Path) -> tuple["RunDir", bytes]:
+    def open(cls, path: Path) -> tuple[RunDir, bytes]:
         """(run, partial_last_line). Raises FlaplabError for anything but a cut-off last line."""
         path = Path(path)
         if not path.is_dir():
@@ -227,7 +255,9 @@ class RunDir:
         config = _read_json(path / CONFIG, "config")
         state = _read_json(path / STATE, "state")
         if not isinstance(state.get("target_episodes"), int):
-            raise FlaplabError(f"{path / STATE} has no integer target_episodes: the run directory is corrupt")
+            raise FlaplabError(
+                f"{path / STATE} has no integer target_episodes: the run directory is corrupt"
+            )
         loaded = read_episodes(path / EPISODES)
         run = cls(path, config, loaded.records, state)
         run._good_bytes = loaded.good_bytes
@@ -246,7 +276,9 @@ class RunDir:
             os.fsync(f.fileno())
 
     # ---- episodes
-    def append_episode(self, record: dict[str, Any], telemetry: dict[str, np.ndarray] | None = None) -> None:
+    def append_episode(
+        self, record: dict[str, Any], telemetry: dict[str, np.ndarray] | None = None
+    ) -> None:
         """Record one episode: its telemetry file first, then its line (the commit point),
         flushed and fsync'ed before returning."""
         e = len(self.episodes)
@@ -259,7 +291,12 @@ class RunDir:
             (self.path / TELEMETRY).mkdir(exist_ok=True)
             atomic_write_bytes(self.path / rel, buf.getvalue())
             record = {**record, "telemetry": rel}
-        line = json.dumps(_finite_json(record), default=_json_default, allow_nan=False, separators=(",", ":")) + "\n"
+        line = (
+            json.dumps(
+                _finite_json(record), default=_json_default, allow_nan=False, separators=(",", ":")
+            )
+            + "\n"
+        )
         if self._fh is None:
             self._fh = open(self.path / EPISODES, "ab")
         self._fh.write(line.encode())
@@ -277,8 +314,10 @@ class RunDir:
     # ---- checkpoints
     def save_checkpoint(self, episodes: int, optimiser_state: dict[str, Any]) -> None:
         """Pickled (torch tensors pickle too), so optimisers without torch never import it."""
-        data = pickle.dumps({"format": 1, "episodes": int(episodes), "optimiser": optimiser_state},
-                            protocol=pickle.HIGHEST_PROTOCOL)
+        data = pickle.dumps(
+            {"format": 1, "episodes": int(episodes), "optimiser": optimiser_state},
+            protocol=pickle.HIGHEST_PROTOCOL,
+        )
         atomic_write_bytes(self.path / CHECKPOINT, data)
 
     def load_checkpoint(self) -> tuple[int, dict[str, Any] | None]:
@@ -292,9 +331,13 @@ class RunDir:
             n = int(ck["episodes"])
             state = ck["optimiser"]
         except Exception as exc:
-            raise FlaplabError(f"{p} is unreadable ({type(exc).__name__}): the run directory is corrupt") from None
+            raise FlaplabError(
+                f"{p} is unreadable ({type(exc).__name__}): the run directory is corrupt"
+            ) from None
         if n > len(self.episodes):
-            raise FlaplabError(f"{p} covers {n} episodes but {self.path / EPISODES} holds {len(self.episodes)}: the run directory is corrupt")
+            raise FlaplabError(
+                f"{p} covers {n} episodes but {self.path / EPISODES} holds {len(self.episodes)}: the run directory is corrupt"
+            )
         return n, state
 
     # ---- state / versions
@@ -304,7 +347,11 @@ class RunDir:
 
     def add_session(self, session: dict[str, Any]) -> None:
         p = self.path / VERSIONS
-        v = _read_json(p, "versions") if p.exists() else {"software": software_versions(), "sessions": []}
+        v = (
+            _read_json(p, "versions")
+            if p.exists()
+            else {"software": software_versions(), "sessions": []}
+        )
         v.setdefault("sessions", []).append(session)
         atomic_write_json(p, v)
 
@@ -325,7 +372,9 @@ def _read_json(path: Path, what: str) -> dict[str, Any]:
     try:
         obj = json.loads(Path(path).read_text())
     except FileNotFoundError:
-        raise FlaplabError(f"{path} is missing: not a flaplab run directory (or a corrupt one)") from None
+        raise FlaplabError(
+            f"{path} is missing: not a flaplab run directory (or a corrupt one)"
+        ) from None
     except (json.JSONDecodeError, UnicodeDecodeError):
         raise FlaplabError(f"{path} is not valid JSON: the run directory is corrupt") from None
     if not isinstance(obj, dict):

@@ -23,9 +23,10 @@ from __future__ import annotations
 import math
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -115,7 +116,12 @@ class RigEvaluator:
         except OutOfBoundsNack as nack:
             # the firmware refused what the host passed (float32 edge of rule 12): it was not run
             reward = exp.punishment.reward(max(check.degrees_out, nack.degrees_out))
-            record.update(out_of_bounds=True, oob_reason=nack.code_name, firmware_nack=nack.code_name, punishment=reward)
+            record.update(
+                out_of_bounds=True,
+                oob_reason=nack.code_name,
+                firmware_nack=nack.code_name,
+                punishment=reward,
+            )
             record["degrees_out"] = max(check.degrees_out, nack.degrees_out)
             record["timing"] = {"started_unix": started, "wall_s": time.perf_counter() - t0}
             return Outcome(reward, record)
@@ -133,7 +139,11 @@ class RigEvaluator:
         reward = exp.reward.reward(ep.integrals)
         record["integrals"] = ep.integrals_dict()
         record["result"] = ep.result_dict()
-        record["timing"] = {"started_unix": started, "wall_s": time.perf_counter() - t0, **ep.timing_dict()}
+        record["timing"] = {
+            "started_unix": started,
+            "wall_s": time.perf_counter() - t0,
+            **ep.timing_dict(),
+        }
         return Outcome(reward, record, ep.telemetry_arrays())
 
     def close(self) -> None:
@@ -165,11 +175,15 @@ def rig_url(experiment: Experiment, rig: str | None, seed: int) -> str:
     """'shape' for the square wave; 'sil' -> a sil:// URL with the run's seed; else a port."""
     if not experiment.needs_rig:
         if rig not in (None, "shape"):
-            raise FlaplabError(f"experiment {experiment.name} needs no rig (square-wave shape fit); leave out --rig")
+            raise FlaplabError(
+                f"experiment {experiment.name} needs no rig (square-wave shape fit); leave out --rig"
+            )
         return "shape"
     rig = rig or experiment.rig
     if rig == "board":
-        raise FlaplabError(f"experiment {experiment.name} runs on a board: give --rig PORT (e.g. /dev/ttyACM0)")
+        raise FlaplabError(
+            f"experiment {experiment.name} runs on a board: give --rig PORT (e.g. /dev/ttyACM0)"
+        )
     if rig == "sil":
         opts = f"&{experiment.sil_options}" if experiment.sil_options else ""
         return f"sil://?seed={seed}{opts}"
@@ -198,8 +212,14 @@ def default_run_dir(experiment: Experiment, seed: int) -> Path:
 
 def run_config(experiment: Experiment, seed: int, budget: int, url: str, **extra) -> dict[str, Any]:
     """The config.json of a Fourier run (what resume_run reads back); `extra` adds keys."""
-    return {"kind": "fourier", "experiment": experiment.to_dict(), "seed": seed, "budget": budget,
-            "rig": url, **extra}
+    return {
+        "kind": "fourier",
+        "experiment": experiment.to_dict(),
+        "seed": seed,
+        "budget": budget,
+        "rig": url,
+        **extra,
+    }
 
 
 def start_run(
@@ -219,11 +239,19 @@ def start_run(
         raise FlaplabError("--episodes must be >= 1")
     url = rig_url(experiment, rig, seed)
     path = Path(run_dir) if run_dir is not None else default_run_dir(experiment, seed)
-    optimiser = build_optimiser(experiment, seed, budget)  # before creating anything: config errors first
+    optimiser = build_optimiser(
+        experiment, seed, budget
+    )  # before creating anything: config errors first
     evaluator = open_evaluator(experiment, url, clear_faults)
     try:
         run = RunDir.create(path, run_config(experiment, seed, budget, url), target_episodes=budget)
-        run.add_session({"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "first_episode": 0, **evaluator.session()})
+        run.add_session(
+            {
+                "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                "first_episode": 0,
+                **evaluator.session(),
+            }
+        )
         _loop(run, experiment, optimiser, evaluator, 0, budget, progress, log)
     finally:
         evaluator.close()
@@ -249,7 +277,9 @@ def resume_run(
     target = int(run.state["target_episodes"]) if episodes is None else int(episodes)
     done = len(run.episodes)
     if target < done:
-        raise FlaplabError(f"{run.path} already holds {done} episodes; --episodes must be >= {done}")
+        raise FlaplabError(
+            f"{run.path} already holds {done} episodes; --episodes must be >= {done}"
+        )
     # restore + replay before touching anything on disk or any rig
     optimiser = build_optimiser(experiment, seed, budget)
     covered, state = run.load_checkpoint()
@@ -260,15 +290,22 @@ def resume_run(
         z_ask = optimiser.ask()
         if z_ask.shape != z_rec.shape or not np.allclose(z_ask, z_rec, rtol=0.0, atol=REPLAY_ATOL):
             diff = float(np.max(np.abs(z_ask - z_rec))) if z_ask.shape == z_rec.shape else math.inf
-            msg = (f"replaying episode {rec['episode']}: the optimiser asks a different action than the run "
-                   f"recorded (max |dz| = {diff:.3g}); different software versions or thread counts?")
+            msg = (
+                f"replaying episode {rec['episode']}: the optimiser asks a different action than the run "
+                f"recorded (max |dz| = {diff:.3g}); different software versions or thread counts?"
+            )
             if not force:
-                raise FlaplabError(msg + " Nothing was changed; `resume --force` continues from the recorded actions anyway")
+                raise FlaplabError(
+                    msg
+                    + " Nothing was changed; `resume --force` continues from the recorded actions anyway"
+                )
             say(f"warning: {msg}; continuing (--force)")
         optimiser.tell(z_rec, float(rec["reward"]))
     if partial:
-        say(f"{run.path / 'episodes.jsonl'}: the last line was cut off when the run stopped "
-            f"({len(partial)} bytes of episode {done}); dropping it, episode {done} runs again")
+        say(
+            f"{run.path / 'episodes.jsonl'}: the last line was cut off when the run stopped "
+            f"({len(partial)} bytes of episode {done}); dropping it, episode {done} runs again"
+        )
         run.cut_partial_line()
     if done >= target:
         run.set_state(target_episodes=target, completed=True)
@@ -279,8 +316,16 @@ def resume_run(
     url = rig_url(experiment, rig, seed) if rig is not None else run.config["rig"]
     evaluator = open_evaluator(experiment, url, clear_faults)
     try:
-        run.add_session({"started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "first_episode": done, **evaluator.session()})
-        say(f"{run.path}: resuming at episode {done} of {target} (checkpoint at {covered}, replayed {done - covered})")
+        run.add_session(
+            {
+                "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                "first_episode": done,
+                **evaluator.session(),
+            }
+        )
+        say(
+            f"{run.path}: resuming at episode {done} of {target} (checkpoint at {covered}, replayed {done - covered})"
+        )
         _loop(run, experiment, optimiser, evaluator, done, target, progress, log)
     finally:
         evaluator.close()
@@ -291,13 +336,30 @@ def _stderr(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def _loop(run: RunDir, exp: Experiment, optimiser: Optimiser, evaluator, start: int, target: int, progress: bool, log) -> None:
+def _loop(
+    run: RunDir,
+    exp: Experiment,
+    optimiser: Optimiser,
+    evaluator,
+    start: int,
+    target: int,
+    progress: bool,
+    log,
+) -> None:
     from tqdm import tqdm
 
     rewards = run.rewards()
     best = float(np.max(rewards)) if len(rewards) else -math.inf
-    bar = tqdm(total=target, initial=start, desc=exp.name, unit="ep", disable=not progress,
-               dynamic_ncols=True, mininterval=0.25, file=sys.stderr)
+    bar = tqdm(
+        total=target,
+        initial=start,
+        desc=exp.name,
+        unit="ep",
+        disable=not progress,
+        dynamic_ncols=True,
+        mininterval=0.25,
+        file=sys.stderr,
+    )
     if best > -math.inf:
         bar.set_postfix(best=f"{best:.4g}", refresh=False)
     try:
@@ -306,7 +368,9 @@ def _loop(run: RunDir, exp: Experiment, optimiser: Optimiser, evaluator, start: 
             outcome = evaluator(z)
             reward = float(outcome.reward)
             if not math.isfinite(reward):
-                raise FlaplabError(f"episode {e}: the reward is not finite ({reward}); nothing recorded")
+                raise FlaplabError(
+                    f"episode {e}: the reward is not finite ({reward}); nothing recorded"
+                )
             record = {"episode": e, **outcome.record, "reward": reward}
             run.append_episode(record, outcome.telemetry)
             optimiser.tell(z, reward)

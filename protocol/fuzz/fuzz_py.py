@@ -64,7 +64,7 @@ def ref_decode_cobs(enc: bytes) -> bytes:
     while i < end:
         code = enc[i]
         i += 1
-        raw += enc[i:i + code - 1]
+        raw += enc[i : i + code - 1]
         i += code - 1
         if code < 0xFF and i < end:
             raw.append(0)
@@ -100,7 +100,7 @@ def mutate(rng: random.Random, s: bytes) -> bytes:
             if b:
                 b[rng.randrange(len(b))] = rng.randrange(256)
     elif kind == 3:
-        del b[rng.randrange(len(b) + 1):]
+        del b[rng.randrange(len(b) + 1) :]
     elif kind == 4:
         for _ in range(1 + rng.randrange(4)):
             at = rng.randrange(len(b) + 1)
@@ -115,8 +115,10 @@ def mutate(rng: random.Random, s: bytes) -> bytes:
             b.pop()
         b += rng.randbytes(rng.randrange(20))
     elif kind == 7:
-        g = lambda: bytes(0 if rng.random() < 0.1 else rng.randrange(256)  # noqa: E731
-                          for _ in range(rng.randrange(40)))
+        g = lambda: bytes(
+            0 if rng.random() < 0.1 else rng.randrange(256)  # noqa: E731
+            for _ in range(rng.randrange(40))
+        )
         b = bytearray(g()) + b + g()
     elif kind == 8:
         pass
@@ -134,7 +136,9 @@ def stream_for(rng: random.Random, it: int, seq: int) -> tuple[bytes, bytes, P.F
     """(original frame, bytes to feed, sentinel frame) of one iteration."""
     original = make_frame(rng, seq)
     stream = mutate(rng, original) + b"\x00"
-    sentinel = P.Frame(P.PROTOCOL_VERSION, P.Ping.TYPE, (seq + 1) & 0xFFFF, struct.pack("<I", it & 0xFFFFFFFF))
+    sentinel = P.Frame(
+        P.PROTOCOL_VERSION, P.Ping.TYPE, (seq + 1) & 0xFFFF, struct.pack("<I", it & 0xFFFFFFFF)
+    )
     fed = stream + P.encode_frame(sentinel.type, sentinel.seq, sentinel.payload)
     return original, fed, sentinel
 
@@ -142,8 +146,17 @@ def stream_for(rng: random.Random, it: int, seq: int) -> tuple[bytes, bytes, P.F
 def run(seed: int, frames: int) -> dict:
     rng = random.Random(seed)
     dec = P.FrameDecoder()
-    res = dict(seed=seed, frames=0, bytes=0, accepted=0, corrupt_accepted=0, desyncs=0,
-               mutated_accepted=0, crashes=0, first_crash=None)
+    res = dict(
+        seed=seed,
+        frames=0,
+        bytes=0,
+        accepted=0,
+        corrupt_accepted=0,
+        desyncs=0,
+        mutated_accepted=0,
+        crashes=0,
+        first_crash=None,
+    )
     seq = 0
     for it in range(frames):
         original, fed, sentinel = stream_for(rng, it, seq)

@@ -40,15 +40,26 @@ def run_cpp(seed: int, frames: int, chunks: int, jobs: int) -> dict:
     per = [frames // chunks + (1 if i < frames % chunks else 0) for i in range(chunks)]
 
     def one(i: int) -> dict:
-        r = subprocess.run([str(FUZZER), "--seed", str(seed * 1000 + i), "--frames", str(per[i])],
-                           capture_output=True, text=True)
+        r = subprocess.run(
+            [str(FUZZER), "--seed", str(seed * 1000 + i), "--frames", str(per[i])],
+            capture_output=True,
+            text=True,
+        )
         if r.returncode != 0 or not r.stdout.strip():
             return {"crashed": True, "log": (r.stderr or f"exit {r.returncode}")[:4000]}
         return json.loads(r.stdout)
 
-    total = {"frames_cpp": 0, "crashes_cpp": 0, "corrupt_accepted_cpp": 0, "desyncs_cpp": 0,
-             "mutated_accepted_cpp": 0, "accepted_cpp": 0, "bytes_cpp": 0, "cpp_crash_log": None,
-             "counters_agree_cpp": True}
+    total = {
+        "frames_cpp": 0,
+        "crashes_cpp": 0,
+        "corrupt_accepted_cpp": 0,
+        "desyncs_cpp": 0,
+        "mutated_accepted_cpp": 0,
+        "accepted_cpp": 0,
+        "bytes_cpp": 0,
+        "cpp_crash_log": None,
+        "counters_agree_cpp": True,
+    }
     with cf.ThreadPoolExecutor(max_workers=jobs) as ex:
         for res in ex.map(one, range(chunks)):
             if res.get("crashed"):
@@ -67,10 +78,16 @@ def run_cpp(seed: int, frames: int, chunks: int, jobs: int) -> dict:
 
 def run_py(seed: int, frames: int) -> dict:
     r = fuzz_py.run(seed, frames)
-    return {"frames_py": r["frames"], "crashes_py": r["crashes"],
-            "corrupt_accepted_py": r["corrupt_accepted"], "desyncs_py": r["desyncs"],
-            "mutated_accepted_py": r["mutated_accepted"], "accepted_py": r["accepted"],
-            "bytes_py": r["bytes"], "py_crash_log": r["first_crash"]}
+    return {
+        "frames_py": r["frames"],
+        "crashes_py": r["crashes"],
+        "corrupt_accepted_py": r["corrupt_accepted"],
+        "desyncs_py": r["desyncs"],
+        "mutated_accepted_py": r["mutated_accepted"],
+        "accepted_py": r["accepted"],
+        "bytes_py": r["bytes"],
+        "py_crash_log": r["first_crash"],
+    }
 
 
 def python_events(stream: bytes) -> list[str]:
@@ -96,8 +113,12 @@ def run_diff(seed: int, frames: int) -> dict:
     py = python_events(stream)
     mismatches = sum(a != b for a, b in zip(cpp, py)) + abs(len(cpp) - len(py))
     first = next((i for i, (a, b) in enumerate(zip(cpp, py)) if a != b), None)
-    return {"diff_frames": frames, "diff_events": len(py), "diff_mismatches": mismatches,
-            "diff_first_mismatch": None if first is None else {"cpp": cpp[first], "py": py[first]}}
+    return {
+        "diff_frames": frames,
+        "diff_events": len(py),
+        "diff_mismatches": mismatches,
+        "diff_first_mismatch": None if first is None else {"cpp": cpp[first], "py": py[first]},
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -106,7 +127,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames-cpp", type=int, default=1_000_000)
     ap.add_argument("--frames-py", type=int, default=100_000)
     ap.add_argument("--frames-diff", type=int, default=None, help="default: frames_py / 5")
-    ap.add_argument("--chunks", type=int, default=None, help="C++ processes (default ~100k frames each)")
+    ap.add_argument(
+        "--chunks", type=int, default=None, help="C++ processes (default ~100k frames each)"
+    )
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
@@ -121,14 +144,25 @@ def main(argv: list[str] | None = None) -> int:
     t1 = time.monotonic()
     res.update(run_py(args.seed, args.frames_py))
     t2 = time.monotonic()
-    res.update(run_diff(args.seed, args.frames_diff if args.frames_diff is not None
-                        else max(1, args.frames_py // 5)))
+    res.update(
+        run_diff(
+            args.seed,
+            args.frames_diff if args.frames_diff is not None else max(1, args.frames_py // 5),
+        )
+    )
     res["seconds_cpp"] = round(t1 - t0, 2)
     res["seconds_py"] = round(t2 - t1, 2)
     res["seconds_diff"] = round(time.monotonic() - t2, 2)
-    findings = (res["crashes_cpp"] + res["corrupt_accepted_cpp"] + res["desyncs_cpp"]
-                + res["crashes_py"] + res["corrupt_accepted_py"] + res["desyncs_py"]
-                + res["diff_mismatches"] + (0 if res["counters_agree_cpp"] else 1))
+    findings = (
+        res["crashes_cpp"]
+        + res["corrupt_accepted_cpp"]
+        + res["desyncs_cpp"]
+        + res["crashes_py"]
+        + res["corrupt_accepted_py"]
+        + res["desyncs_py"]
+        + res["diff_mismatches"]
+        + (0 if res["counters_agree_cpp"] else 1)
+    )
     res["ok"] = findings == 0
     text = json.dumps(res, indent=1)
     if args.out:
@@ -136,10 +170,23 @@ def main(argv: list[str] | None = None) -> int:
         tmp = args.out.with_name(f".{args.out.name}.{os.getpid()}.tmp")
         tmp.write_text(text + "\n")
         tmp.replace(args.out)
-    summary = {k: res[k] for k in ("frames_cpp", "crashes_cpp", "corrupt_accepted_cpp",
-                                   "desyncs_cpp", "frames_py", "crashes_py",
-                                   "corrupt_accepted_py", "desyncs_py", "diff_frames",
-                                   "diff_mismatches", "seconds_cpp", "seconds_py")}
+    summary = {
+        k: res[k]
+        for k in (
+            "frames_cpp",
+            "crashes_cpp",
+            "corrupt_accepted_cpp",
+            "desyncs_cpp",
+            "frames_py",
+            "crashes_py",
+            "corrupt_accepted_py",
+            "desyncs_py",
+            "diff_frames",
+            "diff_mismatches",
+            "seconds_cpp",
+            "seconds_py",
+        )
+    }
     print("protocol fuzz:", json.dumps(summary))
     return 0 if res["ok"] else 1
 

@@ -49,16 +49,24 @@ class PidfGains:
     effort_limit_counts: float = 115.0
 
     @classmethod
-    def matched(cls, params: rig.RigParams | None = None, **overrides) -> "PidfGains":
+    def matched(cls, params: rig.RigParams | None = None, **overrides) -> PidfGains:
         """Gains that track the rig (rig.matched_gains) with its plant-matched gravity gain."""
         g = rig.matched_gains(params)
         g.update(overrides)
         return cls(**g)
 
     def packed(self) -> np.ndarray:
-        return np.array([self.kp_counts_per_rad, self.ki_counts_per_rad_s, self.kd_counts_s_per_rad,
-                         2.0 * math.pi * self.d_cutoff_hz, self.integral_limit_counts,
-                         self.gravity_gain_counts, self.effort_limit_counts])
+        return np.array(
+            [
+                self.kp_counts_per_rad,
+                self.ki_counts_per_rad_s,
+                self.kd_counts_s_per_rad,
+                2.0 * math.pi * self.d_cutoff_hz,
+                self.integral_limit_counts,
+                self.gravity_gain_counts,
+                self.effort_limit_counts,
+            ]
+        )
 
 
 @njit(cache=True)
@@ -82,8 +90,9 @@ def blend_weight(t, blend_s):
 
 
 @njit(cache=True)
-def closed_loop_deriv(t, x, dx, q1_coeffs, q2_coeffs, frequency_hz, blend_s, t_record_s,
-                      recording, gains, p):
+def closed_loop_deriv(
+    t, x, dx, q1_coeffs, q2_coeffs, frequency_hz, blend_s, t_record_s, recording, gains, p
+):
     """dx/dt of the closed loop at time t (s from the blend start); writes dx. Returns u."""
     theta = 2.0 * math.pi * frequency_hz * (t - t_record_s)
     w = blend_weight(t, blend_s)
@@ -124,11 +133,11 @@ def closed_loop_deriv(t, x, dx, q1_coeffs, q2_coeffs, frequency_hz, blend_s, t_r
 class PeerEpisode:
     """What the peer computed for one episode (SI and count units, like EPISODE_RESULT)."""
 
-    integral_abs_u: float   # count s over the recorded window
-    integral_u: float       # count s
-    integral_u2: float      # count^2 s
+    integral_abs_u: float  # count s over the recorded window
+    integral_u: float  # count s
+    integral_u2: float  # count^2 s
     recorded_s: float
-    episode_s: float        # blend start to end of recording (simulated)
+    episode_s: float  # blend start to end of recording (simulated)
     wall_s: float
     rhs_evaluations: int
     final_state: tuple[float, ...]
@@ -145,10 +154,20 @@ def _axis(coeffs) -> np.ndarray:
     return c
 
 
-def run_episode_scipy(q1_coeffs, q2_coeffs, frequency_hz: float, *, gains: PidfGains,
-                      params: rig.RigParams | None = None, blend_s: float = 1.0,
-                      unrecorded_half_periods: int = 1, recorded_periods: int = 1,
-                      method: str = "RK45", rtol: float = 1e-6, atol: float = 1e-9) -> PeerEpisode:
+def run_episode_scipy(
+    q1_coeffs,
+    q2_coeffs,
+    frequency_hz: float,
+    *,
+    gains: PidfGains,
+    params: rig.RigParams | None = None,
+    blend_s: float = 1.0,
+    unrecorded_half_periods: int = 1,
+    recorded_periods: int = 1,
+    method: str = "RK45",
+    rtol: float = 1e-6,
+    atol: float = 1e-9,
+) -> PeerEpisode:
     """One episode from rest with scipy's integrator (the report's way). Raises ValueError on
     bad input (nothing is simulated)."""
     params = params or rig.RigParams()
@@ -178,5 +197,13 @@ def run_episode_scipy(q1_coeffs, q2_coeffs, frequency_hz: float, *, gains: PidfG
             raise RuntimeError(f"scipy integration failed: {sol.message}")
         x = sol.y[:, -1]
     wall = time.perf_counter() - start
-    return PeerEpisode(float(x[S_ABS_U]), float(x[S_U]), float(x[S_U2]), recorded_periods * period,
-                       t_end, wall, count[0], tuple(float(v) for v in x[:6]))
+    return PeerEpisode(
+        float(x[S_ABS_U]),
+        float(x[S_U]),
+        float(x[S_U2]),
+        recorded_periods * period,
+        t_end,
+        wall,
+        count[0],
+        tuple(float(v) for v in x[:6]),
+    )

@@ -66,9 +66,14 @@ class PendulumParams:
             ("torque_limit_nm", self.torque_limit_nm),
         ):
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"PendulumParams.{name} must be a finite number > 0, got {value!r}")
-        if not (isinstance(self.gravity_m_s2, (int, float)) and math.isfinite(self.gravity_m_s2)
-                and self.gravity_m_s2 >= 0):
+                raise ValueError(
+                    f"PendulumParams.{name} must be a finite number > 0, got {value!r}"
+                )
+        if not (
+            isinstance(self.gravity_m_s2, (int, float))
+            and math.isfinite(self.gravity_m_s2)
+            and self.gravity_m_s2 >= 0
+        ):
             raise ValueError(
                 f"PendulumParams.gravity_m_s2 must be a finite number >= 0, got {self.gravity_m_s2!r}"
             )
@@ -90,7 +95,9 @@ class PendulumParams:
 @njit(cache=True)
 def acceleration_rad_s2(q_rad, torque_nm, mass_kg, arm_m, gravity_m_s2):
     """q'' for the angle q and the applied torque (no saturation)."""
-    return (torque_nm - mass_kg * gravity_m_s2 * arm_m * math.sin(q_rad)) / (mass_kg * arm_m * arm_m)
+    return (torque_nm - mass_kg * gravity_m_s2 * arm_m * math.sin(q_rad)) / (
+        mass_kg * arm_m * arm_m
+    )
 
 
 @njit(cache=True)
@@ -128,8 +135,19 @@ def rk4_step(q_rad, qd_rad_s, torque_nm, dt_s, mass_kg, arm_m, gravity_m_s2):
 
 
 @njit(cache=True)
-def advance_zoh(q_rad, qd_rad_s, torque_nm, period_s, substeps, mass_kg, arm_m, gravity_m_s2,
-                torque_limit_nm, q_out, qd_out):
+def advance_zoh(
+    q_rad,
+    qd_rad_s,
+    torque_nm,
+    period_s,
+    substeps,
+    mass_kg,
+    arm_m,
+    gravity_m_s2,
+    torque_limit_nm,
+    q_out,
+    qd_out,
+):
     """Advance one control period with the torque held (after saturation).
 
     Splits ``period_s`` into ``substeps`` RK4 steps and writes the states at the substep
@@ -149,8 +167,14 @@ def advance_zoh(q_rad, qd_rad_s, torque_nm, period_s, substeps, mass_kg, arm_m, 
     return tau
 
 
-def simulate(params: PendulumParams, q0_rad: float, qd0_rad_s: float, torques_nm: np.ndarray,
-             period_s: float, substeps: int) -> np.ndarray:
+def simulate(
+    params: PendulumParams,
+    q0_rad: float,
+    qd0_rad_s: float,
+    torques_nm: np.ndarray,
+    period_s: float,
+    substeps: int,
+) -> np.ndarray:
     """Run a torque sequence (one value per control period, zero-order hold) from (q0, qd0).
 
     Returns an array of shape (len(torques_nm) + 1, 2): the state (q_rad, qd_rad_s) at the start

@@ -165,13 +165,24 @@ class RigParams:
                 if not isinstance(value, bool):
                     raise ValueError(f"RigParams.encoder_quantise must be a bool, got {value!r}")
                 continue
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float))
+                or not math.isfinite(value)
+            ):
                 raise ValueError(f"RigParams.{f.name} must be a finite number, got {value!r}")
             if value < 0:
                 raise ValueError(f"RigParams.{f.name} must be >= 0, got {value!r}")
-        for name in ("wing_mass_kg", "wing_chord_m", "wing_span_m", "torque_constant_nm_per_count",
-                     "effort_saturation_counts", "q2_servo_no_load_speed_rad_s",
-                     "q2_servo_bandwidth_hz", "encoder_counts_per_rev"):
+        for name in (
+            "wing_mass_kg",
+            "wing_chord_m",
+            "wing_span_m",
+            "torque_constant_nm_per_count",
+            "effort_saturation_counts",
+            "q2_servo_no_load_speed_rad_s",
+            "q2_servo_bandwidth_hz",
+            "encoder_counts_per_rev",
+        ):
             if getattr(self, name) <= 0:
                 raise ValueError(f"RigParams.{name} must be > 0, got {getattr(self, name)!r}")
 
@@ -190,8 +201,10 @@ class RigParams:
     @property
     def gravity_torque_nm(self) -> float:
         """m g r: the gravity torque on q1 at 90° (G1 = m g r sin q1)."""
-        return self.gravity_m_s2 * (self.servo_mass_kg * self.servo_cog_radius_m
-                                    + self.wing_mass_kg * self.wing_cog_radius_m)
+        return self.gravity_m_s2 * (
+            self.servo_mass_kg * self.servo_cog_radius_m
+            + self.wing_mass_kg * self.wing_cog_radius_m
+        )
 
     @property
     def gravity_gain_counts(self) -> float:
@@ -203,15 +216,23 @@ class RigParams:
         """k_drag of tau_drag = -k_drag |cos q2| q1'|q1'| (eq. 3.1 integrated with the lever arm)."""
         r0 = self.wing_root_radius_m
         r1 = r0 + self.wing_span_m
-        return (self.air_density_kg_m3 * self.drag_coefficient * self.wing_chord_m
-                * (r1**4 - r0**4) / 8.0)
+        return (
+            self.air_density_kg_m3
+            * self.drag_coefficient
+            * self.wing_chord_m
+            * (r1**4 - r0**4)
+            / 8.0
+        )
 
     @property
     def q1_inertia_kg_m2(self) -> tuple[float, float]:
         """M11 at q2 = 0 and at q2 = ±90° (the range of the q1 inertia)."""
         jx, jy, _ = self.wing_inertia_cog_kg_m2
-        base = (self.servo_inertia_x_kg_m2 + self.q1_rotor_inertia_kg_m2
-                + self.wing_mass_kg * self.wing_cog_radius_m**2)
+        base = (
+            self.servo_inertia_x_kg_m2
+            + self.q1_rotor_inertia_kg_m2
+            + self.wing_mass_kg * self.wing_cog_radius_m**2
+        )
         return (base + jx, base + jy)
 
     def packed(self) -> np.ndarray:
@@ -220,8 +241,11 @@ class RigParams:
         m22 = jz + self.q2_output_inertia_kg_m2
         w_s = 2.0 * math.pi * self.q2_servo_bandwidth_hz
         p = np.zeros(N_PARAMS)
-        p[P_M11_BASE] = (self.servo_inertia_x_kg_m2 + self.q1_rotor_inertia_kg_m2
-                         + self.wing_mass_kg * self.wing_cog_radius_m**2)
+        p[P_M11_BASE] = (
+            self.servo_inertia_x_kg_m2
+            + self.q1_rotor_inertia_kg_m2
+            + self.wing_mass_kg * self.wing_cog_radius_m**2
+        )
         p[P_J2X] = jx
         p[P_J2Y] = jy
         p[P_M22] = m22
@@ -240,14 +264,16 @@ class RigParams:
         p[P_NOISE] = self.encoder_noise_rad
         return p
 
-    def with_sensor(self, noise_scale: float) -> "RigParams":
+    def with_sensor(self, noise_scale: float) -> RigParams:
         """The AS5047-like sensor: noise_scale 0 = ideal (no quantisation, no noise); s > 0 =
         14-bit quantisation plus s x the default noise (ENCODER_NOISE_RAD)."""
         if not (math.isfinite(noise_scale) and noise_scale >= 0):
             raise ValueError(f"noise scale must be finite and >= 0, got {noise_scale!r}")
         if noise_scale == 0:
             return replace(self, encoder_quantise=False, encoder_noise_rad=0.0)
-        return replace(self, encoder_quantise=True, encoder_noise_rad=noise_scale * ENCODER_NOISE_RAD)
+        return replace(
+            self, encoder_quantise=True, encoder_noise_rad=noise_scale * ENCODER_NOISE_RAD
+        )
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -256,15 +282,33 @@ class RigParams:
 ENCODER_NOISE_RAD = math.radians(0.01)
 
 # packed parameter indices
-(P_M11_BASE, P_J2X, P_J2Y, P_M22, P_MGR, P_KDRAG, P_B1, P_B2, P_KT, P_USAT, P_SERVO_KP,
- P_SERVO_KD, P_SERVO_TAU, P_SERVO_W0, P_QUANT, P_LSB, P_NOISE) = range(17)
+(
+    P_M11_BASE,
+    P_J2X,
+    P_J2Y,
+    P_M22,
+    P_MGR,
+    P_KDRAG,
+    P_B1,
+    P_B2,
+    P_KT,
+    P_USAT,
+    P_SERVO_KP,
+    P_SERVO_KD,
+    P_SERVO_TAU,
+    P_SERVO_W0,
+    P_QUANT,
+    P_LSB,
+    P_NOISE,
+) = range(17)
 N_PARAMS = 17
 
 # plant context: the packed parameters first (so the context itself is the `p` the model
 # functions take: no slice, no view on the per-tick path), then the state slots
 CTX_PARAMS = 0
-(X_Q1, X_Q2, X_Q1D, X_Q2D, X_RNG_HI, X_RNG_LO, X_TIME, X_U, X_MEAS, X_SPARE,
- X_HAVE_SPARE) = range(N_PARAMS, N_PARAMS + 11)
+(X_Q1, X_Q2, X_Q1D, X_Q2D, X_RNG_HI, X_RNG_LO, X_TIME, X_U, X_MEAS, X_SPARE, X_HAVE_SPARE) = range(
+    N_PARAMS, N_PARAMS + 11
+)
 CTX_LEN = N_PARAMS + 11
 
 
@@ -438,10 +482,12 @@ def rk4_step(q1, q2, q1d, q2d, u_counts, q2_cmd, dt, p):
     k4a, k4b = q1d + dt * k3c, q2d + dt * k3d
     k4c, k4d = _rhs_sc(a, b, bc, q2 + dt * k3b, k4a, k4b, u_counts, q2_cmd, p)
     w = dt / 6.0
-    return (q1 + w * (k1a + 2.0 * k2a + 2.0 * k3a + k4a),
-            q2 + w * (k1b + 2.0 * k2b + 2.0 * k3b + k4b),
-            q1d + w * (k1c + 2.0 * k2c + 2.0 * k3c + k4c),
-            q2d + w * (k1d + 2.0 * k2d + 2.0 * k3d + k4d))
+    return (
+        q1 + w * (k1a + 2.0 * k2a + 2.0 * k3a + k4a),
+        q2 + w * (k1b + 2.0 * k2b + 2.0 * k3b + k4b),
+        q1d + w * (k1c + 2.0 * k2c + 2.0 * k3c + k4c),
+        q2d + w * (k1d + 2.0 * k2d + 2.0 * k3d + k4d),
+    )
 
 
 # ------------------------------------------------------------------------------------------------
@@ -498,8 +544,9 @@ def measure_q1(ctx):
 @_jit
 def plant_step(ctx, u_counts, q2_cmd_rad, dt_s):
     """Advance the plant in ctx one step (RK4, inputs held) and return the new q1 measurement."""
-    q1, q2, q1d, q2d = rk4_step(ctx[X_Q1], ctx[X_Q2], ctx[X_Q1D], ctx[X_Q2D], u_counts,
-                                q2_cmd_rad, dt_s, ctx)
+    q1, q2, q1d, q2d = rk4_step(
+        ctx[X_Q1], ctx[X_Q2], ctx[X_Q1D], ctx[X_Q2D], u_counts, q2_cmd_rad, dt_s, ctx
+    )
     ctx[X_Q1] = q1
     ctx[X_Q2] = q2
     ctx[X_Q1D] = q1d
@@ -511,8 +558,13 @@ def plant_step(ctx, u_counts, q2_cmd_rad, dt_s):
     return m
 
 
-_PLANT_SIG = types.void(types.CPointer(types.float64), types.float64, types.float64, types.float64,
-                        types.CPointer(types.float64))
+_PLANT_SIG = types.void(
+    types.CPointer(types.float64),
+    types.float64,
+    types.float64,
+    types.float64,
+    types.CPointer(types.float64),
+)
 
 
 @cfunc(_PLANT_SIG, cache=True, nopython=True, error_model="numpy", fastmath=_FASTMATH)
@@ -551,16 +603,29 @@ class RigPlant:
     device uses it. `step` is the same compiled `plant_step` from Python (for tests and scripts).
     """
 
-    def __init__(self, params: RigParams | None = None, *, seed: int = 0, q1_rad: float = 0.0,
-                 q2_rad: float = 0.0, q1d_rad_s: float = 0.0, q2d_rad_s: float = 0.0) -> None:
+    def __init__(
+        self,
+        params: RigParams | None = None,
+        *,
+        seed: int = 0,
+        q1_rad: float = 0.0,
+        q2_rad: float = 0.0,
+        q1d_rad_s: float = 0.0,
+        q2d_rad_s: float = 0.0,
+    ) -> None:
         self.params = params or RigParams()
         self.seed = int(seed)
         self.ctx = np.zeros(CTX_LEN)
         self.ctx[:N_PARAMS] = self.params.packed()
         self.reset(q1_rad, q2_rad, q1d_rad_s, q2d_rad_s)
 
-    def reset(self, q1_rad: float = 0.0, q2_rad: float = 0.0, q1d_rad_s: float = 0.0,
-              q2d_rad_s: float = 0.0) -> None:
+    def reset(
+        self,
+        q1_rad: float = 0.0,
+        q2_rad: float = 0.0,
+        q1d_rad_s: float = 0.0,
+        q2d_rad_s: float = 0.0,
+    ) -> None:
         """Set the physical state, reseed the sensor RNG and clear the plant clock."""
         for v in (q1_rad, q2_rad, q1d_rad_s, q2d_rad_s):
             if not math.isfinite(v):
@@ -604,8 +669,9 @@ class RigPlant:
         return float(energy(*self.state, self.p))
 
 
-def matched_gains(params: RigParams | None = None, bandwidth_hz: float = 6.0,
-                  d_cutoff_hz: float = 30.0) -> dict[str, float]:
+def matched_gains(
+    params: RigParams | None = None, bandwidth_hz: float = 6.0, d_cutoff_hz: float = 30.0
+) -> dict[str, float]:
     """PIDF gains (the firmware's config units) that track this rig: a triple closed-loop pole at
     2 pi bandwidth_hz on the q1 inertia at q2 = 0 (J s^3 + k_t (kd s^2 + kp s + ki) = J (s + w)^3),
     plus the plant-matched gravity gain. Keys are the SET_CONFIG field names."""

@@ -56,7 +56,7 @@ def derive():
     R20 = R10 * R21
     o2_0 = R10 * o2_1
     R02 = R20.T
-    p02 = sp.simplify(-R02 * o2_0) # the psi_0 origin in psi_2 coordinates: (0, 0, -d), report B.14
+    p02 = sp.simplify(-R02 * o2_0)  # the psi_0 origin in psi_2 coordinates: (0, 0, -d), report B.14
     Ad02 = adjoint(R02, p02)
     I1 = inertia6(m1, sp.Matrix([0, 0, c1]), sp.diag(J1x, J1y, J1z))
     I2 = inertia6(m2, sp.Matrix([0, 0, 0]), sp.diag(J2x, J2y, J2z))

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import ctypes as C
 import subprocess
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -37,13 +37,21 @@ U32P = np.ctypeslib.ndpointer(np.uint32, flags="C_CONTIGUOUS")
 U8P = np.ctypeslib.ndpointer(np.uint8, flags="C_CONTIGUOUS")
 
 
-@lru_cache(maxsize=None)
+@cache
 def core_lib() -> C.CDLL:
     _make("firmware-core-testlib")
     lib = C.CDLL(str(BUILD / "firmware" / "libflaplab_core_test.so"))
     lib.fl_eval_axis.argtypes = [F32P, U32P, C.c_int, I32P]
-    lib.fl_eval_timeline.argtypes = [C.c_float, C.c_float, F32P, F32P, C.c_int, I32P, I32P,
-                                     C.POINTER(C.c_uint32)]
+    lib.fl_eval_timeline.argtypes = [
+        C.c_float,
+        C.c_float,
+        F32P,
+        F32P,
+        C.c_int,
+        I32P,
+        I32P,
+        C.POINTER(C.c_uint32),
+    ]
     lib.fl_eval_timeline.restype = C.c_uint32
     lib.fl_sin_q15.argtypes = [C.c_uint32]
     lib.fl_sin_q15.restype = C.c_int32
@@ -51,9 +59,19 @@ def core_lib() -> C.CDLL:
     lib.fl_smoothstep5_q16.restype = C.c_int32
     lib.fl_control_fx.argtypes = [F32P, C.c_float, I32P]
     lib.fl_pidf_run.argtypes = [F32P, C.c_float, I32P, I32P, C.c_int, I32P, U8P]
-    lib.fl_validate.argtypes = [C.c_uint32, C.c_float, C.c_uint8, C.c_uint8, F32P, F32P,
-                                C.c_float, C.c_float, C.c_int, C.POINTER(C.c_int16),
-                                C.POINTER(C.c_float)]
+    lib.fl_validate.argtypes = [
+        C.c_uint32,
+        C.c_float,
+        C.c_uint8,
+        C.c_uint8,
+        F32P,
+        F32P,
+        C.c_float,
+        C.c_float,
+        C.c_int,
+        C.POINTER(C.c_int16),
+        C.POINTER(C.c_float),
+    ]
     lib.fl_validate.restype = C.c_int
     lib.fl_whole_period_bound.argtypes = [F32P]
     lib.fl_whole_period_bound.restype = C.c_float
@@ -74,8 +92,9 @@ class SilDevice:
         if gravity_gain is None:
             gravity_gain = self.plant.params.gravity_gain_counts
         plant_fn = C.cast(rig.plant_step_cfunc.address, C.c_void_p)
-        self.dev = self.lib.sil_create(plant_fn, self.plant.ctx_pointer, self.plant.q1_meas_rad,
-                                       gravity_gain)
+        self.dev = self.lib.sil_create(
+            plant_fn, self.plant.ctx_pointer, self.plant.q1_meas_rad, gravity_gain
+        )
         assert self.dev, "sil_create failed"
         self.seq = 0
         self.decoder = P.FrameDecoder()
@@ -110,8 +129,12 @@ class SilDevice:
             got = self.lib.sil_tx(self.dev, buf, n)
             for ev in self.decoder.feed(buf.raw[:got]):
                 if ev.status is P.FrameStatus.FRAME_READY:
-                    self.inbox.append((ev.frame.header.seq if hasattr(ev.frame, "header") else None,
-                                       P.decode_message(ev.frame, sender="device")))
+                    self.inbox.append(
+                        (
+                            ev.frame.header.seq if hasattr(ev.frame, "header") else None,
+                            P.decode_message(ev.frame, sender="device"),
+                        )
+                    )
 
     def run(self, ticks: int, trace: bool = False):
         recs = (TickRecord * ticks)() if trace else None

@@ -6,7 +6,6 @@ import ctypes as C
 
 import numpy as np
 import pytest
-
 from fwlib import RATE_HZ, core_lib
 
 Q16 = 65536.0

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from fwlib import RATE_HZ, core_lib
 
 Q16 = 65536.0
@@ -102,8 +101,15 @@ def test_a_step_response_in_closed_loop_agrees_on_the_real_measurement():
 
     g = matched_gains()
     ref = np.where(np.arange(6500) > 100, 0.1, 0.0)
-    gains = dict(kp=g["kp_counts_per_rad"], ki=g["ki_counts_per_rad_s"], kd=g["kd_counts_s_per_rad"],
-                 fc=g["d_cutoff_hz"], ilim=150.0, kg=RigParams().gravity_gain_counts, ulim=115.0)
+    gains = dict(
+        kp=g["kp_counts_per_rad"],
+        ki=g["ki_counts_per_rad_s"],
+        kd=g["kd_counts_s_per_rad"],
+        fc=g["d_cutoff_hz"],
+        ilim=150.0,
+        kg=RigParams().gravity_gain_counts,
+        ulim=115.0,
+    )
     meas = closed_loop(ref, gains)
     u_fx, _, r_q, y_q = run_fixed(ref, meas, **gains)
     u_ref, _ = reference(r_q, y_q, **gains)

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-
+from fwlib import RATE_HZ, SilDevice
 
 from flaplab import protocol as P
-from fwlib import RATE_HZ, SilDevice
 
 
 def load(dev: SilDevice, episode_id: int, freq=2.0, uhp=1, rp=1):
@@ -13,9 +12,17 @@ def load(dev: SilDevice, episode_id: int, freq=2.0, uhp=1, rp=1):
     q2 = [0.0] * 17
     q1[0], q1[1], q1[4] = 0.1, 0.4, 0.1
     q2[2] = 0.5
-    return dev.request(P.LoadTrajectory(episode_id=episode_id, frequency_hz=freq,
-                                        unrecorded_half_periods=uhp, recorded_periods=rp,
-                                        reserved=0, q1_coeffs_rad=q1, q2_coeffs_rad=q2))
+    return dev.request(
+        P.LoadTrajectory(
+            episode_id=episode_id,
+            frequency_hz=freq,
+            unrecorded_half_periods=uhp,
+            recorded_periods=rp,
+            reserved=0,
+            q1_coeffs_rad=q1,
+            q2_coeffs_rad=q2,
+        )
+    )
 
 
 def episode(seed_q1: float = 0.0):

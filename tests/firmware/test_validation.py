@@ -7,9 +7,9 @@ import ctypes as C
 
 import numpy as np
 import pytest
+from fwlib import SilDevice, core_lib
 
 from flaplab import protocol as P
-from fwlib import SilDevice, core_lib
 
 N = P.NackCode
 PI = np.float32(np.pi)
@@ -29,8 +29,9 @@ def validate(freq=1.0, uhp=1, rp=1, q1=None, q2=None, q1_limit=PI, q2_limit=HALF
     a, b = axes(q1, q2)
     idx = C.c_int16()
     val = C.c_float()
-    code = core_lib().fl_validate(1, freq, uhp, rp, a, b, q1_limit, q2_limit, capacity,
-                                  C.byref(idx), C.byref(val))
+    code = core_lib().fl_validate(
+        1, freq, uhp, rp, a, b, q1_limit, q2_limit, capacity, C.byref(idx), C.byref(val)
+    )
     return code, idx.value, val.value
 
 
@@ -51,7 +52,12 @@ CASES = [
     ("q1 whole-period peak above pi", dict(q1={0: 2.0, 1: 1.2}), N.Q1_LIMIT, 0),
     ("q2 whole-period peak above pi/2", dict(q2={1: 0.9, 4: 0.9}), N.Q2_LIMIT, 1),
     ("tighter configured q1 limit", dict(q1={1: 1.0}, q1_limit=np.float32(0.9)), N.COEFF_BOUND, 1),
-    ("tighter configured q1 limit, peak", dict(q1={1: 0.6, 2: 0.6}, q1_limit=np.float32(0.8)), N.Q1_LIMIT, 0),
+    (
+        "tighter configured q1 limit, peak",
+        dict(q1={1: 0.6, 2: 0.6}, q1_limit=np.float32(0.8)),
+        N.Q1_LIMIT,
+        0,
+    ),
 ]
 
 
@@ -66,8 +72,13 @@ def test_the_first_failing_rule_in_rule_8_order_is_the_answer():
     # Everything wrong at once, then fixed one rule at a time in rule order.
     bad = dict(uhp=9, freq=float("inf"), q1={0: 5.0, 16: 0.1}, capacity=7)
     order = [N.BAD_PERIODS, N.NOT_FINITE, N.HARMONIC_CAPACITY, N.COEFF_BOUND, N.FREQ_RANGE]
-    fixes = [dict(uhp=1), dict(freq=7.0), dict(capacity=8), dict(q1={0: 2.0, 16: 0.1}),
-             dict(freq=1.0)]
+    fixes = [
+        dict(uhp=1),
+        dict(freq=7.0),
+        dict(capacity=8),
+        dict(q1={0: 2.0, 16: 0.1}),
+        dict(freq=1.0),
+    ]
     kw = dict(bad)
     for want, fix in zip(order, fixes):
         assert validate(**kw)[0] == want
@@ -120,17 +131,26 @@ def test_the_sil_exports_the_same_validation_with_its_config_limits():
         a, b = axes({0: 2.0, 1: 1.2}, {})
         idx = C.c_int16()
         val = C.c_float()
-        code = dev.lib.sil_validate_trajectory(dev.dev, 1.0, fp(a), fp(b), 17, C.byref(idx), C.byref(val))
+        code = dev.lib.sil_validate_trajectory(
+            dev.dev, 1.0, fp(a), fp(b), 17, C.byref(idx), C.byref(val)
+        )
         assert code == N.Q1_LIMIT
         assert abs(val.value - bound64(a)) < 1e-4
         a, b = axes({0: 0.1}, {1: 0.3})
         assert dev.lib.sil_validate_trajectory(dev.dev, 1.0, fp(a), fp(b), 17, None, None) == 0
         # Fewer coefficients are zero-padded; more than the capacity, nonzero, are refused.
-        assert dev.lib.sil_validate_trajectory(dev.dev, 1.0, fp(a[:3].copy()), fp(b[:3].copy()), 3, None, None) == 0
+        assert (
+            dev.lib.sil_validate_trajectory(
+                dev.dev, 1.0, fp(a[:3].copy()), fp(b[:3].copy()), 3, None, None
+            )
+            == 0
+        )
         a19 = np.zeros(19, np.float32)
         b19 = np.zeros(19, np.float32)
         a19[18] = 0.01
-        code = dev.lib.sil_validate_trajectory(dev.dev, 1.0, fp(a19), fp(b19), 19, C.byref(idx), None)
+        code = dev.lib.sil_validate_trajectory(
+            dev.dev, 1.0, fp(a19), fp(b19), 19, C.byref(idx), None
+        )
         assert code == N.HARMONIC_CAPACITY and idx.value == 18
 
 
@@ -140,9 +160,17 @@ def test_an_invalid_load_is_nacked_over_the_wire_and_nothing_runs():
         dev.take()
         q1 = [0.0] * 17
         q1[0], q1[1] = 2.0, 1.2
-        rep = dev.request(P.LoadTrajectory(episode_id=1, frequency_hz=1.0, unrecorded_half_periods=1,
-                                           recorded_periods=1, reserved=0, q1_coeffs_rad=q1,
-                                           q2_coeffs_rad=[0.0] * 17))
+        rep = dev.request(
+            P.LoadTrajectory(
+                episode_id=1,
+                frequency_hz=1.0,
+                unrecorded_half_periods=1,
+                recorded_periods=1,
+                reserved=0,
+                q1_coeffs_rad=q1,
+                q2_coeffs_rad=[0.0] * 17,
+            )
+        )
         assert isinstance(rep, P.Nack) and rep.code == N.Q1_LIMIT
         assert rep.detail_value > np.pi
         rep = dev.request(P.Start())

@@ -1,6 +1,7 @@
 """Shared helpers of the host tests: small experiments written as files, like a user's."""
 
 import textwrap
+
 import pytest
 
 SMALL_SQUARE = """
@@ -25,8 +26,13 @@ def small_square(tmp_path):
 
     def make(name="small_square", episodes=120, checkpoint_every=9, warmup=30):
         p = tmp_path / f"{name}.py"
-        p.write_text(textwrap.dedent(SMALL_SQUARE.format(name=name, episodes=episodes,
-                                                         checkpoint_every=checkpoint_every, warmup=warmup)))
+        p.write_text(
+            textwrap.dedent(
+                SMALL_SQUARE.format(
+                    name=name, episodes=episodes, checkpoint_every=checkpoint_every, warmup=warmup
+                )
+            )
+        )
         return p
 
     return make

@@ -30,15 +30,41 @@ class FakeLink:
     def __init__(self, name="fake://", faults=0, state="IDLE", highest=0, rate=6500.0):
         self.name = name
         self.rate = rate
-        self.info = P.Hello(protocol_version=P.PROTOCOL_VERSION, device_kind=P.DeviceKind.SIL, re_seq=0,
-                            fw_major=0, fw_minor=1, fw_patch=0, harmonics_per_axis=8, schema_hash=P.SCHEMA_HASH,
-                            loop_rate_hz=rate, freq_min_hz=0.1, freq_max_hz=5.0, q1_hard_limit_rad=F32(math.pi),
-                            q2_hard_limit_rad=F32(math.pi / 2), effort_max_counts=200.0, max_payload=200,
-                            queue_capacity=2, flags=1)
-        self.cfg = dict(kp_counts_per_rad=859.4, ki_counts_per_rad_s=74500.0, kd_counts_s_per_rad=2.2, d_cutoff_hz=30.0,
-                        integral_limit_counts=150.0, gravity_gain_counts=50.0, effort_limit_counts=115.0,
-                        q1_limit_rad=F32(math.pi), q2_limit_rad=F32(math.pi / 2), tracking_limit_rad=1.0,
-                        q2_rate_limit_rad_s=60.0, blend_s=0.5, watchdog_ms=500, telemetry_decimation=650)
+        self.info = P.Hello(
+            protocol_version=P.PROTOCOL_VERSION,
+            device_kind=P.DeviceKind.SIL,
+            re_seq=0,
+            fw_major=0,
+            fw_minor=1,
+            fw_patch=0,
+            harmonics_per_axis=8,
+            schema_hash=P.SCHEMA_HASH,
+            loop_rate_hz=rate,
+            freq_min_hz=0.1,
+            freq_max_hz=5.0,
+            q1_hard_limit_rad=F32(math.pi),
+            q2_hard_limit_rad=F32(math.pi / 2),
+            effort_max_counts=200.0,
+            max_payload=200,
+            queue_capacity=2,
+            flags=1,
+        )
+        self.cfg = dict(
+            kp_counts_per_rad=859.4,
+            ki_counts_per_rad_s=74500.0,
+            kd_counts_s_per_rad=2.2,
+            d_cutoff_hz=30.0,
+            integral_limit_counts=150.0,
+            gravity_gain_counts=50.0,
+            effort_limit_counts=115.0,
+            q1_limit_rad=F32(math.pi),
+            q2_limit_rad=F32(math.pi / 2),
+            tracking_limit_rad=1.0,
+            q2_rate_limit_rad_s=60.0,
+            blend_s=0.5,
+            watchdog_ms=500,
+            telemetry_decimation=650,
+        )
         self.config = self._config_msg()
         self.t = 0.0
         self.state = state
@@ -93,15 +119,35 @@ class FakeLink:
         return P.Ack(re_seq=0, re_type=msg.TYPE, flags=1 if dup else 0)
 
     def _nack(self, msg, code, index=-1, value=0.0):
-        raise NackError(msg, P.Nack(re_seq=0, re_type=msg.TYPE, code=getattr(P.NackCode, code),
-                                    detail_index=index, detail_value=value), self.name)
+        raise NackError(
+            msg,
+            P.Nack(
+                re_seq=0,
+                re_type=msg.TYPE,
+                code=getattr(P.NackCode, code),
+                detail_index=index,
+                detail_value=value,
+            ),
+            self.name,
+        )
 
     def _get_status(self, msg):
-        return P.Status(re_seq=0, state=getattr(P.State, self.state), queued=len(self.queue), faults=self.faults,
-                        active_episode_id=self.running[0] if self.running else 0,
-                        last_result_episode_id=self.last_result_id, uptime_ms=int(self.t * 1000), rx_frames=0,
-                        rx_crc_errors=0, rx_framing_errors=0, tx_frames=0, telemetry_dropped=0, loop_overruns=0,
-                        encoder_errors=0)
+        return P.Status(
+            re_seq=0,
+            state=getattr(P.State, self.state),
+            queued=len(self.queue),
+            faults=self.faults,
+            active_episode_id=self.running[0] if self.running else 0,
+            last_result_episode_id=self.last_result_id,
+            uptime_ms=int(self.t * 1000),
+            rx_frames=0,
+            rx_crc_errors=0,
+            rx_framing_errors=0,
+            tx_frames=0,
+            telemetry_dropped=0,
+            loop_overruns=0,
+            encoder_errors=0,
+        )
 
     def _config_msg(self):
         return P.Config(re_seq=0, **self.cfg)
@@ -137,14 +183,19 @@ class FakeLink:
         eid = msg.episode_id
         if eid in self.nack_load:
             self._nack(msg, self.nack_load[eid], 0, 3.3)
-        traj = Trajectory(msg.frequency_hz, np.array(msg.q1_coeffs_rad), np.array(msg.q2_coeffs_rad))
+        traj = Trajectory(
+            msg.frequency_hz, np.array(msg.q1_coeffs_rad), np.array(msg.q2_coeffs_rad)
+        )
         from flaplab.action import peak_bound_rad
 
         b = peak_bound_rad(traj.q1_coeffs_rad)
         if b > self.cfg["q1_limit_rad"]:
             self._nack(msg, "Q1_LIMIT", -1, b)
-        dup = any(q[0] == eid for q in self.queue) or (self.running and self.running[0] == eid) \
+        dup = (
+            any(q[0] == eid for q in self.queue)
+            or (self.running and self.running[0] == eid)
             or any(r.episode_id == eid for r in self.kept)
+        )
         if dup:
             return self._ack(msg, dup=True)
         if self.any_accepted and eid < self.highest:
@@ -192,8 +243,14 @@ class FakeLink:
             self.running = None
             if eid in self.fault_in:
                 self.faults |= 1 << self.fault_in[eid]
-                self.out.append(P.Fault(new_faults=1 << self.fault_in[eid], faults=self.faults,
-                                        state=P.State.FAULT, detail_value=1.0))
+                self.out.append(
+                    P.Fault(
+                        new_faults=1 << self.fault_in[eid],
+                        faults=self.faults,
+                        state=P.State.FAULT,
+                        detail_value=1.0,
+                    )
+                )
                 self._post_result(eid, "FAULTED", traj)
                 self.queue.clear()
                 self.state = "FAULT"
@@ -211,14 +268,32 @@ class FakeLink:
         u = K_COUNTS_PER_RAD * traj.evaluate(t)[0] if n else np.zeros(0)
         dec = self.cfg["telemetry_decimation"]
         for k in range(0, n, dec) if dec else ():
-            self.out.append(P.Telemetry(episode_id=eid, sample_index=k, q1_rad=float(traj.evaluate([t[k]])[0, 0]),
-                                        q1_ref_rad=float(traj.evaluate([t[k]])[0, 0]), q2_cmd_rad=0.0, u_counts=float(u[k])))
-        r = P.EpisodeResult(re_seq=0xFFFF, status=getattr(P.ResultStatus, status), reserved=0, episode_id=eid,
-                            sample_count=n, sum_abs_u_q8=int(round(np.abs(u).sum() * 256)),
-                            sum_u_q8=int(round(u.sum() * 256)), sum_u2_q16=int(round((u * u).sum() * 65536)),
-                            max_tracking_error_rad=0.01, saturated_ticks=0,
-                            fault_bits=self.faults, episode_ticks=n + 100, telemetry_sent=len(range(0, n, dec)) if dec else 0,
-                            telemetry_dropped=0)
+            self.out.append(
+                P.Telemetry(
+                    episode_id=eid,
+                    sample_index=k,
+                    q1_rad=float(traj.evaluate([t[k]])[0, 0]),
+                    q1_ref_rad=float(traj.evaluate([t[k]])[0, 0]),
+                    q2_cmd_rad=0.0,
+                    u_counts=float(u[k]),
+                )
+            )
+        r = P.EpisodeResult(
+            re_seq=0xFFFF,
+            status=getattr(P.ResultStatus, status),
+            reserved=0,
+            episode_id=eid,
+            sample_count=n,
+            sum_abs_u_q8=int(round(np.abs(u).sum() * 256)),
+            sum_u_q8=int(round(u.sum() * 256)),
+            sum_u2_q16=int(round((u * u).sum() * 65536)),
+            max_tracking_error_rad=0.01,
+            saturated_ticks=0,
+            fault_bits=self.faults,
+            episode_ticks=n + 100,
+            telemetry_sent=len(range(0, n, dec)) if dec else 0,
+            telemetry_dropped=0,
+        )
         self.kept = (self.kept + [r])[-4:]
         self.last_result_id = eid
         if eid not in self.drop_result_of:
@@ -249,12 +324,20 @@ class FakeCalibLink(FakeLink):
             self.t = self.calib_end
             self.calib_end = None
             self.state = "IDLE"
-            self.out.append(P.CalibDone(result=getattr(P.CalibResult, self.calib_result), steps=200, detail_value=0.002))
+            self.out.append(
+                P.CalibDone(
+                    result=getattr(P.CalibResult, self.calib_result), steps=200, detail_value=0.002
+                )
+            )
         super()._advance(t_end)
 
     def wait_for(self, *types, timeout_s, where=None):
         end = self.t + timeout_s
-        while self.calib_end is not None and self.calib_end <= end and not any(isinstance(m, types) for m in self.out):
+        while (
+            self.calib_end is not None
+            and self.calib_end <= end
+            and not any(isinstance(m, types) for m in self.out)
+        ):
             self._advance(self.calib_end)
         return super().wait_for(*types, timeout_s=max(0.0, end - self.t), where=where)
 

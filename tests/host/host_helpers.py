@@ -36,8 +36,12 @@ def subprocess_env() -> dict[str, str]:
 def train_and_kill(run_dir: Path, *train_args, after_episodes: int, timeout_s: float = 90.0) -> int:
     """Start `flaplab train *train_args --run run_dir`, SIGKILL it once episodes.jsonl holds
     after_episodes lines, and return how many lines it holds then."""
-    proc = subprocess.Popen(flaplab_cmd("train", *train_args, "--run", run_dir, "--no-progress"),
-                            env=subprocess_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        flaplab_cmd("train", *train_args, "--run", run_dir, "--no-progress"),
+        env=subprocess_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
     jsonl = Path(run_dir) / "episodes.jsonl"
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:

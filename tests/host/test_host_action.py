@@ -21,7 +21,9 @@ ENERGY = ActionSpace(
     q1=AxisSpec(7, 90.0, 0.0, 180.0), q2=AxisSpec(7, 20.0, 20.0, 90.0), frequency_hz=0.5
 )
 RATIO = ActionSpace(
-    q1=AxisSpec(4, 90.0, 0.0, 180.0), q2=AxisSpec(4, 20.0, 20.0, 90.0), frequency_bounds_hz=(0.25, 1.0)
+    q1=AxisSpec(4, 90.0, 0.0, 180.0),
+    q2=AxisSpec(4, 20.0, 20.0, 90.0),
+    frequency_bounds_hz=(0.25, 1.0),
 )
 
 
@@ -84,7 +86,19 @@ def test_trajectory_holds_exactly_the_float32_values_the_wire_carries():
         ([-0.7], 0.7),
         ([0.0, 1.0, 0.0], 1.0 + H * H / 8 * 1.0),  # cos: sampled peak 1 at k = 0
         ([0.0, 0.0, 0.0, 0.0, 2.0], 2.0 + H * H / 8 * 4 * 2.0),  # sin 2θ: peak at k = 64, n² = 4
-        ([0.2, 0.3, 0.4], 0.2 + max(abs(0.3 * np.cos(2 * np.pi * np.arange(512) / 512) + 0.4 * np.sin(2 * np.pi * np.arange(512) / 512) + 0.2)) - 0.2 + H * H / 8 * 0.5),
+        (
+            [0.2, 0.3, 0.4],
+            0.2
+            + max(
+                abs(
+                    0.3 * np.cos(2 * np.pi * np.arange(512) / 512)
+                    + 0.4 * np.sin(2 * np.pi * np.arange(512) / 512)
+                    + 0.2
+                )
+            )
+            - 0.2
+            + H * H / 8 * 0.5,
+        ),
     ],
 )
 def test_peak_bound_matches_hand_computed_cases(coeffs, expected):
@@ -100,7 +114,9 @@ def test_peak_bound_is_never_below_the_true_peak():
 
 
 def test_out_of_bounds_decision_and_degrees_at_the_limit():
-    space = ActionSpace(q1=AxisSpec(1, 180.0, 0.0, 180.0), q2=AxisSpec(1, 90.0, 0.0, 90.0), frequency_hz=1.0)
+    space = ActionSpace(
+        q1=AxisSpec(1, 180.0, 0.0, 180.0), q2=AxisSpec(1, 90.0, 0.0, 90.0), frequency_hz=1.0
+    )
     inside = space.check(Trajectory(1.0, [0.0, math.radians(179.0), 0.0]))
     assert not inside.out_of_bounds and inside.degrees_out == 0.0 and inside.reason == ""
     # a1 = 180 deg: sampled peak is the limit, the curvature margin pushes the bound over it
@@ -109,7 +125,13 @@ def test_out_of_bounds_decision_and_degrees_at_the_limit():
     a1 = float(np.float32(math.pi))  # the float32 coefficient the wire carries
     assert edge.degrees_out == pytest.approx(math.degrees(a1 + H * H / 8 * a1) - 180.0, rel=1e-9)
     # both axes over: degrees add up; the NACK reason is the first rule that fails (q1)
-    both = space.check(Trajectory(1.0, [0.0, math.radians(140.0), math.radians(140.0)], [0.0, math.radians(70.0), math.radians(70.0)]))
+    both = space.check(
+        Trajectory(
+            1.0,
+            [0.0, math.radians(140.0), math.radians(140.0)],
+            [0.0, math.radians(70.0), math.radians(70.0)],
+        )
+    )
     b1 = math.degrees(peak_bound_rad([0.0, math.radians(140.0), math.radians(140.0)])) - 180.0
     b2 = math.degrees(peak_bound_rad([0.0, math.radians(70.0), math.radians(70.0)])) - 90.0
     assert both.reason == "Q1_LIMIT" and both.degrees_out == pytest.approx(b1 + b2, rel=1e-6)
@@ -118,7 +140,10 @@ def test_out_of_bounds_decision_and_degrees_at_the_limit():
 def test_coefficient_and_frequency_rules_come_before_the_peak_rules():
     space = ActionSpace(q1=AxisSpec(1, 180.0, 0.0, 180.0), frequency_hz=1.0)
     assert space.check(Trajectory(1.0, [0.0, 0.0, math.radians(181.0)])).reason == "COEFF_BOUND"
-    assert space.check(Trajectory(6.0, [0.0, 0.1, 0.0]), device_freq_range_hz=(0.1, 5.0)).reason == "FREQ_RANGE"
+    assert (
+        space.check(Trajectory(6.0, [0.0, 0.1, 0.0]), device_freq_range_hz=(0.1, 5.0)).reason
+        == "FREQ_RANGE"
+    )
     with pytest.raises(FlaplabError):
         space.check(Trajectory(1.0, [0.0, np.inf, 0.0]))
 

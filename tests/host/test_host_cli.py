@@ -40,7 +40,10 @@ def test_an_invalid_table_is_refused_before_anything_is_sent():
 def test_a_table_the_device_refuses_is_a_clear_error_naming_its_rule():
     link = FakeCalibLink(None)
     with pytest.raises(FlaplabError, match="steps per revolution.*nothing was stored"):
-        import_table(link, C.pack_blob(C.CalibTable(400, 1, tuple(round(i * 65536 / 400) for i in range(400)))))
+        import_table(
+            link,
+            C.pack_blob(C.CalibTable(400, 1, tuple(round(i * 65536 / 400) for i in range(400)))),
+        )
 
 
 def test_calibration_run_waits_for_calib_done_and_reports_failures():
@@ -54,13 +57,23 @@ def test_calibration_run_waits_for_calib_done_and_reports_failures():
 
 
 def run_cli(*args, env=None):
-    return subprocess.run(flaplab_cmd(*args), env=env or subprocess_env(), capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        flaplab_cmd(*args), env=env or subprocess_env(), capture_output=True, text=True, timeout=120
+    )
 
 
 def test_info_prints_hello_config_and_status_of_the_sil():
     res = run_cli("info", "sil://?seed=1")
     assert res.returncode == 0, res.stderr
-    for text in ("HELLO", "device_kind              SIL", "schema_hash", "CONFIG", "watchdog_ms", "STATUS", "IDLE"):
+    for text in (
+        "HELLO",
+        "device_kind              SIL",
+        "schema_hash",
+        "CONFIG",
+        "watchdog_ms",
+        "STATUS",
+        "IDLE",
+    ):
         assert text in res.stdout
 
 

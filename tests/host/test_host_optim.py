@@ -54,7 +54,9 @@ def test_asks_are_inside_the_box_and_deterministic_for_a_seed(name, config):
     assert np.array_equal(a, b) and not np.array_equal(a, c)
 
 
-@pytest.mark.parametrize("name, config, split", [("random", None, 7), ("ac", small_ac(), 5), ("ac", small_ac(), 23)])
+@pytest.mark.parametrize(
+    "name, config, split", [("random", None, 7), ("ac", small_ac(), 5), ("ac", small_ac(), 23)]
+)
 def test_state_dict_round_trip_continues_exactly(name, config, split):
     import pickle
 
@@ -82,7 +84,9 @@ def test_plain_random_search_recommends_its_best_draw():
 
 def test_random_search_reevaluates_its_incumbent_and_a_lucky_draw_loses_the_recommendation():
     opt = make("random")  # every 10th action re-runs the incumbent
-    true: dict[tuple, float] = {}  # each point's worth; point 3 is lucky once (+30 on its first run)
+    true: dict[
+        tuple, float
+    ] = {}  # each point's worth; point 3 is lucky once (+30 on its first run)
     asks = []
     for k in range(30):
         z = opt.ask()
@@ -93,7 +97,7 @@ def test_random_search_reevaluates_its_incumbent_and_a_lucky_draw_loses_the_reco
             true[key] = -20.0 if k == 3 else -1.0 - 0.01 * k
         opt.tell(z, true[key] + (30.0 if first and k == 3 else 0.0))
     lucky, best_fresh = asks[3], asks[0]
-    assert np.array_equal(asks[9], lucky)        # re-run: its mean falls to -5
+    assert np.array_equal(asks[9], lucky)  # re-run: its mean falls to -5
     assert np.array_equal(asks[19], best_fresh)  # the next incumbent is re-run in turn
     assert np.array_equal(opt.recommend(), best_fresh)  # best mean over >= 2 runs
     assert len(true) == 27  # 30 actions: 27 new points, 3 re-evaluations
@@ -128,11 +132,20 @@ def test_actor_critic_on_the_square_wave_improves_on_its_own_random_warm_up():
     # the report's table 5.1 settings (networks, rates, batch, buffer, noise), shortened: 60 random
     # episodes, then 120 of the actor-critic
     cfg_cls, _ = REGISTRY["ac"]
-    cfg = cfg_cls(critic_layers=(300, 500, 300), critic_lr=1e-2, actor_lr=5e-3, batch_size=512,
-                  buffer_size=1500, warmup_episodes=60, noise_scalar=0.3)
+    cfg = cfg_cls(
+        critic_layers=(300, 500, 300),
+        critic_lr=1e-2,
+        actor_lr=5e-3,
+        batch_size=512,
+        buffer_size=1500,
+        warmup_episodes=60,
+        noise_scalar=0.3,
+    )
     opt = make("ac", cfg, seed=0, budget=180)
     rewards = np.array([objective(z) for z in drive(opt, 180)])
     best_warm = rewards[:60].max()
     assert objective(opt.recommend()) > best_warm
     assert np.median(rewards[-50:]) > best_warm
-    assert objective(opt.recommend()) > 3 * SW.optimum_reward(5)  # error energy within 3x the optimum's
+    assert objective(opt.recommend()) > 3 * SW.optimum_reward(
+        5
+    )  # error energy within 3x the optimum's

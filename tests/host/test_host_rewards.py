@@ -25,8 +25,14 @@ def traj(c, f=F0):
     [
         ([0.0], -2 * math.pi),  # P = 0: -A² T
         ([0.5], -2 * math.pi * (1 + 0.25)),  # P = c: ∫S = 0, so -(A² + c²) T
-        ([0.0, 0.0, 4 / math.pi], -(2 * math.pi - 16 / math.pi)),  # the fundamental: -(A² T - T/2 b1²)
-        ([0.0, 0.3, 0.0], -(2 * math.pi + math.pi * 0.09)),  # a cosine is orthogonal to S: adds T/2 a1²
+        (
+            [0.0, 0.0, 4 / math.pi],
+            -(2 * math.pi - 16 / math.pi),
+        ),  # the fundamental: -(A² T - T/2 b1²)
+        (
+            [0.0, 0.3, 0.0],
+            -(2 * math.pi + math.pi * 0.09),
+        ),  # a cosine is orthogonal to S: adds T/2 a1²
     ],
 )
 def test_square_wave_reward_over_one_period_matches_hand_computation(coeffs, expected):
@@ -59,7 +65,9 @@ def test_the_truncated_fourier_series_is_the_optimum_at_fixed_frequency():
     assert best == pytest.approx(sw.optimum_reward(5), rel=1e-5)
     # by hand: -(A² T - T/2 * 16A²/π² (1 + 1/9 + 1/25))
     a = math.radians(60)
-    assert sw.optimum_reward(5) == pytest.approx(-(a * a * 2 * math.pi - math.pi * 16 * a * a / math.pi**2 * (1 + 1 / 9 + 1 / 25)))
+    assert sw.optimum_reward(5) == pytest.approx(
+        -(a * a * 2 * math.pi - math.pi * 16 * a * a / math.pi**2 * (1 + 1 / 9 + 1 / 25))
+    )
     rng = np.random.default_rng(2)
     for _ in range(50):
         c = sw.series_coeffs_rad(5) + rng.normal(0, 0.02, 11)

@@ -10,7 +10,9 @@ from flaplab.action import ActionSpace, AxisSpec, Trajectory
 from flaplab.experiments import Controller, EpisodeTiming, load_experiment
 from flaplab.rig import EpisodeFaulted, OutOfBoundsNack, Rig, RigError
 
-EXP = load_experiment("energy_sil").replace(controller=Controller(blend_s=0.25, telemetry_decimation=650))
+EXP = load_experiment("energy_sil").replace(
+    controller=Controller(blend_s=0.25, telemetry_decimation=650)
+)
 COS = Trajectory(1.0, [0.0, 0.5, 0.0])  # q1 = 0.5 cos(2 pi t)
 
 
@@ -23,7 +25,9 @@ def test_setup_sends_the_experiments_controller_settings_and_the_action_limits()
     link, rig = attach()
     assert link.commands[:4] == ["GET_STATUS", "GET_CONFIG", "SET_CONFIG", "GET_CONFIG"]
     assert link.cfg["blend_s"] == 0.25 and link.cfg["telemetry_decimation"] == 650
-    assert link.cfg["q1_limit_rad"] == np.float32(math.pi) and link.cfg["q2_limit_rad"] == np.float32(math.pi / 2)
+    assert link.cfg["q1_limit_rad"] == np.float32(math.pi) and link.cfg[
+        "q2_limit_rad"
+    ] == np.float32(math.pi / 2)
     assert link.cfg["kp_counts_per_rad"] == pytest.approx(859.4)  # not overridden: the device's own
     rec = rig.session_record()
     assert rec["hello"]["schema_hash"].startswith("0x") and rec["config"]["blend_s"] == 0.25
@@ -72,7 +76,9 @@ def test_a_load_whose_reply_was_lost_is_resent_and_answered_duplicate_never_run_
 def test_an_out_of_bounds_nack_is_an_out_of_bounds_outcome_and_nothing_runs():
     link, rig = attach()
     with pytest.raises(OutOfBoundsNack) as info:
-        rig.run_episode(Trajectory(1.0, [0.0, math.pi, 0.0]))  # the curvature margin puts it over 180 deg
+        rig.run_episode(
+            Trajectory(1.0, [0.0, math.pi, 0.0])
+        )  # the curvature margin puts it over 180 deg
     assert info.value.code_name == "Q1_LIMIT" and info.value.degrees_out > 0
     assert link.executed == []
 
@@ -127,8 +133,18 @@ def test_closing_stops_the_motion_and_the_port():
 @pytest.mark.parametrize(
     "action, message",
     [
-        (ActionSpace(q1=AxisSpec(8, 90, 0, 180), q2=AxisSpec(1, 10, 0, 90), frequency_bounds_hz=(0.05, 1.0)), "needs 0.05-1 Hz"),
-        (ActionSpace(q1=AxisSpec(4, 90, 0, 200), q2=AxisSpec(1, 10, 0, 90), frequency_hz=1.0), "hard-limited"),
+        (
+            ActionSpace(
+                q1=AxisSpec(8, 90, 0, 180),
+                q2=AxisSpec(1, 10, 0, 90),
+                frequency_bounds_hz=(0.05, 1.0),
+            ),
+            "needs 0.05-1 Hz",
+        ),
+        (
+            ActionSpace(q1=AxisSpec(4, 90, 0, 200), q2=AxisSpec(1, 10, 0, 90), frequency_hz=1.0),
+            "hard-limited",
+        ),
     ],
 )
 def test_an_experiment_the_device_cannot_run_is_refused_at_setup(action, message):
@@ -136,7 +152,9 @@ def test_an_experiment_the_device_cannot_run_is_refused_at_setup(action, message
         attach(exp=EXP.replace(action=action))
 
 
-def test_the_run_loop_never_sends_an_out_of_bounds_action_and_records_both_kinds(monkeypatch, tmp_path):
+def test_the_run_loop_never_sends_an_out_of_bounds_action_and_records_both_kinds(
+    monkeypatch, tmp_path
+):
     import json
 
     from flaplab.optim.random_search import RandomSearchConfig
@@ -150,8 +168,12 @@ def test_the_run_loop_never_sends_an_out_of_bounds_action_and_records_both_kinds
         return Rig.attach(links[-1], experiment, clear_faults)
 
     monkeypatch.setattr(Rig, "open", classmethod(fake_open))
-    action = ActionSpace(q1=AxisSpec(4, 60.0, 0.0, 180.0), q2=AxisSpec(2, 20.0, 20.0, 90.0), frequency_hz=1.0)
-    exp = EXP.replace(action=action, episodes=40, optimiser="random", optimiser_config=RandomSearchConfig())
+    action = ActionSpace(
+        q1=AxisSpec(4, 60.0, 0.0, 180.0), q2=AxisSpec(2, 20.0, 20.0, 90.0), frequency_hz=1.0
+    )
+    exp = EXP.replace(
+        action=action, episodes=40, optimiser="random", optimiser_config=RandomSearchConfig()
+    )
     run = start_run(exp, rig="fake://rig", run_dir=tmp_path / "r", progress=False)
     eps = [json.loads(l) for l in (run / "episodes.jsonl").read_text().splitlines()]
     oob = [e for e in eps if e["out_of_bounds"]]
@@ -160,10 +182,15 @@ def test_the_run_loop_never_sends_an_out_of_bounds_action_and_records_both_kinds
     assert links[0].executed == [e["result"]["device_episode_id"] for e in ran]
     for e in oob:
         assert e["integrals"] is None and "telemetry" not in e
-        assert e["reward"] == pytest.approx(-(70.0 + 4.0 * e["degrees_out"])) and e["punishment"] == e["reward"]
+        assert (
+            e["reward"] == pytest.approx(-(70.0 + 4.0 * e["degrees_out"]))
+            and e["punishment"] == e["reward"]
+        )
         assert action.check(Trajectory.from_dict(e)).out_of_bounds
     for e in ran:
-        assert e["reward"] == pytest.approx(-5.0 * AMPS_PER_COUNT * e["integrals"]["abs_u_counts_s"])
+        assert e["reward"] == pytest.approx(
+            -5.0 * AMPS_PER_COUNT * e["integrals"]["abs_u_counts_s"]
+        )
         assert (run / e["telemetry"]).is_file() and e["timing"]["device_s"] > 0
     session = json.loads((run / "versions.json").read_text())["sessions"][0]
     assert session["rig"] == "fake://rig" and session["hello"]["device_kind"] == "SIL"
@@ -211,7 +238,9 @@ def test_a_sil_run_killed_mid_run_resumes_with_every_episode_exactly_once(tmp_pa
     assert len(ran) > 30 and all(e["result"]["status"] == "COMPLETE" or e["fault"] for e in ran)
     for lo, hi in ((0, sessions[1]["first_episode"]), (sessions[1]["first_episode"], 60)):
         ids = [e["result"]["device_episode_id"] for e in ran if lo <= e["episode"] < hi]
-        assert ids == sorted(set(ids))  # a fresh SIL per session: ids rise within each, never repeat
+        assert ids == sorted(
+            set(ids)
+        )  # a fresh SIL per session: ids rise within each, never repeat
 
 
 def test_over_a_link_that_drops_and_corrupts_bytes_every_episode_runs_exactly_once():
@@ -222,8 +251,9 @@ def test_over_a_link_that_drops_and_corrupts_bytes_every_episode_runs_exactly_on
     # At 0.4 % bad bytes a 158-byte LOAD frame is lost about half the time, and three lost in a
     # row (the link retries every watchdog/3) would trip the device's 500 ms watchdog: the safe
     # outcome, but not what this test is about. A 2 s watchdog lets it count episodes.
-    exp = EXP.replace(controller=dataclasses.replace(load_experiment("energy_sil").controller,
-                                                     watchdog_ms=2000))
+    exp = EXP.replace(
+        controller=dataclasses.replace(load_experiment("energy_sil").controller, watchdog_ms=2000)
+    )
     rig = Rig.open("sil://?seed=5&noise=1&drop=0.002&corrupt=0.002", exp)
     try:
         traj = Trajectory(1.0, [0.0, 0.0, math.radians(40)], [0.0, 0.0, 0.2])
@@ -240,7 +270,10 @@ def test_over_a_link_that_drops_and_corrupts_bytes_every_episode_runs_exactly_on
 
 def test_a_device_that_restarts_mid_run_is_a_clear_error_not_a_silent_default_config():
     # the real SIL, reset (power cycle) during the second episode: its config is gone
-    rig = Rig.open("sil://?seed=2&reset_at=4.0", EXP.replace(controller=load_experiment("energy_sil").controller))
+    rig = Rig.open(
+        "sil://?seed=2&reset_at=4.0",
+        EXP.replace(controller=load_experiment("energy_sil").controller),
+    )
     try:
         traj = Trajectory(1.0, [0.0, 0.0, 0.3])
         first = rig.run_episode(traj)

@@ -5,13 +5,12 @@ import subprocess
 
 import numpy as np
 import pytest
+from host_helpers import flaplab_cmd, subprocess_env, train_and_kill, tree_digest
 
 from flaplab.errors import FlaplabError
 from flaplab.experiments import load_experiment
 from flaplab.runs import RunDir
 from flaplab.train import resume_run, start_run
-
-from host_helpers import flaplab_cmd, subprocess_env, train_and_kill, tree_digest
 
 
 def episodes_of(path):
@@ -29,13 +28,25 @@ def reference(small_square, tmp_path):
 def test_a_run_records_every_episode_with_its_fields_and_the_versions(reference, tmp_path):
     _, eps = reference
     assert [e["episode"] for e in eps] == list(range(120))
-    for key in ("action", "reward", "frequency_hz", "q1_coeffs_rad", "out_of_bounds", "punishment", "timing",
-                "mean_amplitude_deg", "degrees_out"):
+    for key in (
+        "action",
+        "reward",
+        "frequency_hz",
+        "q1_coeffs_rad",
+        "out_of_bounds",
+        "punishment",
+        "timing",
+        "mean_amplitude_deg",
+        "degrees_out",
+    ):
         assert key in eps[0]
     run, partial = RunDir.open(tmp_path / "ref")
     assert partial == b"" and run.state == {"target_episodes": 120, "completed": True}
     versions = json.loads((tmp_path / "ref" / "versions.json").read_text())
-    assert versions["software"]["schema_hash"].startswith("0x") and "git_commit" in versions["software"]
+    assert (
+        versions["software"]["schema_hash"].startswith("0x")
+        and "git_commit" in versions["software"]
+    )
     assert versions["sessions"][0]["rig"] == "shape"
     config = json.loads((tmp_path / "ref" / "config.json").read_text())
     assert config["kind"] == "fourier" and config["seed"] == 0 and config["budget"] == 120
@@ -77,7 +88,9 @@ def test_stopping_anywhere_and_resuming_gives_exactly_the_uninterrupted_run(refe
         assert [e["reward"] for e in got] == [e["reward"] for e in ref]
 
 
-def test_a_cut_off_last_line_is_dropped_with_a_message_and_that_episode_runs_again(reference, tmp_path):
+def test_a_cut_off_last_line_is_dropped_with_a_message_and_that_episode_runs_again(
+    reference, tmp_path
+):
     _, ref = reference
     d = tmp_path / "cut"
     lines = cut_run(tmp_path / "ref", 49, d)
@@ -91,7 +104,9 @@ def test_a_cut_off_last_line_is_dropped_with_a_message_and_that_episode_runs_aga
     assert [e["action"] for e in got] == [e["action"] for e in ref]
 
 
-def test_plotting_a_run_with_a_cut_off_line_reads_it_and_changes_nothing(reference, tmp_path, capsys):
+def test_plotting_a_run_with_a_cut_off_line_reads_it_and_changes_nothing(
+    reference, tmp_path, capsys
+):
     from flaplab.plots import plot_run
 
     exp_file, ref = reference
@@ -158,7 +173,9 @@ def _checkpoint_ahead_of_the_record(d):
         (lambda d: (d / "checkpoint.pt").write_bytes(b"garbage"), "checkpoint.pt is unreadable"),
     ],
 )
-def test_a_corrupt_run_directory_is_a_clear_error_that_changes_nothing(small_square, tmp_path, damage, message):
+def test_a_corrupt_run_directory_is_a_clear_error_that_changes_nothing(
+    small_square, tmp_path, damage, message
+):
     exp_file = small_square()
     d = tmp_path / "bad"
     start_run(load_experiment(str(exp_file)), run_dir=d, progress=False, episodes=30)
@@ -193,12 +210,22 @@ def test_sigkill_mid_run_then_resume_finds_every_episode_exactly_once(small_squa
 
 
 def test_cli_errors_are_one_line(tmp_path):
-    res = subprocess.run(flaplab_cmd("resume", tmp_path / "nothing-here"), env=subprocess_env(),
-                         capture_output=True, text=True, timeout=60)
+    res = subprocess.run(
+        flaplab_cmd("resume", tmp_path / "nothing-here"),
+        env=subprocess_env(),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert res.returncode == 2
     assert res.stderr.strip().count("\n") == 0 and "no run directory" in res.stderr
-    res = subprocess.run(flaplab_cmd("train", "no_such_experiment"), env=subprocess_env(),
-                         capture_output=True, text=True, timeout=60)
+    res = subprocess.run(
+        flaplab_cmd("train", "no_such_experiment"),
+        env=subprocess_env(),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert res.returncode == 2 and "no experiment 'no_such_experiment'" in res.stderr
     assert res.stderr.strip().count("\n") == 0
 
@@ -209,6 +236,8 @@ def test_plot_hands_chapter_4_runs_to_the_rl_plotting(tmp_path, monkeypatch):
 
     (tmp_path / "config.json").write_text(json.dumps({"kind": "rl"}))
     calls = []
-    monkeypatch.setattr(rl_plots, "plot_run", lambda run, out=None: calls.append((run, out)) or [tmp_path / "x.png"])
+    monkeypatch.setattr(
+        rl_plots, "plot_run", lambda run, out=None: calls.append((run, out)) or [tmp_path / "x.png"]
+    )
     assert plot_run(tmp_path, tmp_path / "o") == [tmp_path / "x.png"]
     assert calls == [(tmp_path, tmp_path / "o")]

@@ -11,7 +11,9 @@ from flaplab.optim.bo import BOConfig
 from flaplab.optim.cmaes import CMAESConfig
 
 #: BO settings that keep a test episode well under 0.1 s (the method is the same, only smaller).
-FAST_BO = BOConfig(n_init=6, num_restarts=2, raw_samples=32, acq_maxiter=10, fit_maxiter=15, mc_samples=16)
+FAST_BO = BOConfig(
+    n_init=6, num_restarts=2, raw_samples=32, acq_maxiter=10, fit_maxiter=15, mc_samples=16
+)
 FAST_CMAES = CMAESConfig()
 
 

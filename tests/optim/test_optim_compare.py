@@ -55,10 +55,25 @@ def _digest(paths) -> str:
     return h.hexdigest()
 
 
-def test_compare_stores_runs_judges_recommendations_noise_free_and_reuses_finished_runs(small_square, tmp_path, capsys):
+def test_compare_stores_runs_judges_recommendations_noise_free_and_reuses_finished_runs(
+    small_square, tmp_path, capsys
+):
     out = tmp_path / "cmp"
-    argv = ["compare", str(small_square), "--optimisers", "random,cmaes,ac", "--seeds", "2", "--episodes", "30",
-            "--episodes-for", "ac=40", "--out", str(out), "--no-progress"]
+    argv = [
+        "compare",
+        str(small_square),
+        "--optimisers",
+        "random,cmaes,ac",
+        "--seeds",
+        "2",
+        "--episodes",
+        "30",
+        "--episodes-for",
+        "ac=40",
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
     assert cli.main(argv) == 0
     printed = capsys.readouterr().out
     assert "median noise-free reward of the recommendation" in printed and "gap closed" in printed
@@ -80,10 +95,14 @@ def test_compare_stores_runs_judges_recommendations_noise_free_and_reuses_finish
             result = json.loads((out / f"{name}-s{seed}.eval.json").read_text())
             assert result["grid"] == grid_for(budget)
             for z, value in zip(result["recommendation"], result["noise_free_reward"]):
-                assert value == pytest.approx(ev(np.asarray(z)).reward, rel=1e-12)  # re-evaluated, not recalled
+                assert value == pytest.approx(
+                    ev(np.asarray(z)).reward, rel=1e-12
+                )  # re-evaluated, not recalled
             if name == "random":  # the recommendation at each budget, replayed from the run
                 cfg_cls, opt_cls = REGISTRY["random"]
-                replay = opt_cls(cfg_cls(), dim=exp.action.dim, seed=run.config["seed"], budget=budget)
+                replay = opt_cls(
+                    cfg_cls(), dim=exp.action.dim, seed=run.config["seed"], budget=budget
+                )
                 recs = []
                 for k, ep in enumerate(run.episodes, start=1):
                     assert replay.ask().tolist() == ep["action"]
@@ -93,7 +112,9 @@ def test_compare_stores_runs_judges_recommendations_noise_free_and_reuses_finish
                 assert recs == result["recommendation"]
             per_seed.append(result["noise_free_reward"][-1])
             all_values += result["noise_free_reward"]
-        assert summary["optimisers"][name]["curve"][str(budget)]["noise_free"]["median"] == pytest.approx(np.median(per_seed))
+        assert summary["optimisers"][name]["curve"][str(budget)]["noise_free"][
+            "median"
+        ] == pytest.approx(np.median(per_seed))
     assert summary["best_known"] == pytest.approx(max(all_values + [summary["optimum"]]))
     fresh = []  # the random actions themselves, not random search's re-evaluations of its incumbent
     for s in (0, 1):
@@ -112,7 +133,10 @@ def test_compare_stores_runs_judges_recommendations_noise_free_and_reuses_finish
     assert cli.main(argv) == 0  # a second call reuses every finished run
     assert _digest(out.glob("*/episodes.jsonl")) == before
     again = json.loads((out / "compare.json").read_text())
-    assert again["optimisers"] == summary["optimisers"] and again["best_known"] == summary["best_known"]
+    assert (
+        again["optimisers"] == summary["optimisers"]
+        and again["best_known"] == summary["best_known"]
+    )
 
 
 def test_a_comparison_stopped_between_budgets_continues_exactly(small_square, tmp_path):
@@ -121,7 +145,11 @@ def test_a_comparison_stopped_between_budgets_continues_exactly(small_square, tm
     # the same run stopped after its 20-episode segment (as a killed comparison leaves it) ...
     first = run_in_segments(exp, None, 40, 3, tmp_path / "cut", [10, 20], lambda m: None)
     cut, _ = RunDir.open(tmp_path / "cut")
-    assert len(cut.episodes) == 20 and not cut.state["completed"] and cut.state["target_episodes"] == 40
+    assert (
+        len(cut.episodes) == 20
+        and not cut.state["completed"]
+        and cut.state["target_episodes"] == 40
+    )
     # ... and continued
     rest = run_in_segments(exp, None, 40, 3, tmp_path / "cut", [10, 20, 40], lambda m: None)
     assert sorted(rest) == [10, 20, 40] and set(first) == {10, 20}
@@ -132,7 +160,9 @@ def test_a_comparison_stopped_between_budgets_continues_exactly(small_square, tm
     assert a == b and RunDir.open(tmp_path / "cut")[0].state["completed"]
 
 
-def test_a_run_made_elsewhere_is_replayed_for_the_recommendations_it_did_not_stop_at(small_square, tmp_path):
+def test_a_run_made_elsewhere_is_replayed_for_the_recommendations_it_did_not_stop_at(
+    small_square, tmp_path
+):
     from flaplab.train import start_run
 
     exp = experiment_for(load_experiment(str(small_square)), "cmaes", on_sil=False)
@@ -181,8 +211,19 @@ def test_only_the_fixed_frequency_square_wave_has_an_exact_optimum():
 
 def test_on_the_sil_runs_are_noisy_and_recommendations_are_judged_without_noise(tmp_path):
     out = tmp_path / "ratio"
-    argv = ["compare", "ratio_2", "--optimisers", "random", "--seeds", "1", "--episodes", "12", "--out", str(out),
-            "--no-progress"]
+    argv = [
+        "compare",
+        "ratio_2",
+        "--optimisers",
+        "random",
+        "--seeds",
+        "1",
+        "--episodes",
+        "12",
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
     assert cli.main(argv) == 0
     run, _ = RunDir.open(out / "random-s0")
     assert "noise=1" in run.config["rig"] and run.config["experiment"]["on_fault"] == "punish"

@@ -4,19 +4,31 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from optim_helpers import FAST_BO, FAST_CMAES, drive, noisy, sphere, through_torch_save
 
 from flaplab.errors import FlaplabError
 from flaplab.optim import REGISTRY
 from flaplab.optim.bo import BayesOpt, BOConfig
 from flaplab.optim.cmaes import CMAES, CMAESConfig
-from optim_helpers import FAST_BO, FAST_CMAES, drive, noisy, sphere, through_torch_save
 
 # (name, config, steps before the checkpoint, steps after)
 CASES = [
     pytest.param("cmaes", FAST_CMAES, 23, 20, id="cmaes"),
-    pytest.param("cmaes", CMAESConfig(noise_handling="none", restarts="ipop", popsize=6), 17, 15, id="cmaes-ipop-no-uh"),
+    pytest.param(
+        "cmaes",
+        CMAESConfig(noise_handling="none", restarts="ipop", popsize=6),
+        17,
+        15,
+        id="cmaes-ipop-no-uh",
+    ),
     pytest.param("bo", FAST_BO, 7, 2, id="bo-trust-region"),
-    pytest.param("bo", BOConfig(**{**FAST_BO.__dict__, "trust_region": False, "outcome_warp": "power"}), 7, 2, id="bo-plain"),
+    pytest.param(
+        "bo",
+        BOConfig(**{**FAST_BO.__dict__, "trust_region": False, "outcome_warp": "power"}),
+        7,
+        2,
+        id="bo-plain",
+    ),
 ]
 DIM = 5
 
@@ -55,7 +67,9 @@ def test_the_same_seed_gives_the_same_asks_and_another_seed_other_asks(name, con
 
 
 @pytest.mark.parametrize("name,config,before,after", CASES)
-def test_a_state_dict_restored_mid_run_asks_exactly_what_the_uninterrupted_run_asks(name, config, before, after):
+def test_a_state_dict_restored_mid_run_asks_exactly_what_the_uninterrupted_run_asks(
+    name, config, before, after
+):
     f_ref = noisy(sphere(np.linspace(-0.5, 0.6, DIM)), 0.02, seed=1)
     f_cut = noisy(sphere(np.linspace(-0.5, 0.6, DIM)), 0.02, seed=1)
     ref = make(name, config)
@@ -92,7 +106,9 @@ def test_asking_and_telling_out_of_turn_are_errors(name, config, before, after):
 
 
 @pytest.mark.parametrize("name,config,before,after", CASES)
-def test_telling_another_in_box_action_than_the_asked_one_is_learnt_from(name, config, before, after):
+def test_telling_another_in_box_action_than_the_asked_one_is_learnt_from(
+    name, config, before, after
+):
     # what `flaplab resume --force` does when a replayed ask differs from the recorded action
     f = sphere(np.full(DIM, 0.25))
     opt = make(name, config)

@@ -7,13 +7,12 @@ import dataclasses
 
 import numpy as np
 import pytest
+from optim_helpers import FAST_BO, drive, noisy, sphere
 
 from flaplab.experiments import load_experiment
 from flaplab.optim.bo import BayesOpt, BOConfig
 from flaplab.optim.cmaes import CMAES, CMAESConfig
 from flaplab.train import ShapeEvaluator
-from optim_helpers import FAST_BO, drive, noisy, sphere
-
 
 # ---- CMA-ES ------------------------------------------------------------------------------------
 

@@ -21,10 +21,19 @@ class FakeDevice:
     for bad frames, at-most-once execution by (seq, CRC) with a cached reply, and an episode
     that streams TELEMETRY then EPISODE_RESULT after START."""
 
-    def __init__(self, *, boot_hello=True, mute=False, protocol_version=P.PROTOCOL_VERSION,
-                 schema_hash=P.SCHEMA_HASH, header_version=P.PROTOCOL_VERSION,
-                 watchdog_ms=1000, lose_replies_to=(), telemetry_period_s=0.01,
-                 episode_samples=50):
+    def __init__(
+        self,
+        *,
+        boot_hello=True,
+        mute=False,
+        protocol_version=P.PROTOCOL_VERSION,
+        schema_hash=P.SCHEMA_HASH,
+        header_version=P.PROTOCOL_VERSION,
+        watchdog_ms=1000,
+        lose_replies_to=(),
+        telemetry_period_s=0.01,
+        episode_samples=50,
+    ):
         self.mute = mute
         self.protocol_version = protocol_version
         self.schema_hash = schema_hash
@@ -48,11 +57,22 @@ class FakeDevice:
             self.send(self.hello(P.RE_SEQ_UNSOLICITED))
 
     def hello(self, re_seq: int) -> P.Message:
-        return P.Hello(protocol_version=self.protocol_version, device_kind=P.DeviceKind.SIL,
-                       re_seq=re_seq, fw_minor=1, harmonics_per_axis=8,
-                       schema_hash=self.schema_hash, loop_rate_hz=6500.0, freq_min_hz=0.1,
-                       freq_max_hz=5.0, q1_hard_limit_rad=3.14, q2_hard_limit_rad=1.57,
-                       effort_max_counts=115.0, max_payload=P.MAX_PAYLOAD, queue_capacity=2)
+        return P.Hello(
+            protocol_version=self.protocol_version,
+            device_kind=P.DeviceKind.SIL,
+            re_seq=re_seq,
+            fw_minor=1,
+            harmonics_per_axis=8,
+            schema_hash=self.schema_hash,
+            loop_rate_hz=6500.0,
+            freq_min_hz=0.1,
+            freq_max_hz=5.0,
+            q1_hard_limit_rad=3.14,
+            q2_hard_limit_rad=1.57,
+            effort_max_counts=115.0,
+            max_payload=P.MAX_PAYLOAD,
+            queue_capacity=2,
+        )
 
     def send(self, msg: P.Message) -> None:
         self.out += P.encode(msg, self.seq, version=self.header_version)
@@ -104,14 +124,20 @@ class FakeDevice:
             return P.Status(re_seq=seq, state=P.State.IDLE, queued=len(self.queued))
         if isinstance(msg, P.LoadTrajectory):
             if not 1 <= msg.recorded_periods <= 8:
-                return P.Nack(re_seq=seq, re_type=msg.TYPE, code=P.NackCode.BAD_PERIODS,
-                              detail_index=1, detail_value=float(msg.recorded_periods))
+                return P.Nack(
+                    re_seq=seq,
+                    re_type=msg.TYPE,
+                    code=P.NackCode.BAD_PERIODS,
+                    detail_index=1,
+                    detail_value=float(msg.recorded_periods),
+                )
             self.queued.append(msg.episode_id)
             return ack
         if isinstance(msg, P.Start):
             if not self.queued:
-                return P.Nack(re_seq=seq, re_type=msg.TYPE, code=P.NackCode.NOTHING_LOADED,
-                              detail_index=-1)
+                return P.Nack(
+                    re_seq=seq, re_type=msg.TYPE, code=P.NackCode.NOTHING_LOADED, detail_index=-1
+                )
             self.episode = {"id": self.queued.pop(0), "n": 0, "next": self.now}
             return ack
         return ack
@@ -122,13 +148,27 @@ class FakeDevice:
         while ep is not None and self.now >= ep["next"]:
             if ep["n"] < self.episode_samples:
                 i = ep["n"]
-                self.send(P.Telemetry(episode_id=ep["id"], sample_index=i * 10, q1_rad=0.01 * i,
-                                      q1_ref_rad=0.01 * i, q2_cmd_rad=-0.01 * i, u_counts=i))
+                self.send(
+                    P.Telemetry(
+                        episode_id=ep["id"],
+                        sample_index=i * 10,
+                        q1_rad=0.01 * i,
+                        q1_ref_rad=0.01 * i,
+                        q2_cmd_rad=-0.01 * i,
+                        u_counts=i,
+                    )
+                )
                 ep["n"] += 1
                 ep["next"] += self.telemetry_period_s
             else:
-                self.send(P.EpisodeResult(re_seq=P.RE_SEQ_UNSOLICITED, episode_id=ep["id"],
-                                          sample_count=ep["n"] * 10, sum_u_q8=12345))
+                self.send(
+                    P.EpisodeResult(
+                        re_seq=P.RE_SEQ_UNSOLICITED,
+                        episode_id=ep["id"],
+                        sample_count=ep["n"] * 10,
+                        sum_u_q8=12345,
+                    )
+                )
                 self.episode = ep = None
 
 

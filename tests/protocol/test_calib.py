@@ -11,8 +11,9 @@ from flaplab.protocol import calib as C
 
 
 def table(n=200, direction=1, offset=1234, wobble=20):
-    pts = tuple((offset + direction * (i * 65536 // n + (wobble if i % 2 else 0))) % 65536
-                for i in range(n))
+    pts = tuple(
+        (offset + direction * (i * 65536 // n + (wobble if i % 2 else 0))) % 65536 for i in range(n)
+    )
     return C.CalibTable(n, direction, pts)
 
 
@@ -33,16 +34,19 @@ def test_a_table_round_trips_through_blob_and_chunks(n, direction):
 
 
 def _damage(blob: bytes, offset: int, value: bytes) -> bytes:
-    return blob[:offset] + value + blob[offset + len(value):]
+    return blob[:offset] + value + blob[offset + len(value) :]
 
 
-@pytest.mark.parametrize("make, rule", [
-    (lambda b: _damage(b, 0, b"XXXX"), 0),
-    (lambda b: _damage(b, 4, struct.pack("<H", 2)), 1),
-    (lambda b: b[:-2], 2),
-    (lambda b: _damage(b, 8, b"\x02"), 3),
-    (lambda b: _damage(b, 20, b"\x00\x00"), 4),
-])
+@pytest.mark.parametrize(
+    "make, rule",
+    [
+        (lambda b: _damage(b, 0, b"XXXX"), 0),
+        (lambda b: _damage(b, 4, struct.pack("<H", 2)), 1),
+        (lambda b: b[:-2], 2),
+        (lambda b: _damage(b, 8, b"\x02"), 3),
+        (lambda b: _damage(b, 20, b"\x00\x00"), 4),
+    ],
+)
 def test_each_broken_header_fails_its_rule(make, rule):
     with pytest.raises(C.CalibError) as exc:
         C.unpack_blob(make(C.pack_blob(table())))

@@ -41,8 +41,11 @@ def test_crc_is_crc32_iso_hdlc_with_its_check_value():
 
 
 def test_the_generated_header_is_current_with_messages_toml():
-    r = subprocess.run([sys.executable, str(ROOT / "protocol/gen_cpp.py"), "--check"],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "protocol/gen_cpp.py"), "--check"],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
 
 
@@ -56,7 +59,12 @@ def test_schema_hash_ignores_comments_and_docs_but_not_the_wire():
     text = (ROOT / "protocol/messages.toml").read_text()
     base = parse_schema(text).hash
     assert base == P.SCHEMA_HASH
-    assert parse_schema("# a comment\n" + text.replace('doc = "bit0: calibration valid"', 'doc = "x"')).hash == base
+    assert (
+        parse_schema(
+            "# a comment\n" + text.replace('doc = "bit0: calibration valid"', 'doc = "x"')
+        ).hash
+        == base
+    )
     changed = text.replace('{ name = "token", type = "u32" }', '{ name = "token", type = "i32" }')
     assert parse_schema(changed).hash != base
     renamed = text.replace("QUEUE_FULL = 11", "QUEUE_IS_FULL = 11")
@@ -74,8 +82,11 @@ def test_every_message_round_trips_through_a_frame(name):
     frame = events[0].frame
     assert (frame.version, frame.type, frame.seq) == (P.PROTOCOL_VERSION, cls.TYPE, 0xFFFE)
     assert P.decode_message(frame, sender=cls.SENDER) == msg
-    assert len(msg.payload()) == (cls.SPEC.fixed_bytes + len(msg.to_dict().get(
-        cls.SPEC.tail.name, b"")) if cls.SPEC.tail else cls.SPEC.fixed_bytes)
+    assert len(msg.payload()) == (
+        cls.SPEC.fixed_bytes + len(msg.to_dict().get(cls.SPEC.tail.name, b""))
+        if cls.SPEC.tail
+        else cls.SPEC.fixed_bytes
+    )
 
 
 def test_a_message_holds_exactly_what_goes_on_the_wire():
@@ -84,15 +95,18 @@ def test_a_message_holds_exactly_what_goes_on_the_wire():
     assert P.LoadTrajectory.from_payload(t.payload()) == t
 
 
-@pytest.mark.parametrize("make, message", [
-    (lambda: P.Ack(re_seq=0x10000), "re_seq: 65536 outside u16"),
-    (lambda: P.Nack(detail_index=-40000), "outside i16"),
-    (lambda: P.Ping(token=1.5), "expected an integer"),
-    (lambda: P.LoadTrajectory(q1_coeffs_rad=[0.0] * 16), "expected 17 values"),
-    (lambda: P.LoadTrajectory(frequency_hz=1e39), "does not fit a float32"),
-    (lambda: P.Log(text=b"x" * 97), "97 bytes > max_len 96"),
-    (lambda: P.SetConfig(kp_counts_per_rad="a"), "expected a number"),
-])
+@pytest.mark.parametrize(
+    "make, message",
+    [
+        (lambda: P.Ack(re_seq=0x10000), "re_seq: 65536 outside u16"),
+        (lambda: P.Nack(detail_index=-40000), "outside i16"),
+        (lambda: P.Ping(token=1.5), "expected an integer"),
+        (lambda: P.LoadTrajectory(q1_coeffs_rad=[0.0] * 16), "expected 17 values"),
+        (lambda: P.LoadTrajectory(frequency_hz=1e39), "does not fit a float32"),
+        (lambda: P.Log(text=b"x" * 97), "97 bytes > max_len 96"),
+        (lambda: P.SetConfig(kp_counts_per_rad="a"), "expected a number"),
+    ],
+)
 def test_a_field_value_that_cannot_be_encoded_is_refused_when_the_message_is_made(make, message):
     with pytest.raises(P.EncodeError, match=re.escape(message)):
         make()
@@ -111,15 +125,18 @@ def test_enum_fields_decode_to_their_names_and_unknown_values_stay_ints():
     assert P.FaultBit.WATCHDOG == 1 and P.State.RECORD == 3
 
 
-@pytest.mark.parametrize("frame, sender, code", [
-    (P.Frame(2, P.Ping.TYPE, 1, b"\0" * 4), "host", P.NackCode.BAD_VERSION),
-    (P.Frame(1, 0xEE, 1, b""), "host", P.NackCode.UNKNOWN_TYPE),
-    (P.Frame(1, P.Hello.TYPE, 1, b"\0" * 40), "host", P.NackCode.UNKNOWN_TYPE),
-    (P.Frame(1, P.Ping.TYPE, 1, b"\0" * 3), "host", P.NackCode.BAD_LENGTH),
-    (P.Frame(1, P.Log.TYPE, 1, b""), "device", P.NackCode.BAD_LENGTH),
-    (P.Frame(1, P.Log.TYPE, 1, b"\0" * 98), "device", P.NackCode.BAD_LENGTH),
-    (P.Frame(2, 0xEE, 1, b""), "device", P.NackCode.BAD_VERSION),
-])
+@pytest.mark.parametrize(
+    "frame, sender, code",
+    [
+        (P.Frame(2, P.Ping.TYPE, 1, b"\0" * 4), "host", P.NackCode.BAD_VERSION),
+        (P.Frame(1, 0xEE, 1, b""), "host", P.NackCode.UNKNOWN_TYPE),
+        (P.Frame(1, P.Hello.TYPE, 1, b"\0" * 40), "host", P.NackCode.UNKNOWN_TYPE),
+        (P.Frame(1, P.Ping.TYPE, 1, b"\0" * 3), "host", P.NackCode.BAD_LENGTH),
+        (P.Frame(1, P.Log.TYPE, 1, b""), "device", P.NackCode.BAD_LENGTH),
+        (P.Frame(1, P.Log.TYPE, 1, b"\0" * 98), "device", P.NackCode.BAD_LENGTH),
+        (P.Frame(2, 0xEE, 1, b""), "device", P.NackCode.BAD_VERSION),
+    ],
+)
 def test_message_checks_give_the_nack_code_in_rule_order(frame, sender, code):
     assert P.check_message(frame, sender) == code
     with pytest.raises(P.MessageError) as exc:
@@ -134,6 +151,9 @@ def test_a_bytes_tail_may_be_anywhere_from_empty_to_max_len():
 
 
 def test_the_generated_part_of_spec_md_is_current_with_messages_toml():
-    r = subprocess.run([sys.executable, str(ROOT / "protocol/gen_spec.py"), "--check"],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "protocol/gen_spec.py"), "--check"],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr

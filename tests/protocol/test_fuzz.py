@@ -19,13 +19,32 @@ import run as fuzz_run  # noqa: E402
 
 def test_a_short_fuzz_run_of_both_decoders_finds_nothing(fuzz_decoder, vector_driver, tmp_path):
     out = tmp_path / "fuzz.json"
-    status = fuzz_run.main(["--seed", "7", "--frames-cpp", "30000", "--frames-py", "4000",
-                            "--frames-diff", "2000", "--out", str(out)])
+    status = fuzz_run.main(
+        [
+            "--seed",
+            "7",
+            "--frames-cpp",
+            "30000",
+            "--frames-py",
+            "4000",
+            "--frames-diff",
+            "2000",
+            "--out",
+            str(out),
+        ]
+    )
     res = json.loads(out.read_text())
     assert status == 0 and res["ok"]
     assert res["frames_cpp"] == 30000 and res["frames_py"] == 4000
-    for key in ("crashes_cpp", "corrupt_accepted_cpp", "desyncs_cpp", "crashes_py",
-                "corrupt_accepted_py", "desyncs_py", "diff_mismatches"):
+    for key in (
+        "crashes_cpp",
+        "corrupt_accepted_cpp",
+        "desyncs_cpp",
+        "crashes_py",
+        "corrupt_accepted_py",
+        "desyncs_py",
+        "diff_mismatches",
+    ):
         assert res[key] == 0, key
     assert res["counters_agree_cpp"] and res["diff_events"] > 2000
 

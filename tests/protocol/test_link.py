@@ -4,12 +4,11 @@ over a pseudo-terminal on real time."""
 from __future__ import annotations
 
 import pytest
+from protocol_fakes import FakeDevice, FakePort, Impair, PtyDevice
 
 from flaplab import protocol as P
 from flaplab.errors import FlaplabError
-from flaplab.link import (DeviceMismatch, HelloTimeout, Link, LinkOptions, LinkTimeout,
-                          NackError)
-from protocol_fakes import FakeDevice, FakePort, Impair, PtyDevice
+from flaplab.link import DeviceMismatch, HelloTimeout, Link, LinkOptions, LinkTimeout, NackError
 
 
 def link_to(device: FakeDevice, options: LinkOptions | None = None, **port_kw) -> Link:
@@ -17,9 +16,13 @@ def link_to(device: FakeDevice, options: LinkOptions | None = None, **port_kw) -
 
 
 def trajectory(episode_id: int, recorded_periods: int = 1) -> P.Message:
-    return P.LoadTrajectory(episode_id=episode_id, frequency_hz=1.0, unrecorded_half_periods=1,
-                            recorded_periods=recorded_periods,
-                            q1_coeffs_rad=[0.0, 0.5] + [0.0] * 15)
+    return P.LoadTrajectory(
+        episode_id=episode_id,
+        frequency_hz=1.0,
+        unrecorded_half_periods=1,
+        recorded_periods=recorded_periods,
+        q1_coeffs_rad=[0.0, 0.5] + [0.0] * 15,
+    )
 
 
 # ------------------------------------------------------------------ in process
@@ -33,7 +36,9 @@ def test_open_checks_hello_reads_config_and_requests_get_their_replies():
     assert isinstance(link.request(trajectory(1)), P.Ack)
     assert isinstance(link.request(P.GetStatus()), P.Status)
     c = link.counters
-    assert (c.crc_errors, c.framing_errors, c.dropped, c.duplicates, c.retries, c.timeouts) == (0,) * 6
+    assert (c.crc_errors, c.framing_errors, c.dropped, c.duplicates, c.retries, c.timeouts) == (
+        0,
+    ) * 6
 
 
 def test_a_device_that_boots_later_is_found_through_get_info():
@@ -95,7 +100,9 @@ def test_a_device_that_stops_answering_gives_link_timeout_after_bounded_retries(
     dev.mute = True
     before = len(dev.rx_times)
     t0 = dev.now
-    with pytest.raises(LinkTimeout, match=r"PING \(seq \d+\) got no reply from fake://device after 4 tries"):
+    with pytest.raises(
+        LinkTimeout, match=r"PING \(seq \d+\) got no reply from fake://device after 4 tries"
+    ):
         link.request(P.Ping(token=1))
     assert link.counters.retries == 3 and link.counters.timeouts == 1
     assert dev.now - t0 == pytest.approx(4 * 0.25, abs=0.05)

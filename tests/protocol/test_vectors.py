@@ -50,15 +50,20 @@ def same_fields(spec, got: dict, want: dict) -> bool:
 
 
 def test_vectors_are_current_with_the_schema():
-    r = subprocess.run([sys.executable, str(ROOT / "protocol/vectors/make_vectors.py"), "--check"],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "protocol/vectors/make_vectors.py"), "--check"],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
 
 
 def test_vectors_pin_the_version_hash_and_crc_check(vectors):
     assert vectors["protocol_version"] == P.PROTOCOL_VERSION
     assert int(vectors["schema_hash"], 16) == P.SCHEMA_HASH
-    assert P.crc32(vectors["crc_check"]["input_ascii"].encode()) == int(vectors["crc_check"]["crc32"], 16)
+    assert P.crc32(vectors["crc_check"]["input_ascii"].encode()) == int(
+        vectors["crc_check"]["crc32"], 16
+    )
 
 
 def test_the_vectors_cover_every_message_and_every_error(vectors):
@@ -75,7 +80,7 @@ def python_events(vector) -> list[dict]:
     out = []
     dec = P.FrameDecoder()
     # byte-at-a-time and all-at-once must agree
-    one_by_one = [e for i in range(len(stream)) for e in dec.feed(stream[i:i + 1])]
+    one_by_one = [e for i in range(len(stream)) for e in dec.feed(stream[i : i + 1])]
     events = P.FrameDecoder().feed(stream)
     assert [e.status for e in one_by_one] == [e.status for e in events]
     for ev in events:
@@ -84,8 +89,14 @@ def python_events(vector) -> list[dict]:
             continue
         f = ev.frame
         code = P.check_message(f, vector["sender"])
-        d = {"status": "FRAME_READY", "version": f.version, "type": f.type, "seq": f.seq,
-             "payload": f.payload.hex(), "check": code.name if code else "OK"}
+        d = {
+            "status": "FRAME_READY",
+            "version": f.version,
+            "type": f.type,
+            "seq": f.seq,
+            "payload": f.payload.hex(),
+            "check": code.name if code else "OK",
+        }
         if code is None:
             msg = P.decode_message(f, vector["sender"])
             d["message"] = msg.NAME
@@ -110,8 +121,9 @@ def compare(got: list[dict], want: list[dict]):
 @pytest.fixture(scope="module")
 def cpp_results(vector_driver, vectors):
     lines = "".join(f"{v['sender']} {v['wire'] or '-'}\n" for v in vectors["vectors"])
-    r = subprocess.run([str(vector_driver), "decode"], input=lines, capture_output=True,
-                       text=True, check=True)
+    r = subprocess.run(
+        [str(vector_driver), "decode"], input=lines, capture_output=True, text=True, check=True
+    )
     results, cur = [], []
     for line in r.stdout.splitlines():
         if line == "END":
@@ -122,9 +134,15 @@ def cpp_results(vector_driver, vectors):
         if parts[0] != "FRAME_READY":
             cur.append({"status": parts[0], "raw": line})
             continue
-        d = {"status": parts[0], "version": int(parts[1]), "type": int(parts[2]),
-             "seq": int(parts[3]), "payload": "" if parts[4] == "-" else parts[4],
-             "check": parts[5], "raw": line}
+        d = {
+            "status": parts[0],
+            "version": int(parts[1]),
+            "type": int(parts[2]),
+            "seq": int(parts[3]),
+            "payload": "" if parts[4] == "-" else parts[4],
+            "check": parts[5],
+            "raw": line,
+        }
         if d["check"] == "OK":
             d["message"] = parts[6]
             kv = dict(p.split("=", 1) for p in parts[7:])
@@ -137,6 +155,7 @@ def cpp_results(vector_driver, vectors):
 
 def vector_ids(vectors_json=None):
     import json
+
     data = json.loads((ROOT / "protocol/vectors/vectors.json").read_text())
     return [v["name"] for v in data["vectors"]]
 
@@ -173,8 +192,13 @@ def test_the_cpp_encoder_builds_every_valid_vector_from_its_fields(vector_driver
             vals = " ".join(f"{f.name}={field_text(f, e['fields'][f.name])}" for f in spec.fields)
             lines.append(f"{e['message']} {e['seq']} {vals}\n")
             expected.append((v["name"], v["wire"]))
-    r = subprocess.run([str(vector_driver), "encode"], input="".join(lines), capture_output=True,
-                       text=True, check=True)
+    r = subprocess.run(
+        [str(vector_driver), "encode"],
+        input="".join(lines),
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     out = r.stdout.splitlines()
     assert len(out) == len(expected)
     for got, (name, stream) in zip(out, expected):
@@ -193,7 +217,12 @@ def test_the_python_encoder_builds_every_valid_vector_from_its_fields(vectors):
                 if f.is_bytes:
                     x = bytes.fromhex(x)
                 elif f.is_array:
-                    x = [struct.unpack("<f", struct.pack("<I", int(a, 16)))[0] if isinstance(a, str) else a for a in x]
+                    x = [
+                        struct.unpack("<f", struct.pack("<I", int(a, 16)))[0]
+                        if isinstance(a, str)
+                        else a
+                        for a in x
+                    ]
                 elif isinstance(x, str):
                     x = struct.unpack("<f", struct.pack("<I", int(x, 16)))[0]
                 kw[f.name] = x
@@ -201,6 +230,11 @@ def test_the_python_encoder_builds_every_valid_vector_from_its_fields(vectors):
 
 
 def test_the_cpp_encoder_refuses_an_over_long_bytes_tail(vector_driver):
-    r = subprocess.run([str(vector_driver), "encode"], input="LOG 1 level=0 text=" + "61" * 97 + "\n",
-                       capture_output=True, text=True, check=True)
+    r = subprocess.run(
+        [str(vector_driver), "encode"],
+        input="LOG 1 level=0 text=" + "61" * 97 + "\n",
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     assert r.stdout.startswith("ERROR")

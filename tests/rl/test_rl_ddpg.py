@@ -73,7 +73,9 @@ def test_the_executed_torque_is_the_policy_torque_plus_the_table_noise_in_nm():
     np.random.seed(1234)
     executed = []
     for _ in range(300):
-        action, _ = model._sample_action(learning_starts=0, action_noise=model.action_noise, n_envs=1)
+        action, _ = model._sample_action(
+            learning_starts=0, action_noise=model.action_noise, n_envs=1
+        )
         executed.append(action[0, 0])
     np.random.seed(1234)
     expected = reference_ou_nm(300)
@@ -88,8 +90,14 @@ def test_the_noise_in_the_normalised_space_is_the_nm_noise_over_20():
     np.random.seed(5)
     assert np.allclose(normalised * 20.0, reference_ou_nm(200), atol=1e-5)
     # and it follows a different torque limit
-    half = ou_noise(dataclasses.replace(DDPGConfig(), env=FlapPendulumConfig(
-        pendulum=dataclasses.replace(FlapPendulumConfig().pendulum, torque_limit_nm=10.0))))
+    half = ou_noise(
+        dataclasses.replace(
+            DDPGConfig(),
+            env=FlapPendulumConfig(
+                pendulum=dataclasses.replace(FlapPendulumConfig().pendulum, torque_limit_nm=10.0)
+            ),
+        )
+    )
     np.random.seed(5)
     normalised = np.array([half()[0] for _ in range(200)])
     np.random.seed(5)
@@ -121,18 +129,29 @@ def test_same_seed_gives_the_same_first_1000_actions_of_a_learning_agent():
     assert not np.array_equal(a[:100], first_actions(22, 100))
 
 
-@pytest.mark.parametrize("field,value", [
-    ("actor_learning_rate", 0.0), ("critic_learning_rate", float("nan")), ("batch_size", 0),
-    ("total_steps", 0), ("tau", 0.0), ("gamma", 1.5), ("actor_layers", ()), ("seed", -1),
-    ("noise_sigma", -0.2),
-])
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("actor_learning_rate", 0.0),
+        ("critic_learning_rate", float("nan")),
+        ("batch_size", 0),
+        ("total_steps", 0),
+        ("tau", 0.0),
+        ("gamma", 1.5),
+        ("actor_layers", ()),
+        ("seed", -1),
+        ("noise_sigma", -0.2),
+    ],
+)
 def test_invalid_ddpg_settings_are_refused(field, value):
     with pytest.raises(ValueError):
         DDPGConfig(**{field: value})
 
 
 def test_a_run_is_named_by_its_punishment_and_seed():
-    assert DDPGConfig(seed=3, env=FlapPendulumConfig(punishment="step")).run_name == "ddpg-step-seed3"
+    assert (
+        DDPGConfig(seed=3, env=FlapPendulumConfig(punishment="step")).run_name == "ddpg-step-seed3"
+    )
     assert DDPGConfig(run_name="mine").run_name == "mine"
 
 

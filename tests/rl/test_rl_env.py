@@ -155,14 +155,22 @@ def test_the_episode_summary_adds_up_the_step_rewards():
     summary = step_info["flap_episode"]
     assert trunc and summary["reward"] == pytest.approx(total)
     assert summary["flaps"] > 0 and summary["flap_reward"] != 0.0
-    assert summary["reward"] == pytest.approx(summary["flap_reward"] + summary["guiding"]
-                                              - 10.0 * summary["out_of_bounds_steps"])
+    assert summary["reward"] == pytest.approx(
+        summary["flap_reward"] + summary["guiding"] - 10.0 * summary["out_of_bounds_steps"]
+    )
 
 
-@pytest.mark.parametrize("field,value", [
-    ("punishment", "sometimes"), ("control_hz", 0.0), ("substeps", 0), ("episode_min_s", 20.0),
-    ("amplitude_threshold_rad", -0.1), ("energy_floor_j", 0.0),
-])
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("punishment", "sometimes"),
+        ("control_hz", 0.0),
+        ("substeps", 0),
+        ("episode_min_s", 20.0),
+        ("amplitude_threshold_rad", -0.1),
+        ("energy_floor_j", 0.0),
+    ],
+)
 def test_invalid_env_settings_are_refused(field, value):
     with pytest.raises(ValueError, match=field.split("_")[0]):
         FlapPendulumConfig(**{field: value})

@@ -29,7 +29,11 @@ def reference(params, q0, qd0, torques, period_s):
         tau = min(max(tau, -params.torque_limit_nm), params.torque_limit_nm)
         sol = solve_ivp(
             lambda t, s: [s[1], (tau - m * g * l * math.sin(s[0])) / (m * l * l)],
-            (0.0, period_s), y, method="DOP853", rtol=1e-10, atol=1e-12,
+            (0.0, period_s),
+            y,
+            method="DOP853",
+            rtol=1e-10,
+            atol=1e-12,
         )
         y = sol.y[:, -1]
         out.append(y.copy())
@@ -40,10 +44,13 @@ CASES = [
     # name, q0, qd0, torque sequence over 3 s (150 control periods)
     ("free swing from 1 rad", 1.0, 0.0, np.zeros(150)),
     ("free swing near upright", 3.0, 0.0, np.zeros(150)),
-    ("random torques within the limit", 0.0, 0.0,
-     np.random.default_rng(7).uniform(-20, 20, 150)),
-    ("torques beyond the limit are saturated", 0.2, -1.0,
-     np.random.default_rng(8).uniform(-60, 60, 150)),
+    ("random torques within the limit", 0.0, 0.0, np.random.default_rng(7).uniform(-20, 20, 150)),
+    (
+        "torques beyond the limit are saturated",
+        0.2,
+        -1.0,
+        np.random.default_rng(8).uniform(-60, 60, 150),
+    ),
     ("over the top under full torque", 0.0, 0.0, np.full(150, 20.0)),
 ]
 
@@ -65,8 +72,9 @@ def test_energy_is_conserved_without_input_over_10_s(q0):
 
 def test_energy_gained_in_a_period_equals_the_work_of_the_torque():
     q_out, qd_out = np.empty(SUBSTEPS + 1), np.empty(SUBSTEPS + 1)
-    tau = advance_zoh(0.3, 2.0, 7.5, PERIOD_S, SUBSTEPS, *PARAMS.args, PARAMS.torque_limit_nm,
-                      q_out, qd_out)
+    tau = advance_zoh(
+        0.3, 2.0, 7.5, PERIOD_S, SUBSTEPS, *PARAMS.args, PARAMS.torque_limit_nm, q_out, qd_out
+    )
     work = tau * (q_out[-1] - q_out[0])  # constant torque: W = tau * delta q
     gained = energy_j(q_out[-1], qd_out[-1], *PARAMS.args) - energy_j(0.3, 2.0, *PARAMS.args)
     assert gained == pytest.approx(work, rel=1e-9)
@@ -93,9 +101,15 @@ def test_torque_saturates_at_the_motor_limit(tau, expected):
     assert saturate_torque(tau, PARAMS.torque_limit_nm) == expected
 
 
-@pytest.mark.parametrize("field,value", [
-    ("mass_kg", 0.0), ("arm_m", -1.0), ("torque_limit_nm", float("nan")), ("gravity_m_s2", -9.8),
-])
+@pytest.mark.parametrize(
+    "field,value",
+    [
+        ("mass_kg", 0.0),
+        ("arm_m", -1.0),
+        ("torque_limit_nm", float("nan")),
+        ("gravity_m_s2", -9.8),
+    ],
+)
 def test_invalid_parameters_are_refused(field, value):
     with pytest.raises(ValueError, match=field):
         PendulumParams(**{field: value})

@@ -25,7 +25,9 @@ def shape(a, b, lead_s=LEAD_S):
     that makes the pendulum (1 kg, 1 m) follow it (inverse dynamics)."""
     q = lambda t: a * math.sin(W * (t + lead_s)) + b * math.sin(2 * W * (t + lead_s))
     qd = lambda t: W * (a * math.cos(W * (t + lead_s)) + 2 * b * math.cos(2 * W * (t + lead_s)))
-    qdd = lambda t: -W * W * (a * math.sin(W * (t + lead_s)) + 4 * b * math.sin(2 * W * (t + lead_s)))
+    qdd = lambda t: (
+        -W * W * (a * math.sin(W * (t + lead_s)) + 4 * b * math.sin(2 * W * (t + lead_s)))
+    )
     tau = lambda t: qdd(t) + G * math.sin(q(t))
     return q, qd, tau
 
@@ -33,8 +35,11 @@ def shape(a, b, lead_s=LEAD_S):
 def sampled(fns, seconds):
     q, qd, tau = fns
     t = np.arange(1, round(seconds / DT) + 1) * DT  # sample i ends the interval (t - DT, t]
-    return (np.array([q(x) for x in t]), np.array([qd(x) for x in t]),
-            np.array([tau(x - DT / 2) for x in t]))  # torque over each interval: its midpoint
+    return (
+        np.array([q(x) for x in t]),
+        np.array([qd(x) for x in t]),
+        np.array([tau(x - DT / 2) for x in t]),
+    )  # torque over each interval: its midpoint
 
 
 def tracker_for(fns, **kwargs):
@@ -55,9 +60,12 @@ def score(fns, seconds, punishment="end", **overrides):
     scorer = EpisodeScorer(FlapPendulumConfig(punishment=punishment, **overrides))
     scorer.reset(fns[0](0.0), fns[1](0.0))
     q, qd, tau = sampled(fns, seconds)
-    steps = [scorer.score_step(q[i:i + SUB], qd[i:i + SUB], tau[i:i + SUB], DT,
-                               last=i + SUB >= len(q))
-             for i in range(0, len(q), SUB)]
+    steps = [
+        scorer.score_step(
+            q[i : i + SUB], qd[i : i + SUB], tau[i : i + SUB], DT, last=i + SUB >= len(q)
+        )
+        for i in range(0, len(q), SUB)
+    ]
     return scorer, steps
 
 
@@ -83,10 +91,13 @@ def test_a_flap_with_the_slow_stroke_positive_has_a_negative_reward():
     assert steps[99].flap_reward == pytest.approx(h / e, rel=1e-4)
 
 
-@pytest.mark.parametrize("a,b,case", [
-    (0.05, 0.015, "both half-swings below 0.1 rad"),
-    (0.09, 0.0, "a symmetric swing of 0.09 rad"),
-])
+@pytest.mark.parametrize(
+    "a,b,case",
+    [
+        (0.05, 0.015, "both half-swings below 0.1 rad"),
+        (0.09, 0.0, "a symmetric swing of 0.09 rad"),
+    ],
+)
 def test_a_too_small_swing_completes_flaps_but_earns_nothing(a, b, case):
     scorer, steps = score(shape(a, b), 3.0, punishment="end")
     assert scorer.tracker.flaps_completed == 2
@@ -145,22 +156,28 @@ def test_the_end_punishment_is_not_given_when_a_flap_counted():
     assert all(s.guiding == 0.0 for s in steps)
 
 
-@pytest.mark.parametrize("q,qmax,qmin,expected", [
-    (0.0, 0.0, 0.0, -0.01 * 0.2),  # at rest: distance 0.1 to each threshold
-    (0.05, 0.05, 0.0, -0.01 * (0.05 + 0.15)),
-    (0.0, 0.12, -0.03, -0.01 * 0.1),  # +0.1 reached, 0.1 left to -0.1
-    (-0.2, 0.12, -0.2, 0.0),  # both reached
-])
+@pytest.mark.parametrize(
+    "q,qmax,qmin,expected",
+    [
+        (0.0, 0.0, 0.0, -0.01 * 0.2),  # at rest: distance 0.1 to each threshold
+        (0.05, 0.05, 0.0, -0.01 * (0.05 + 0.15)),
+        (0.0, 0.12, -0.03, -0.01 * 0.1),  # +0.1 reached, 0.1 left to -0.1
+        (-0.2, 0.12, -0.2, 0.0),  # both reached
+    ],
+)
 def test_step_punishment_cases(q, qmax, qmin, expected):
     assert step_punishment(q, qmax, qmin, 0.1, 0.01) == pytest.approx(expected)
 
 
-@pytest.mark.parametrize("qmax,qmin,flaps,expected", [
-    (0.0, 0.0, 0, -0.2),
-    (0.04, -0.07, 0, -(0.06 + 0.03)),
-    (0.5, -0.5, 0, 0.0),  # both thresholds reached, no flap: nothing missed
-    (0.04, -0.07, 1, 0.0),  # a flap counted: no punishment
-])
+@pytest.mark.parametrize(
+    "qmax,qmin,flaps,expected",
+    [
+        (0.0, 0.0, 0, -0.2),
+        (0.04, -0.07, 0, -(0.06 + 0.03)),
+        (0.5, -0.5, 0, 0.0),  # both thresholds reached, no flap: nothing missed
+        (0.04, -0.07, 1, 0.0),  # a flap counted: no punishment
+    ],
+)
 def test_end_punishment_cases(qmax, qmin, flaps, expected):
     assert end_punishment(qmax, qmin, 0.1, flaps) == pytest.approx(expected)
 
@@ -183,8 +200,9 @@ def test_flap_detection_does_not_depend_on_how_the_trajectory_is_chunked():
     tracker = tracker_for(fns)
     rng = np.random.default_rng(0)
     cuts = np.sort(rng.choice(np.arange(1, len(q)), 40, replace=False))
-    parts = [tracker.feed(q[a:b], qd[a:b], tau[a:b], DT)
-             for a, b in zip([0, *cuts], [*cuts, len(q)])]
+    parts = [
+        tracker.feed(q[a:b], qd[a:b], tau[a:b], DT) for a, b in zip([0, *cuts], [*cuts, len(q)])
+    ]
     assert sum(p.reward for p in parts) == pytest.approx(whole.reward, rel=1e-12)
     assert sum(p.counted for p in parts) == whole.counted == 2
 
@@ -195,8 +213,9 @@ def test_flap_reward_converges_with_coarser_sampling(dt_s):
     h, e = expected_ratio(fns, 1.0 - LEAD_S, 2.0 - LEAD_S)
     q, qd, tau = fns
     t = np.arange(1, round(3.0 / dt_s) + 1) * dt_s
-    step = tracker_for(fns).feed([q(x) for x in t], [qd(x) for x in t],
-                                 [tau(x - dt_s / 2) for x in t], dt_s)
+    step = tracker_for(fns).feed(
+        [q(x) for x in t], [qd(x) for x in t], [tau(x - dt_s / 2) for x in t], dt_s
+    )
     assert step.counted == 2
     assert step.reward == pytest.approx(2 * h / e, rel=1e-2 if dt_s > 0.005 else 2e-3)
 

@@ -15,19 +15,49 @@ from flaplab.rl.plots import plot_run
 from flaplab.rl.run import read_episodes
 
 ROOT = Path(__file__).resolve().parents[2]
-EPISODE_KEYS = {"episode", "reward", "length", "flaps", "punishment", "flaps_completed",
-                "out_of_bounds_steps", "guiding", "flap_reward", "q_max_rad", "q_min_rad", "step",
-                "wall_s"}
+EPISODE_KEYS = {
+    "episode",
+    "reward",
+    "length",
+    "flaps",
+    "punishment",
+    "flaps_completed",
+    "out_of_bounds_steps",
+    "guiding",
+    "flap_reward",
+    "q_max_rad",
+    "q_min_rad",
+    "step",
+    "wall_s",
+}
 
 
 def test_a_short_training_run_through_the_cli_stores_a_complete_run(tmp_path):
     run_dir = tmp_path / "run"
     env = {**os.environ, "FLAPLAB_ROOT": str(ROOT)}
     proc = subprocess.run(
-        [sys.executable, "-m", "flaplab.cli", "rl", "train", "--punishment", "step", "--steps",
-         "120", "--seed", "871", "--run", str(run_dir), "--checkpoint-every", "60",
-         "--no-progress"],
-        capture_output=True, text=True, env=env, timeout=300,
+        [
+            sys.executable,
+            "-m",
+            "flaplab.cli",
+            "rl",
+            "train",
+            "--punishment",
+            "step",
+            "--steps",
+            "120",
+            "--seed",
+            "871",
+            "--run",
+            str(run_dir),
+            "--checkpoint-every",
+            "60",
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
     )
     assert proc.returncode == 0, proc.stderr
     assert str(run_dir) in proc.stdout
@@ -39,7 +69,9 @@ def test_a_short_training_run_through_the_cli_stores_a_complete_run(tmp_path):
     assert meta["config"]["env"]["punishment"] == "step"
     assert meta["config"]["actor_learning_rate"] == 1e-4
     assert meta["config"]["critic_learning_rate"] == 1e-3
-    assert {"torch", "stable_baselines3", "gymnasium", "numpy", "flaplab", "git_commit"} <= set(meta["versions"])
+    assert {"torch", "stable_baselines3", "gymnasium", "numpy", "flaplab", "git_commit"} <= set(
+        meta["versions"]
+    )
     assert meta["name"] == "ddpg-step-seed871-120steps"
 
     lines = (run_dir / "episodes.jsonl").read_text().splitlines()
@@ -53,7 +85,9 @@ def test_a_short_training_run_through_the_cli_stores_a_complete_run(tmp_path):
 
     assert (run_dir / "model.zip").stat().st_size > 0
     assert sorted(p.name for p in (run_dir / "checkpoints").iterdir()) == [
-        "step_120.zip", "step_60.zip"]
+        "step_120.zip",
+        "step_60.zip",
+    ]
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["status"] == "completed" and summary["steps"] == 120
     assert summary["episodes"] == len(episodes)
@@ -66,8 +100,19 @@ def test_training_into_an_existing_run_is_refused_and_changes_nothing(tmp_path, 
     run_dir.mkdir()
     (run_dir / "episodes.jsonl").write_text('{"episode": 0, "reward": 1.0}\n')
     before = (run_dir / "episodes.jsonl").read_bytes()
-    code = main(["rl", "train", "--punishment", "end", "--steps", "10", "--run", str(run_dir),
-                 "--no-progress"])
+    code = main(
+        [
+            "rl",
+            "train",
+            "--punishment",
+            "end",
+            "--steps",
+            "10",
+            "--run",
+            str(run_dir),
+            "--no-progress",
+        ]
+    )
     assert code == 2
     err = capsys.readouterr().err
     assert "already exists" in err and len(err.strip().splitlines()) == 1
@@ -75,12 +120,15 @@ def test_training_into_an_existing_run_is_refused_and_changes_nothing(tmp_path, 
     assert sorted(p.name for p in run_dir.iterdir()) == ["episodes.jsonl"]
 
 
-@pytest.mark.parametrize("argv", [
-    ["rl", "train", "--punishment", "sometimes"],
-    ["rl", "train", "--punishment", "end", "--steps", "0"],
-    ["rl", "train", "--punishment", "end", "--seed", "-4"],
-    ["rl", "train"],
-])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["rl", "train", "--punishment", "sometimes"],
+        ["rl", "train", "--punishment", "end", "--steps", "0"],
+        ["rl", "train", "--punishment", "end", "--seed", "-4"],
+        ["rl", "train"],
+    ],
+)
 def test_bad_arguments_are_refused(argv):
     with pytest.raises(SystemExit) as exc:
         main(argv)
@@ -90,18 +138,30 @@ def test_bad_arguments_are_refused(argv):
 def fake_run(tmp_path, rewards, tail=""):
     run_dir = tmp_path / "fake"
     run_dir.mkdir()
-    (run_dir / "config.json").write_text(json.dumps(
-        {"kind": "rl", "name": "fake", "config": {"env": {"punishment": "end"}}}))
-    lines = [json.dumps({"episode": i, "reward": r, "length": 100, "flaps": int(r > 0),
-                         "out_of_bounds_steps": 5 if r < -100 else 0, "step": 100 * (i + 1)})
-             for i, r in enumerate(rewards)]
+    (run_dir / "config.json").write_text(
+        json.dumps({"kind": "rl", "name": "fake", "config": {"env": {"punishment": "end"}}})
+    )
+    lines = [
+        json.dumps(
+            {
+                "episode": i,
+                "reward": r,
+                "length": 100,
+                "flaps": int(r > 0),
+                "out_of_bounds_steps": 5 if r < -100 else 0,
+                "step": 100 * (i + 1),
+            }
+        )
+        for i, r in enumerate(rewards)
+    ]
     (run_dir / "episodes.jsonl").write_text("".join(line + "\n" for line in lines) + tail)
     return run_dir
 
 
 def digest(run_dir):
-    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in run_dir.iterdir() if p.is_file()}
+    return {
+        p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in run_dir.iterdir() if p.is_file()
+    }
 
 
 def test_plot_run_draws_the_raw_and_zoomed_reward_per_episode(tmp_path):
@@ -122,14 +182,27 @@ def test_plot_run_skips_a_truncated_last_line_with_a_warning(tmp_path, capsys):
     assert "last line" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("damage,message", [
-    (lambda d: (d / "episodes.jsonl").write_text('{"episode": 0, "reward": 1}\nnot json\n{"episode": 2, "reward": 1}\n'), "episodes.jsonl:2"),
-    (lambda d: (d / "episodes.jsonl").write_text('{"episode": 0, "reward": 1}\n{"episode": 5, "reward": 1}\n'), "not episode 1"),
-    (lambda d: (d / "config.json").write_text('{"kind": "optim"}'), "not a chapter 4 run"),
-    (lambda d: (d / "config.json").write_text('{"kind": '), "corrupt"),
-    (lambda d: (d / "config.json").unlink(), "not a run directory"),
-    (lambda d: (d / "episodes.jsonl").write_text(""), "no finished episode"),
-])
+@pytest.mark.parametrize(
+    "damage,message",
+    [
+        (
+            lambda d: (d / "episodes.jsonl").write_text(
+                '{"episode": 0, "reward": 1}\nnot json\n{"episode": 2, "reward": 1}\n'
+            ),
+            "episodes.jsonl:2",
+        ),
+        (
+            lambda d: (d / "episodes.jsonl").write_text(
+                '{"episode": 0, "reward": 1}\n{"episode": 5, "reward": 1}\n'
+            ),
+            "not episode 1",
+        ),
+        (lambda d: (d / "config.json").write_text('{"kind": "optim"}'), "not a chapter 4 run"),
+        (lambda d: (d / "config.json").write_text('{"kind": '), "corrupt"),
+        (lambda d: (d / "config.json").unlink(), "not a run directory"),
+        (lambda d: (d / "episodes.jsonl").write_text(""), "no finished episode"),
+    ],
+)
 def test_plot_run_names_what_is_wrong_with_a_damaged_run(tmp_path, damage, message):
     run_dir = fake_run(tmp_path, [-0.2, 0.4])
     damage(run_dir)

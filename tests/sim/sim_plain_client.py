@@ -74,14 +74,25 @@ def matched_config(**extra) -> dict:
     return g
 
 
-def trajectory(episode_id: int, frequency_hz: float = 1.0, q1_amp_rad: float = 0.6,
-               q2_amp_rad: float = 0.3, unrecorded_half_periods: int = 1, recorded_periods: int = 1):
+def trajectory(
+    episode_id: int,
+    frequency_hz: float = 1.0,
+    q1_amp_rad: float = 0.6,
+    q2_amp_rad: float = 0.3,
+    unrecorded_half_periods: int = 1,
+    recorded_periods: int = 1,
+):
     q1 = [0.0] * 17
     q2 = [0.0] * 17
-    q1[2] = q1_amp_rad          # b1: sin
-    q1[3] = 0.1 * q1_amp_rad    # a2
-    q2[1] = q2_amp_rad          # a1: cos
-    return P.LoadTrajectory(episode_id=episode_id, frequency_hz=frequency_hz,
-                            unrecorded_half_periods=unrecorded_half_periods,
-                            recorded_periods=recorded_periods, reserved=0,
-                            q1_coeffs_rad=tuple(q1), q2_coeffs_rad=tuple(q2))
+    q1[2] = q1_amp_rad  # b1: sin
+    q1[3] = 0.1 * q1_amp_rad  # a2
+    q2[1] = q2_amp_rad  # a1: cos
+    return P.LoadTrajectory(
+        episode_id=episode_id,
+        frequency_hz=frequency_hz,
+        unrecorded_half_periods=unrecorded_half_periods,
+        recorded_periods=recorded_periods,
+        reserved=0,
+        q1_coeffs_rad=tuple(q1),
+        q2_coeffs_rad=tuple(q2),
+    )

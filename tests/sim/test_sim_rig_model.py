@@ -77,7 +77,9 @@ def reference_mass_matrix(q1, q2, params: rig.RigParams):
 
 def test_mass_matrix_is_the_reports_jacobian_adjoint_inertia_product():
     for q1, q2 in RANDOM_Q[:50]:
-        np.testing.assert_allclose(m_of(q2), reference_mass_matrix(q1, q2, P), rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(
+            m_of(q2), reference_mass_matrix(q1, q2, P), rtol=1e-12, atol=1e-15
+        )
 
 
 def test_closed_forms_match_the_sympy_derivation():
@@ -91,26 +93,49 @@ def test_closed_forms_match_the_sympy_derivation():
     M, C, G, V, _ = mod.derive()
     syms = {s.name: s for s in (M.free_symbols | C.free_symbols | G.free_symbols | V.free_symbols)}
     jx, jy, jz = P.wing_inertia_cog_kg_m2
-    values = {"m1": P.servo_mass_kg, "c1": P.servo_cog_radius_m,
-              "J1x": P.servo_inertia_x_kg_m2 + P.q1_rotor_inertia_kg_m2, "J1y": 2e-4, "J1z": 2e-4,
-              "m2": P.wing_mass_kg, "d": P.wing_cog_radius_m, "J2x": jx, "J2y": jy, "J2z": jz,
-              "g": P.gravity_m_s2}
+    values = {
+        "m1": P.servo_mass_kg,
+        "c1": P.servo_cog_radius_m,
+        "J1x": P.servo_inertia_x_kg_m2 + P.q1_rotor_inertia_kg_m2,
+        "J1y": 2e-4,
+        "J1z": 2e-4,
+        "m2": P.wing_mass_kg,
+        "d": P.wing_cog_radius_m,
+        "J2x": jx,
+        "J2y": jy,
+        "J2z": jz,
+        "g": P.gravity_m_s2,
+    }
     subs = {syms[k]: v for k, v in values.items() if k in syms}
     args = [syms[n] for n in ("q1", "q2", "q1d", "q2d")]
     fM, fC, fG, fV = (sp.lambdify(args, X.subs(subs), "numpy") for X in (M, C, G, V))
     for (q1, q2), (q1d, q2d) in zip(RANDOM_Q[:40], RANDOM_QD[:40]):
-        np.testing.assert_allclose(m_of(q2), np.array(fM(q1, q2, q1d, q2d), float), rtol=1e-12, atol=1e-15)
-        np.testing.assert_allclose(c_of(q2, q1d, q2d), np.array(fC(q1, q2, q1d, q2d), float),
-                                   rtol=1e-12, atol=1e-14)
-        np.testing.assert_allclose(rig.gravity_vector(q1, p), np.array(fG(q1, q2, q1d, q2d), float).ravel(),
-                                   rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(
+            m_of(q2), np.array(fM(q1, q2, q1d, q2d), float), rtol=1e-12, atol=1e-15
+        )
+        np.testing.assert_allclose(
+            c_of(q2, q1d, q2d), np.array(fC(q1, q2, q1d, q2d), float), rtol=1e-12, atol=1e-14
+        )
+        np.testing.assert_allclose(
+            rig.gravity_vector(q1, p),
+            np.array(fG(q1, q2, q1d, q2d), float).ravel(),
+            rtol=1e-12,
+            atol=1e-14,
+        )
         # V up to its constant: the model's is zero at rest hanging
-        assert rig.potential_energy(q1, p) == pytest.approx(float(fV(q1, q2, q1d, q2d)) - float(fV(0, 0, 0, 0)),
-                                                          rel=1e-12, abs=1e-14)
+        assert rig.potential_energy(q1, p) == pytest.approx(
+            float(fV(q1, q2, q1d, q2d)) - float(fV(0, 0, 0, 0)), rel=1e-12, abs=1e-14
+        )
 
 
-@pytest.mark.parametrize("params", [P, replace(P, wing_root_radius_m=0.05, wing_mass_kg=0.3),
-                                    replace(P, q2_output_inertia_kg_m2=1e-3)])
+@pytest.mark.parametrize(
+    "params",
+    [
+        P,
+        replace(P, wing_root_radius_m=0.05, wing_mass_kg=0.3),
+        replace(P, q2_output_inertia_kg_m2=1e-3),
+    ],
+)
 def test_mass_matrix_is_symmetric_positive_definite_over_random_q(params):
     pk = params.packed()
     for _, q2 in RANDOM_Q:
@@ -137,8 +162,13 @@ def test_gravity_is_the_gradient_of_the_potential():
 
 
 def test_energy_is_conserved_without_damping_and_input():
-    free = replace(P, drag_coefficient=0.0, q1_damping_nm_s_per_rad=0.0, q2_damping_nm_s_per_rad=0.0,
-                   q2_servo_stall_torque_nm=0.0)
+    free = replace(
+        P,
+        drag_coefficient=0.0,
+        q1_damping_nm_s_per_rad=0.0,
+        q2_damping_nm_s_per_rad=0.0,
+        q2_servo_stall_torque_nm=0.0,
+    )
     pf = free.packed()
     for q1, q2, q1d, q2d in [(0.3, 0.2, 4.0, 3.0), (2.5, -1.0, -6.0, 8.0), (0.0, 0.7, 12.0, -2.0)]:
         state = (q1, q2, q1d, q2d)
@@ -168,8 +198,14 @@ def test_plant_steps_agree_with_solve_ivp_over_3_s():
     y = np.array(plant.state)
     worst = 0.0
     for uk, qk in zip(u, q2c):
-        sol = solve_ivp(lambda t, x: rig.rhs(x[0], x[1], x[2], x[3], uk, qk, p), (0.0, segment_s), y,
-                        method="DOP853", rtol=1e-10, atol=1e-12)
+        sol = solve_ivp(
+            lambda t, x: rig.rhs(x[0], x[1], x[2], x[3], uk, qk, p),
+            (0.0, segment_s),
+            y,
+            method="DOP853",
+            rtol=1e-10,
+            atol=1e-12,
+        )
         y = sol.y[:, -1]
         n = np.empty(ticks)
         rig.run_open_loop(plant.ctx, np.full(ticks, uk), np.full(ticks, qk), dt, n)
@@ -205,8 +241,13 @@ def test_drag_torque_is_the_integral_of_r_dF_opposing_q1_velocity():
     q1d = 7.0
     for q2 in (0.0, 0.5, -1.2, math.pi / 2):
         area_per_r = P.wing_chord_m * abs(math.cos(q2))
-        expect, _ = quad(lambda r: r * 0.5 * P.air_density_kg_m3 * P.drag_coefficient * area_per_r
-                         * (r * q1d) ** 2, P.wing_root_radius_m, P.wing_root_radius_m + P.wing_span_m)
+        expect, _ = quad(
+            lambda r: (
+                r * 0.5 * P.air_density_kg_m3 * P.drag_coefficient * area_per_r * (r * q1d) ** 2
+            ),
+            P.wing_root_radius_m,
+            P.wing_root_radius_m + P.wing_span_m,
+        )
         assert rig.drag_torque(q2, q1d, p) == pytest.approx(-expect, rel=1e-12, abs=1e-15)
         assert rig.drag_torque(q2, -q1d, p) == pytest.approx(expect, rel=1e-12, abs=1e-15)
     assert rig.drag_torque(0.3, 0.0, p) == 0.0
@@ -265,8 +306,14 @@ def test_sensor_noise_is_deterministic_for_a_seed_and_has_its_stated_spread():
 
 
 def test_the_cfunc_plant_step_is_the_same_step_through_a_c_pointer():
-    proto = ctypes.CFUNCTYPE(None, ctypes.POINTER(ctypes.c_double), ctypes.c_double, ctypes.c_double,
-                             ctypes.c_double, ctypes.POINTER(ctypes.c_double))
+    proto = ctypes.CFUNCTYPE(
+        None,
+        ctypes.POINTER(ctypes.c_double),
+        ctypes.c_double,
+        ctypes.c_double,
+        ctypes.c_double,
+        ctypes.POINTER(ctypes.c_double),
+    )
     fn = proto(rig.plant_step_cfunc.address)
     a = rig.RigPlant(P.with_sensor(1.0), seed=3, q1_rad=0.2)
     b = rig.RigPlant(P.with_sensor(1.0), seed=3, q1_rad=0.2)
@@ -279,9 +326,16 @@ def test_the_cfunc_plant_step_is_the_same_step_through_a_c_pointer():
     assert np.array_equal(a.ctx, b.ctx)
 
 
-@pytest.mark.parametrize("field, value", [("wing_mass_kg", 0.0), ("wing_span_m", -0.1),
-                                          ("drag_coefficient", float("nan")), ("encoder_quantise", 1),
-                                          ("torque_constant_nm_per_count", float("inf"))])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("wing_mass_kg", 0.0),
+        ("wing_span_m", -0.1),
+        ("drag_coefficient", float("nan")),
+        ("encoder_quantise", 1),
+        ("torque_constant_nm_per_count", float("inf")),
+    ],
+)
 def test_bad_parameters_are_refused_with_the_field_named(field, value):
     with pytest.raises(ValueError, match=field):
         replace(P, **{field: value})
@@ -292,13 +346,25 @@ def test_matched_gains_place_a_stable_loop_and_stock_gains_do_not():
         wc = 2 * math.pi * 30.0
         kt = P.torque_constant_nm_per_count
         # J s^2 (s (s + wc)) + kt (kp s (s + wc) + ki (s + wc) + kd wc s^2)
-        ch = np.polyadd(np.polymul([j, 0, 0], [1, wc, 0]),
-                        kt * (np.polyadd(np.polyadd(kp * np.array([1, wc, 0]), ki * np.array([1, wc])),
-                                         kd * wc * np.array([1, 0, 0]))))
+        ch = np.polyadd(
+            np.polymul([j, 0, 0], [1, wc, 0]),
+            kt
+            * (
+                np.polyadd(
+                    np.polyadd(kp * np.array([1, wc, 0]), ki * np.array([1, wc])),
+                    kd * wc * np.array([1, 0, 0]),
+                )
+            ),
+        )
         return np.roots(ch)
 
     g = rig.matched_gains(P)
     for j in P.q1_inertia_kg_m2:
-        assert np.all(poles(g["kp_counts_per_rad"], g["ki_counts_per_rad_s"], g["kd_counts_s_per_rad"], j).real < 0)
+        assert np.all(
+            poles(
+                g["kp_counts_per_rad"], g["ki_counts_per_rad_s"], g["kd_counts_s_per_rad"], j
+            ).real
+            < 0
+        )
         assert np.any(poles(859.0, 74485.0, 2.2, j).real > 0)
     assert g["gravity_gain_counts"] == P.gravity_gain_counts

@@ -8,13 +8,12 @@ import math
 import numpy as np
 import pytest
 import serial
+from sim_plain_client import PlainClient, matched_config, trajectory
 
 import flaplab  # noqa: F401  (registers sil://)
 from flaplab import protocol as P
 from flaplab_sim import peer, rig
 from flaplab_sim.sil.port import SilOptions, _Channel
-
-from sim_plain_client import PlainClient, matched_config, trajectory
 
 
 def open_client(url: str, **cfg) -> PlainClient:
@@ -57,7 +56,9 @@ def test_a_whole_episode_runs_with_telemetry_and_matches_the_scipy_peer():
     assert len(tel) == res.telemetry_sent == 100
     assert [m.sample_index for m in tel] == list(range(0, 6500, 65))
     assert max(abs(m.q1_rad - m.q1_ref_rad) for m in tel) < 0.1
-    pe = peer.run_episode_scipy(t.q1_coeffs_rad, t.q2_coeffs_rad, 1.0, gains=peer.PidfGains.matched())
+    pe = peer.run_episode_scipy(
+        t.q1_coeffs_rad, t.q2_coeffs_rad, 1.0, gains=peer.PidfGains.matched()
+    )
     assert res.sum_abs_u_q8 / 256 / 6500 == pytest.approx(pe.integral_abs_u, rel=0.1)
     assert res.sum_u2_q16 / 65536 / 6500 == pytest.approx(pe.integral_u2, rel=0.2)
     assert c.port.clock() == pytest.approx(res.episode_ticks / 6500, abs=0.2)
@@ -106,8 +107,14 @@ def test_a_device_reset_at_a_given_time_reboots_with_hello():
     assert port.stats["resets"] == 1
 
 
-@pytest.mark.parametrize("url", ["sil://?drop=0.002&seed=5", "sil://?corrupt=0.002&seed=6",
-                                 "sil://?drop=0.001&corrupt=0.001&delay=0.001&seed=7"])
+@pytest.mark.parametrize(
+    "url",
+    [
+        "sil://?drop=0.002&seed=5",
+        "sil://?corrupt=0.002&seed=6",
+        "sil://?drop=0.001&corrupt=0.001&delay=0.001&seed=7",
+    ],
+)
 def test_byte_faults_are_detected_and_never_turn_into_a_wrong_result(url):
     clean = open_client("sil://?seed=5")
     _, ref, ref_tel = run_episode(clean, 1, recorded_periods=4)
@@ -142,21 +149,34 @@ def test_byte_faults_are_detected_and_never_turn_into_a_wrong_result(url):
     assert sum(v for k, v in s.items() if k.startswith("to_")) > 0
     d = c.dec.counters
     if s["to_host_dropped"] + s["to_host_corrupted"] > 0:
-        assert d.crc_errors + d.cobs_errors + d.length_errors > 0  # the damage was seen, not passed on
+        assert (
+            d.crc_errors + d.cobs_errors + d.length_errors > 0
+        )  # the damage was seen, not passed on
     assert isinstance(res, P.EpisodeResult)
     # the plant starts from the same rest, so what got through intact is exactly the clean run
     assert res.status == ref.status and res.sample_count == ref.sample_count
     assert (res.sum_abs_u_q8, res.sum_u_q8, res.sum_u2_q16, res.max_tracking_error_rad) == (
-        ref.sum_abs_u_q8, ref.sum_u_q8, ref.sum_u2_q16, ref.max_tracking_error_rad)
+        ref.sum_abs_u_q8,
+        ref.sum_u_q8,
+        ref.sum_u2_q16,
+        ref.max_tracking_error_rad,
+    )
     clean_samples = {m.sample_index: m for m in ref_tel}
     got = [m for m in c.inbox if isinstance(m, P.Telemetry) and m.episode_id == 1]
     assert got and all(m == clean_samples[m.sample_index] for m in got)
 
 
 def test_url_options_are_checked():
-    assert SilOptions.from_url("sil://?seed=3&noise=1&drop=0.1&delay_ms=5&silent_after=2") == SilOptions(
-        seed=3, noise=1.0, drop=0.1, delay_ms=5.0, silent_after=2.0)
-    for bad in ("sil://?dropp=0.1", "sil://?drop=2", "sil://?seed=x", "sil://?noise=-1", "sil://?q1=nan"):
+    assert SilOptions.from_url(
+        "sil://?seed=3&noise=1&drop=0.1&delay_ms=5&silent_after=2"
+    ) == SilOptions(seed=3, noise=1.0, drop=0.1, delay_ms=5.0, silent_after=2.0)
+    for bad in (
+        "sil://?dropp=0.1",
+        "sil://?drop=2",
+        "sil://?seed=x",
+        "sil://?noise=-1",
+        "sil://?q1=nan",
+    ):
         with pytest.raises(serial.SerialException):
             serial.serial_for_url(bad)
 
@@ -176,12 +196,12 @@ def test_fault_channel_is_chunking_invariant_and_keeps_byte_order():
         return bytes(out), (ch.dropped, ch.corrupted, ch.delayed)
 
     whole = through([data])
-    pieces = through([data[i:i + 37] for i in range(0, len(data), 37)])
+    pieces = through([data[i : i + 37] for i in range(0, len(data), 37)])
     assert whole[0] == pieces[0] and whole[1] == pieces[1]
     assert 0 < whole[1][0] < 0.1 * len(data) and whole[1][1] > 0
     clean = _Channel(np.random.SeedSequence(9), 0.0, 0.0, 0.3, 30)
     for i in range(0, len(data), 100):
-        clean.push(data[i:i + 100], i)
+        clean.push(data[i : i + 100], i)
     assert clean.pop_ready(10**9) == data  # delays never reorder
 
 
@@ -196,4 +216,6 @@ def test_the_firmwares_gravity_compensation_alone_holds_the_rig_with_zero_pid_ga
     # the firmware's fixed-point sine is good to ~1 %; without it the wing would fall ~1 rad
     assert abs(port.plant.state[0] - q1_0) < 0.05
     u = port.device.last().u_counts
-    assert u == pytest.approx(rig.RigParams().gravity_gain_counts * math.sin(port.plant.state[0]), abs=1.0)
+    assert u == pytest.approx(
+        rig.RigParams().gravity_gain_counts * math.sin(port.plant.state[0]), abs=1.0
+    )

@@ -11,12 +11,11 @@ from pathlib import Path
 
 import pytest
 import serial
+from sim_plain_client import PlainClient, matched_config, trajectory
 
 import flaplab  # noqa: F401
 from flaplab import protocol as P
 from flaplab_sim.sil import validate_trajectory
-
-from sim_plain_client import PlainClient, matched_config, trajectory
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -24,8 +23,13 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.fixture
 def sil_pty():
     env = dict(os.environ, FLAPLAB_ROOT=str(ROOT))
-    proc = subprocess.Popen([sys.executable, "-m", "flaplab.cli", "sil", "--seed", "2", "--speed", "4"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "flaplab.cli", "sil", "--seed", "2", "--speed", "4"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     try:
         path = proc.stdout.readline().strip()
         if not path:
@@ -89,16 +93,28 @@ def test_link_reports_byte_faults_and_delivers_only_what_the_device_sent():
     assert stats["to_host_dropped"] + stats["to_host_corrupted"] > 0
     assert c.crc_errors + c.framing_errors + c.dropped > 0
     assert (res.status, res.sample_count, res.sum_abs_u_q8, res.sum_u_q8, res.sum_u2_q16) == (
-        ref.status, ref.sample_count, ref.sum_abs_u_q8, ref.sum_u_q8, ref.sum_u2_q16)
+        ref.status,
+        ref.sample_count,
+        ref.sum_abs_u_q8,
+        ref.sum_u_q8,
+        ref.sum_u2_q16,
+    )
     by_index = {m.sample_index: m for m in ref_tel}
     assert tel and all(m == by_index[m.sample_index] for m in tel)
     assert len(tel) < len(ref_tel)  # some telemetry was lost, none was invented
 
 
-@pytest.mark.parametrize("case, expect", [
-    ("ok", None), ("coeff", "COEFF_BOUND"), ("freq", "FREQ_RANGE"), ("nan", "NOT_FINITE"),
-    ("peak", "Q1_LIMIT"), ("q2", "Q2_LIMIT"),
-])
+@pytest.mark.parametrize(
+    "case, expect",
+    [
+        ("ok", None),
+        ("coeff", "COEFF_BOUND"),
+        ("freq", "FREQ_RANGE"),
+        ("nan", "NOT_FINITE"),
+        ("peak", "Q1_LIMIT"),
+        ("q2", "Q2_LIMIT"),
+    ],
+)
 def test_the_firmwares_validator_is_callable_from_python(case, expect):
     q1 = [0.0] * 17
     q2 = [0.0] * 17

@@ -20,23 +20,48 @@ def _episodes_map(text: str | None) -> dict[str, int]:
         try:
             out[name.strip()] = int(value)
         except ValueError:
-            raise FlaplabError(f"--episodes-for: expected NAME=EPISODES[,NAME=EPISODES...], got {part!r}") from None
+            raise FlaplabError(
+                f"--episodes-for: expected NAME=EPISODES[,NAME=EPISODES...], got {part!r}"
+            ) from None
         if out[name.strip()] < 1:
             raise FlaplabError(f"--episodes-for: {name.strip()} needs at least 1 episode")
     return out
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("experiment", help="an experiment name (flaplab train --list) or an experiment .py file")
-    p.add_argument("--optimisers", default="ac,random,cmaes,bo", help="comma-separated optimiser names (default: %(default)s)")
-    p.add_argument("--seeds", type=int, default=5, help="seeds 0..K-1 per optimiser (default: %(default)s)")
-    p.add_argument("--episodes", type=int, help="episodes per run (default: the experiment's own budget)")
-    p.add_argument("--episodes-for", metavar="NAME=N,...", help="per-optimiser episodes, e.g. bo=300,ac=6000")
+    p.add_argument(
+        "experiment", help="an experiment name (flaplab train --list) or an experiment .py file"
+    )
+    p.add_argument(
+        "--optimisers",
+        default="ac,random,cmaes,bo",
+        help="comma-separated optimiser names (default: %(default)s)",
+    )
+    p.add_argument(
+        "--seeds", type=int, default=5, help="seeds 0..K-1 per optimiser (default: %(default)s)"
+    )
+    p.add_argument(
+        "--episodes", type=int, help="episodes per run (default: the experiment's own budget)"
+    )
+    p.add_argument(
+        "--episodes-for", metavar="NAME=N,...", help="per-optimiser episodes, e.g. bo=300,ac=6000"
+    )
     p.add_argument("--rig", help="'sil' (default for rig experiments) or a board's serial port")
-    p.add_argument("--out", metavar="DIR", help="output directory (default: runs/compare-<experiment>-<time>); "
-                   "an existing one is continued: complete runs are reused, interrupted ones resumed")
-    p.add_argument("--jobs", type=int, default=1, help="processes for independent runs (SIL/shape only; default 1)")
-    p.add_argument("--budgets", metavar="B,...", help="extra budgets to evaluate recommendations at")
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        help="output directory (default: runs/compare-<experiment>-<time>); "
+        "an existing one is continued: complete runs are reused, interrupted ones resumed",
+    )
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        help="processes for independent runs (SIL/shape only; default 1)",
+    )
+    p.add_argument(
+        "--budgets", metavar="B,...", help="extra budgets to evaluate recommendations at"
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -49,7 +74,9 @@ def run(args: argparse.Namespace) -> int:
     names = tuple(n.strip() for n in args.optimisers.split(",") if n.strip())
     unknown = [n for n in names if n not in REGISTRY]
     if unknown or not names:
-        raise FlaplabError(f"--optimisers: unknown {', '.join(unknown) or '(none given)'} (known: {', '.join(REGISTRY)})")
+        raise FlaplabError(
+            f"--optimisers: unknown {', '.join(unknown) or '(none given)'} (known: {', '.join(REGISTRY)})"
+        )
     if args.seeds < 1:
         raise FlaplabError("--seeds must be >= 1")
     if args.episodes is not None and args.episodes < 1:
@@ -59,9 +86,13 @@ def run(args: argparse.Namespace) -> int:
     try:
         extra = tuple(int(b) for b in (args.budgets or "").split(",") if b.strip())
     except ValueError:
-        raise FlaplabError(f"--budgets: expected comma-separated integers, got {args.budgets!r}") from None
+        raise FlaplabError(
+            f"--budgets: expected comma-separated integers, got {args.budgets!r}"
+        ) from None
     exp = load_experiment(args.experiment)
-    out = args.out or str(repo_root() / "runs" / f"compare-{exp.name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    out = args.out or str(
+        repo_root() / "runs" / f"compare-{exp.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    )
     spec = CompareSpec(
         experiment=args.experiment,
         optimisers=names,

@@ -10,14 +10,18 @@ from pathlib import Path
 
 HELP = "build and upload the Mechaduino firmware with PlatformIO (pio run -t upload)"
 
-INSTALL_HINT = ("PlatformIO's `pio` command is not installed (or not on PATH); install PlatformIO Core "
-                "(for example `pipx install platformio`, or `.venv/bin/pip install platformio`), then rerun. "
-                "The first build downloads the SAMD platform and toolchain, so it needs the network.")
+INSTALL_HINT = (
+    "PlatformIO's `pio` command is not installed (or not on PATH); install PlatformIO Core "
+    "(for example `pipx install platformio`, or `.venv/bin/pip install platformio`), then rerun. "
+    "The first build downloads the SAMD platform and toolchain, so it needs the network."
+)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--port", help="upload port (default: PlatformIO finds the board)")
-    p.add_argument("--env", default="mechaduino", help="PlatformIO environment of firmware/platformio.ini")
+    p.add_argument(
+        "--env", default="mechaduino", help="PlatformIO environment of firmware/platformio.ini"
+    )
     p.add_argument("--build-only", action="store_true", help="build, do not upload")
 
 
@@ -53,6 +57,8 @@ def run(args: argparse.Namespace) -> int:
     if rc != 0:
         raise FlaplabError(f"PlatformIO failed (exit {rc}); see its output above")
     if not args.build_only:
-        print("uploaded. The upload erased the calibration table: "
-              "`flaplab calibrate PORT import mechaduino.flcb` (or `calibrate PORT run`)")
+        print(
+            "uploaded. The upload erased the calibration table: "
+            "`flaplab calibrate PORT import mechaduino.flcb` (or `calibrate PORT run`)"
+        )
     return 0

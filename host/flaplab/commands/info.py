@@ -43,5 +43,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"{title}")
             for name, value in _fields(msg):
                 print(f"  {name:24s} {_fmt(name, value)}")
-        print(f"host protocol {P.PROTOCOL_VERSION}, schema 0x{P.SCHEMA_HASH:08X} (matches the device)")
+        print(
+            f"host protocol {P.PROTOCOL_VERSION}, schema 0x{P.SCHEMA_HASH:08X} (matches the device)"
+        )
     return 0

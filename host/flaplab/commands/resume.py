@@ -10,10 +10,20 @@ HELP = "continue a stopped or killed run (or extend a finished one with --episod
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("run", metavar="DIR", help="the run directory")
-    p.add_argument("--episodes", type=int, help="total episodes the run should reach (default: its target)")
+    p.add_argument(
+        "--episodes", type=int, help="total episodes the run should reach (default: its target)"
+    )
     p.add_argument("--rig", help="another rig than the run's own (e.g. the board's new port)")
-    p.add_argument("--clear-faults", action="store_true", help="clear faults latched on the device before continuing")
-    p.add_argument("--force", action="store_true", help="continue even if the replayed optimiser diverges from the record")
+    p.add_argument(
+        "--clear-faults",
+        action="store_true",
+        help="clear faults latched on the device before continuing",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="continue even if the replayed optimiser diverges from the record",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -21,11 +31,19 @@ def run(args: argparse.Namespace) -> int:
     from ..train import resume_run
 
     try:
-        path = resume_run(args.run, episodes=args.episodes, rig=args.rig, progress=not args.no_progress,
-                          clear_faults=args.clear_faults, force=args.force)
+        path = resume_run(
+            args.run,
+            episodes=args.episodes,
+            rig=args.rig,
+            progress=not args.no_progress,
+            clear_faults=args.clear_faults,
+            force=args.force,
+        )
     except KeyboardInterrupt:
-        print(f"flaplab resume: interrupted; every finished episode is recorded: flaplab resume {args.run}",
-              file=sys.stderr)
+        print(
+            f"flaplab resume: interrupted; every finished episode is recorded: flaplab resume {args.run}",
+            file=sys.stderr,
+        )
         return 130
     print(f"run: {path}")
     return 0

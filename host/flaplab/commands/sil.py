@@ -24,25 +24,56 @@ HELP = "serve the SIL emulator on a pseudo-terminal and print its path"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of sensor noise and faults")
-    parser.add_argument("--noise", type=float, default=0.0,
-                        help="sensor: 0 ideal, X > 0 14-bit quantisation + X x default noise")
+    parser.add_argument(
+        "--noise",
+        type=float,
+        default=0.0,
+        help="sensor: 0 ideal, X > 0 14-bit quantisation + X x default noise",
+    )
     parser.add_argument("--drop", type=float, default=0.0, help="probability a byte is lost")
     parser.add_argument("--corrupt", type=float, default=0.0, help="probability a byte is altered")
-    parser.add_argument("--delay", type=float, default=0.0,
-                        help="probability per byte that the stream stalls for --delay-ms")
+    parser.add_argument(
+        "--delay",
+        type=float,
+        default=0.0,
+        help="probability per byte that the stream stalls for --delay-ms",
+    )
     parser.add_argument("--delay-ms", type=float, default=20.0, help="stall length (simulated ms)")
-    parser.add_argument("--silent-after", type=float, default=None, metavar="S",
-                        help="host bytes stop reaching the device after S simulated seconds")
-    parser.add_argument("--reset-at", type=float, default=None, metavar="S",
-                        help="reset the device at S simulated seconds")
+    parser.add_argument(
+        "--silent-after",
+        type=float,
+        default=None,
+        metavar="S",
+        help="host bytes stop reaching the device after S simulated seconds",
+    )
+    parser.add_argument(
+        "--reset-at",
+        type=float,
+        default=None,
+        metavar="S",
+        help="reset the device at S simulated seconds",
+    )
     pace = parser.add_mutually_exclusive_group()
-    pace.add_argument("--speed", type=float, default=1.0,
-                      help="simulated seconds per wall second (default 1: real time)")
+    pace.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        help="simulated seconds per wall second (default 1: real time)",
+    )
     pace.add_argument("--free", action="store_true", help="free-running (as fast as possible)")
-    parser.add_argument("--duration", type=float, default=None, metavar="S",
-                        help="stop after S wall seconds (default: until Ctrl-C)")
-    parser.add_argument("--symlink", default=None, metavar="PATH",
-                        help="also make PATH a symlink to the device (removed on exit)")
+    parser.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="stop after S wall seconds (default: until Ctrl-C)",
+    )
+    parser.add_argument(
+        "--symlink",
+        default=None,
+        metavar="PATH",
+        help="also make PATH a symlink to the device (removed on exit)",
+    )
 
 
 def url_of(args: argparse.Namespace) -> str:
@@ -78,8 +109,11 @@ def run(args: argparse.Namespace) -> int:
             os.symlink(server.path, link)
         print(server.path, flush=True)
         pace = "free-running" if speed == 0 else f"{speed:g}x real time"
-        print(f"flaplab sil: {url} on {server.path} ({pace}); Ctrl-C to stop", file=sys.stderr,
-              flush=True)
+        print(
+            f"flaplab sil: {url} on {server.path} ({pace}); Ctrl-C to stop",
+            file=sys.stderr,
+            flush=True,
+        )
         server.serve(args.duration)
     except KeyboardInterrupt:
         pass

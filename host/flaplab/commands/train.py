@@ -9,23 +9,40 @@ HELP = "run an experiment (square wave: no rig; energy/ratio: --rig sil or a boa
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("experiment", nargs="?", help="an experiment name (see --list) or the path of an experiment .py file")
-    p.add_argument("--list", action="store_true", help="list the experiments of experiments/ and exit")
-    p.add_argument("--rig", help="'sil' for the SIL emulator, or a serial port / pyserial URL of a board "
-                   "(default: the experiment's rig)")
-    p.add_argument("--episodes", type=int, help="episodes to run (default: the experiment's budget)")
-    p.add_argument("--seed", type=int, help="seed of the optimiser and the SIL (default: the experiment's)")
-    p.add_argument("--run", metavar="DIR", help="run directory (default: runs/<experiment>-s<seed>-<time>)")
-    p.add_argument("--clear-faults", action="store_true", help="clear faults latched on the device before starting")
+    p.add_argument(
+        "experiment",
+        nargs="?",
+        help="an experiment name (see --list) or the path of an experiment .py file",
+    )
+    p.add_argument(
+        "--list", action="store_true", help="list the experiments of experiments/ and exit"
+    )
+    p.add_argument(
+        "--rig",
+        help="'sil' for the SIL emulator, or a serial port / pyserial URL of a board "
+        "(default: the experiment's rig)",
+    )
+    p.add_argument(
+        "--episodes", type=int, help="episodes to run (default: the experiment's budget)"
+    )
+    p.add_argument(
+        "--seed", type=int, help="seed of the optimiser and the SIL (default: the experiment's)"
+    )
+    p.add_argument(
+        "--run", metavar="DIR", help="run directory (default: runs/<experiment>-s<seed>-<time>)"
+    )
+    p.add_argument(
+        "--clear-faults",
+        action="store_true",
+        help="clear faults latched on the device before starting",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..experiments import load_experiment
-    from ..train import start_run
-
     from ..errors import FlaplabError
-    from ..train import default_run_dir
+    from ..experiments import load_experiment
+    from ..train import default_run_dir, start_run
 
     if args.list:
         from ..experiments import list_experiments
@@ -40,11 +57,20 @@ def run(args: argparse.Namespace) -> int:
     seed = exp.seed if args.seed is None else args.seed
     run_dir = args.run or default_run_dir(exp, seed)
     try:
-        path = start_run(exp, rig=args.rig, episodes=args.episodes, seed=seed, run_dir=run_dir,
-                         progress=not args.no_progress, clear_faults=args.clear_faults)
+        path = start_run(
+            exp,
+            rig=args.rig,
+            episodes=args.episodes,
+            seed=seed,
+            run_dir=run_dir,
+            progress=not args.no_progress,
+            clear_faults=args.clear_faults,
+        )
     except KeyboardInterrupt:
-        print(f"flaplab train: interrupted; every finished episode is recorded: flaplab resume {run_dir}",
-              file=sys.stderr)
+        print(
+            f"flaplab train: interrupted; every finished episode is recorded: flaplab resume {run_dir}",
+            file=sys.stderr,
+        )
         return 130
     print(f"run: {path}")
     print(f"plot it: flaplab plot {path}")

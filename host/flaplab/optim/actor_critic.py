@@ -63,7 +63,9 @@ class ActorCriticConfig(OptimiserConfig):
 
     def __post_init__(self):
         if self.noise_distribution not in ("uniform", "gaussian"):
-            raise FlaplabError(f"noise_distribution must be uniform or gaussian, got {self.noise_distribution!r}")
+            raise FlaplabError(
+                f"noise_distribution must be uniform or gaussian, got {self.noise_distribution!r}"
+            )
         if self.batch_size < 1 or self.buffer_size < 1 or self.warmup_episodes < 0:
             raise FlaplabError("batch_size and buffer_size must be >= 1, warmup_episodes >= 0")
         if not all(int(n) > 0 for n in self.critic_layers):
@@ -154,9 +156,17 @@ class ActorCritic(Optimiser):
             else:
                 sigma = self.noise_level()
                 if self.cfg.noise_distribution == "uniform":
-                    noise = self._rng.uniform(-sigma, sigma, size=self.dim) if sigma > 0 else np.zeros(self.dim)
+                    noise = (
+                        self._rng.uniform(-sigma, sigma, size=self.dim)
+                        if sigma > 0
+                        else np.zeros(self.dim)
+                    )
                 else:
-                    noise = self._rng.normal(0.0, sigma, size=self.dim) if sigma > 0 else np.zeros(self.dim)
+                    noise = (
+                        self._rng.normal(0.0, sigma, size=self.dim)
+                        if sigma > 0
+                        else np.zeros(self.dim)
+                    )
                 z = np.clip(self.mu() + noise, -1.0, 1.0)
             self._pending = z
         return self._pending.copy()
@@ -235,7 +245,9 @@ class ActorCritic(Optimiser):
         self._buf_r[:n] = state["buf_r"]
         self._stored = int(state["stored"])
         self.episode = int(state["episode"])
-        self._pending = None if state["pending"] is None else np.asarray(state["pending"], dtype=np.float64)
+        self._pending = (
+            None if state["pending"] is None else np.asarray(state["pending"], dtype=np.float64)
+        )
 
 
 def _clone(obj):

@@ -111,13 +111,24 @@ class BOConfig(OptimiserConfig):
             raise FlaplabError(f"n_init must be >= 2 or None, got {self.n_init!r}")
         if self.max_train_points < 4:
             raise FlaplabError(f"max_train_points must be >= 4, got {self.max_train_points!r}")
-        for field in ("fit_maxiter", "fresh_fit_every", "num_restarts", "raw_samples", "acq_maxiter", "mc_samples", "baseline_points", "tr_success_tol"):
+        for field in (
+            "fit_maxiter",
+            "fresh_fit_every",
+            "num_restarts",
+            "raw_samples",
+            "acq_maxiter",
+            "mc_samples",
+            "baseline_points",
+            "tr_success_tol",
+        ):
             if getattr(self, field) < 1:
                 raise FlaplabError(f"{field} must be >= 1, got {getattr(self, field)!r}")
         if self.outcome_warp not in _WARPS:
             raise FlaplabError(f"outcome_warp must be one of {_WARPS}, got {self.outcome_warp!r}")
         if not (0.0 < self.tr_length_min <= self.tr_length_init <= self.tr_length_max):
-            raise FlaplabError("trust-region lengths must satisfy 0 < tr_length_min <= tr_length_init <= tr_length_max")
+            raise FlaplabError(
+                "trust-region lengths must satisfy 0 < tr_length_min <= tr_length_init <= tr_length_max"
+            )
         if not (0.0 < self.noise_floor < 1.0):
             raise FlaplabError(f"noise_floor must be in (0, 1), got {self.noise_floor!r}")
         if self.tr_failure_tol is not None and self.tr_failure_tol < 1:
@@ -214,22 +225,34 @@ class BayesOpt(Optimiser):
             noise_prior = LogNormalPrior(loc=-4.0, scale=1.0)
             likelihood = GaussianLikelihood(
                 noise_prior=noise_prior,
-                noise_constraint=GreaterThan(self.config.noise_floor, transform=None, initial_value=noise_prior.mode),
+                noise_constraint=GreaterThan(
+                    self.config.noise_floor, transform=None, initial_value=noise_prior.mode
+                ),
             )
-            covar = get_covar_module_with_dim_scaled_prior(ard_num_dims=self.dim, use_rbf_kernel=False)
-            model = SingleTaskGP(X, Y, likelihood=likelihood, covar_module=covar, outcome_transform=Standardize(m=1))
+            covar = get_covar_module_with_dim_scaled_prior(
+                ard_num_dims=self.dim, use_rbf_kernel=False
+            )
+            model = SingleTaskGP(
+                X, Y, likelihood=likelihood, covar_module=covar, outcome_transform=Standardize(m=1)
+            )
             if init is not None:
                 with torch.no_grad():
-                    model.covar_module.lengthscale = torch.tensor(init["lengthscale"], dtype=torch.float64)
+                    model.covar_module.lengthscale = torch.tensor(
+                        init["lengthscale"], dtype=torch.float64
+                    )
                     model.likelihood.noise = torch.tensor(init["noise"], dtype=torch.float64)
-                    model.mean_module.constant.copy_(torch.tensor(init["mean"], dtype=torch.float64))
+                    model.mean_module.constant.copy_(
+                        torch.tensor(init["mean"], dtype=torch.float64)
+                    )
             mll = ExactMarginalLogLikelihood(model.likelihood, model)
             with torch.random.fork_rng(devices=[]), warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 torch.manual_seed(self._seed_for(n, f"fit{k}"))
                 try:
                     fit_gpytorch_mll(
-                        mll, optimizer_kwargs={"options": {"maxiter": self.config.fit_maxiter}}, max_attempts=1
+                        mll,
+                        optimizer_kwargs={"options": {"maxiter": self.config.fit_maxiter}},
+                        max_attempts=1,
                     )
                 except Exception:  # noqa: BLE001 - a failed fit keeps its initial values
                     pass
@@ -261,7 +284,9 @@ class BayesOpt(Optimiser):
     # ---- ask / tell ---------------------------------------------------------------------------
     def ask(self) -> np.ndarray:
         if self._outstanding is not None:
-            raise RuntimeError("ask() called twice without tell(): one outstanding action at a time")
+            raise RuntimeError(
+                "ask() called twice without tell(): one outstanding action at a time"
+            )
         n = len(self._Y)
         if n < self.n_init:
             u = self._init_u[n].copy()
@@ -295,7 +320,10 @@ class BayesOpt(Optimiser):
             # no chance of being the incumbent), then BoTorch's own pruning among those
             top = np.argsort(-fitted["post_mean"], kind="stable")[: self.config.baseline_points]
             acq = qLogNoisyExpectedImprovement(
-                fitted["model"], X_baseline=fitted["X"][np.sort(top)], sampler=sampler, prune_baseline=True
+                fitted["model"],
+                X_baseline=fitted["X"][np.sort(top)],
+                sampler=sampler,
+                prune_baseline=True,
             )
             cand, _ = optimize_acqf(
                 acq,
@@ -384,14 +412,18 @@ class BayesOpt(Optimiser):
             "U": self._U.copy(),
             "Y": self._Y.copy(),
             "outstanding": None if self._outstanding is None else self._outstanding.copy(),
-            "hyper_init": None if self._hyper_init is None else {k: v.copy() for k, v in self._hyper_init.items()},
+            "hyper_init": None
+            if self._hyper_init is None
+            else {k: v.copy() for k, v in self._hyper_init.items()},
             "tr": dict(self._tr),
             "centre": None if self._centre is None else self._centre.copy(),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if state.get("kind") != "bo" or int(state.get("dim", -1)) != self.dim:
-            raise ValueError(f"not a BO state for dim {self.dim} (kind={state.get('kind')!r}, dim={state.get('dim')!r})")
+            raise ValueError(
+                f"not a BO state for dim {self.dim} (kind={state.get('kind')!r}, dim={state.get('dim')!r})"
+            )
         if int(state["n_init"]) != self.n_init:
             raise ValueError(f"BO state has n_init {state['n_init']}, this optimiser {self.n_init}")
         self._U = np.asarray(state["U"], dtype=float).reshape(-1, self.dim).copy()
@@ -399,7 +431,11 @@ class BayesOpt(Optimiser):
         out = state["outstanding"]
         self._outstanding = None if out is None else np.asarray(out, dtype=float).copy()
         hyper = state["hyper_init"]
-        self._hyper_init = None if hyper is None else {k: np.asarray(v, dtype=float).copy() for k, v in hyper.items()}
+        self._hyper_init = (
+            None
+            if hyper is None
+            else {k: np.asarray(v, dtype=float).copy() for k, v in hyper.items()}
+        )
         self._tr = dict(state["tr"])
         centre = state["centre"]
         self._centre = None if centre is None else np.asarray(centre, dtype=float).copy()

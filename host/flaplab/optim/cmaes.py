@@ -44,8 +44,9 @@ import contextlib
 import math
 import pickle
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any, ClassVar, Iterator
+from typing import Any, ClassVar
 
 import cma
 import numpy as np
@@ -104,7 +105,9 @@ class CMAESConfig(OptimiserConfig):
         if self.incpopsize < 1.0:
             raise FlaplabError(f"incpopsize must be >= 1, got {self.incpopsize!r}")
         if self.noise_handling not in _NOISE_MODES:
-            raise FlaplabError(f"noise_handling must be one of {_NOISE_MODES}, got {self.noise_handling!r}")
+            raise FlaplabError(
+                f"noise_handling must be one of {_NOISE_MODES}, got {self.noise_handling!r}"
+            )
         if self.noise_max_evals < 1:
             raise FlaplabError(f"noise_max_evals must be >= 1, got {self.noise_max_evals!r}")
         if self.noise_max_gap < 1:
@@ -122,7 +125,9 @@ class CMAES(Optimiser):
         self._rng_state = _fresh_global_state(np.random.SeedSequence([self.seed, 0xC3A]))
         # cma's Gaussian samples come from this generator (its `randn` option); everything else
         # cma draws comes from numpy's global generator, swapped for self._rng_state (_own_rng)
-        self._randn_source = np.random.RandomState(np.random.SeedSequence([self.seed, 0x5A]).generate_state(1)[0])
+        self._randn_source = np.random.RandomState(
+            np.random.SeedSequence([self.seed, 0x5A]).generate_state(1)[0]
+        )
         self._default_popsize = int(config.popsize or 4 + math.floor(3 * math.log(self.dim)))
         self._evals = 0  # episodes told so far
         self._restart = 0  # index of the current strategy (0 = the first run)
@@ -135,7 +140,9 @@ class CMAES(Optimiser):
         self._outstanding: np.ndarray | None = None
         self._uh_gap = 1  # generations between two noise measurements
         self._uh_wait = 1  # generations until the next one
-        self._noise = cma.NoiseHandler(self.dim, maxevals=[1, 1, config.noise_max_evals], reevals=None, epsilon=0.0)
+        self._noise = cma.NoiseHandler(
+            self.dim, maxevals=[1, 1, config.noise_max_evals], reevals=None, epsilon=0.0
+        )
         with self._own_rng():
             x0 = self._draw_x0(first=True)
         self._start_strategy(x0, self.config.sigma0, self._default_popsize, maxiter=None)
@@ -159,7 +166,9 @@ class CMAES(Optimiser):
         return np.random.uniform(-1.0, 1.0, self.dim)
 
     # ---- strategies and restarts --------------------------------------------------------------
-    def _start_strategy(self, x0: np.ndarray, sigma: float, popsize: int, maxiter: float | None) -> None:
+    def _start_strategy(
+        self, x0: np.ndarray, sigma: float, popsize: int, maxiter: float | None
+    ) -> None:
         opts: dict[str, Any] = {
             "bounds": [-1.0, 1.0],
             "popsize": int(popsize),
@@ -234,7 +243,9 @@ class CMAES(Optimiser):
 
     def ask(self) -> np.ndarray:
         if self._outstanding is not None:
-            raise RuntimeError("ask() called twice without tell(): one outstanding action at a time")
+            raise RuntimeError(
+                "ask() called twice without tell(): one outstanding action at a time"
+            )
         z = np.clip(self._current(), -1.0, 1.0).astype(np.float64, copy=True)
         self._outstanding = z
         return z.copy()
@@ -316,7 +327,9 @@ class CMAES(Optimiser):
 
     # ---- checkpoint ---------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
-        internal = {k: v for k, v in self.__dict__.items() if k not in ("config", "dim", "seed", "budget")}
+        internal = {
+            k: v for k, v in self.__dict__.items() if k not in ("config", "dim", "seed", "budget")
+        }
         return {
             "kind": "cmaes",
             "dim": self.dim,

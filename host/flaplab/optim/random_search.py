@@ -23,8 +23,8 @@ from .base import Optimiser, OptimiserConfig
 @dataclass(frozen=True)
 class RandomSearchConfig(OptimiserConfig):
     name: ClassVar[str] = "random"
-    reevaluate_every: int = 10   # every N-th action re-runs the incumbent (0: never)
-    keep_best: int = 8           # points kept with their reward statistics (the candidates)
+    reevaluate_every: int = 10  # every N-th action re-runs the incumbent (0: never)
+    keep_best: int = 8  # points kept with their reward statistics (the candidates)
 
 
 class RandomSearch(Optimiser):
@@ -101,10 +101,14 @@ class RandomSearch(Optimiser):
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self._rng.bit_generator.state = state["rng"]
-        self._cands = [(np.asarray(z, dtype=np.float64), float(total), int(n))
-                       for z, total, n in state["cands"]]
+        self._cands = [
+            (np.asarray(z, dtype=np.float64), float(total), int(n))
+            for z, total, n in state["cands"]
+        ]
         self._best_reward = float(state["best_reward"])
         self._asked = int(state["asked"])
         self._told = int(state["told"])
-        self._pending = None if state["pending"] is None else np.asarray(state["pending"], dtype=np.float64)
+        self._pending = (
+            None if state["pending"] is None else np.asarray(state["pending"], dtype=np.float64)
+        )
         self._pending_cand = state["pending_cand"]

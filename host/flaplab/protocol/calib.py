@@ -38,8 +38,8 @@ class CalibError(ProtocolError):
 @dataclass(frozen=True)
 class CalibTable:
     steps_per_rev: int
-    direction: int               # +1: a positive full step increases the encoder reading
-    points: tuple[int, ...]      # encoder angle at each full step, 65536 = one turn
+    direction: int  # +1: a positive full step increases the encoder reading
+    points: tuple[int, ...]  # encoder angle at each full step, 65536 = one turn
 
 
 def _crc(header_wo_crc: bytes, body: bytes) -> int:
@@ -64,7 +64,9 @@ def validate(table: CalibTable, tolerance: float = STEP_TOLERANCE) -> float:
         dev = abs(d - nominal) / nominal
         worst = max(worst, dev)
         if dev > tolerance:
-            raise CalibError(5, f"step {i} spans {d} counts, nominal {nominal:.1f} ± {tolerance:.0%}")
+            raise CalibError(
+                5, f"step {i} spans {d} counts, nominal {nominal:.1f} ± {tolerance:.0%}"
+            )
     return worst
 
 
@@ -77,13 +79,19 @@ def unpack_blob(blob: bytes, steps_per_rev: int | None = None) -> CalibTable:
         raise CalibError(0, f"magic 0x{magic:08x}, expected 0x{CALIB_MAGIC:08x}")
     if version != BLOB_VERSION:
         raise CalibError(1, f"blob version {version}, expected {BLOB_VERSION}")
-    if (steps_per_rev is not None and steps != steps_per_rev) or steps == 0 \
-            or len(blob) != HEADER.size + 2 * steps:
-        raise CalibError(2, f"{steps} steps per rev in a {len(blob)}-byte blob"
-                         + (f" (motor: {steps_per_rev})" if steps_per_rev else ""))
+    if (
+        (steps_per_rev is not None and steps != steps_per_rev)
+        or steps == 0
+        or len(blob) != HEADER.size + 2 * steps
+    ):
+        raise CalibError(
+            2,
+            f"{steps} steps per rev in a {len(blob)}-byte blob"
+            + (f" (motor: {steps_per_rev})" if steps_per_rev else ""),
+        )
     if direction not in (1, -1):
         raise CalibError(3, f"direction {direction}")
-    body = blob[HEADER.size:]
+    body = blob[HEADER.size :]
     if _crc(blob[:12], body) != crc:
         raise CalibError(4, "CRC mismatch")
     table = CalibTable(steps, direction, struct.unpack(f"<{steps}H", body))
@@ -92,11 +100,13 @@ def unpack_blob(blob: bytes, steps_per_rev: int | None = None) -> CalibTable:
 
 
 def to_chunks(blob: bytes) -> list[bytes]:
-    return [blob[i:i + CHUNK_BYTES] for i in range(0, len(blob), CHUNK_BYTES)]
+    return [blob[i : i + CHUNK_BYTES] for i in range(0, len(blob), CHUNK_BYTES)]
 
 
 def from_chunks(chunks: list[bytes]) -> bytes:
     for i, c in enumerate(chunks[:-1]):
         if len(c) != CHUNK_BYTES:
-            raise CalibError(2, f"chunk {i} has {len(c)} bytes, every chunk but the last has {CHUNK_BYTES}")
+            raise CalibError(
+                2, f"chunk {i} has {len(c)} bytes, every chunk but the last has {CHUNK_BYTES}"
+            )
     return b"".join(chunks)

@@ -22,10 +22,25 @@ from .errors import EncodeError
 from .schema import Message as MessageSpec
 from .schema import Schema
 
-_FMT = {"u8": "B", "i8": "b", "u16": "H", "i16": "h", "u32": "I", "i32": "i", "i64": "q", "f32": "f"}
-_RANGE = {"u8": (0, 0xFF), "i8": (-0x80, 0x7F), "u16": (0, 0xFFFF), "i16": (-0x8000, 0x7FFF),
-          "u32": (0, 0xFFFFFFFF), "i32": (-0x80000000, 0x7FFFFFFF),
-          "i64": (-(1 << 63), (1 << 63) - 1)}
+_FMT = {
+    "u8": "B",
+    "i8": "b",
+    "u16": "H",
+    "i16": "h",
+    "u32": "I",
+    "i32": "i",
+    "i64": "q",
+    "f32": "f",
+}
+_RANGE = {
+    "u8": (0, 0xFF),
+    "i8": (-0x80, 0x7F),
+    "u16": (0, 0xFFFF),
+    "i16": (-0x8000, 0x7FFF),
+    "u32": (0, 0xFFFFFFFF),
+    "i32": (-0x80000000, 0x7FFFFFFF),
+    "i64": (-(1 << 63), (1 << 63) - 1),
+}
 _F32 = struct.Struct("<f")
 _SCALAR, _ARRAY, _BYTES = 0, 1, 2  # field kinds of a message's decode plan
 F32_MAX = 3.4028234663852886e38
@@ -76,7 +91,7 @@ class Message:
         return self._struct.pack(*values) + tail
 
     @classmethod
-    def from_payload(cls, payload: bytes) -> "Message":
+    def from_payload(cls, payload: bytes) -> Message:
         """Decode a payload of exactly this message's layout (EncodeError on a bad length;
         flaplab.protocol.decode_message is the receiver-side entry point). The values come from
         struct.unpack of the layout, so they are in range by construction: the object is filled
@@ -84,8 +99,10 @@ class Message:
         spec = cls.SPEC
         n = len(payload)
         if not spec.fixed_bytes <= n <= spec.max_bytes:
-            raise EncodeError(f"{cls.NAME}: payload of {n} bytes, layout needs "
-                              f"{spec.fixed_bytes}" + (f"..{spec.max_bytes}" if spec.tail else ""))
+            raise EncodeError(
+                f"{cls.NAME}: payload of {n} bytes, layout needs "
+                f"{spec.fixed_bytes}" + (f"..{spec.max_bytes}" if spec.tail else "")
+            )
         flat = cls._struct.unpack_from(payload)
         obj = object.__new__(cls)
         d = obj.__dict__
@@ -100,10 +117,10 @@ class Message:
                     except ValueError:
                         pass
             elif kind == _ARRAY:
-                v = flat[i:i + count]
+                v = flat[i : i + count]
                 i += count
             else:
-                v = bytes(payload[spec.fixed_bytes:])
+                v = bytes(payload[spec.fixed_bytes :])
             d[name] = v
         return obj
 
@@ -160,7 +177,9 @@ def build_enums(schema: Schema) -> dict[str, type[enum.IntEnum]]:
     return {name: enum.IntEnum(camel(name), dict(e.members)) for name, e in schema.enums.items()}
 
 
-def build_messages(schema: Schema, enums: dict[str, type[enum.IntEnum]]) -> dict[str, type[Message]]:
+def build_messages(
+    schema: Schema, enums: dict[str, type[enum.IntEnum]]
+) -> dict[str, type[Message]]:
     """A frozen dataclass per message, keyed by the message NAME."""
     classes: dict[str, type[Message]] = {}
     for spec in schema.messages:
@@ -177,17 +196,34 @@ def build_messages(schema: Schema, enums: dict[str, type[enum.IntEnum]]) -> dict
                 fields.append((f.name, int, dataclasses.field(default=default)))
         fmt = "<" + "".join(
             (f"{f.count}{_FMT[f.scalar]}" if f.is_array else _FMT[f.scalar])
-            for f in spec.fields if not f.is_bytes)
+            for f in spec.fields
+            if not f.is_bytes
+        )
         doc = spec.doc.strip() or f"{spec.name} message (sent by the {spec.sender})."
         cls = dataclasses.make_dataclass(
-            camel(spec.name), fields, bases=(Message,), frozen=True,
-            namespace={"TYPE": spec.id, "NAME": spec.name, "SENDER": spec.sender, "SPEC": spec,
-                       "REPLY": None, "_struct": struct.Struct(fmt),
-                       "_enums": {f.name: enums[f.enum] for f in spec.fields if f.enum},
-                       "_plan": tuple(
-                           (f.name, _BYTES if f.is_bytes else _ARRAY if f.is_array else _SCALAR,
-                            f.count, enums[f.enum] if f.enum else None) for f in spec.fields),
-                       "__doc__": doc},
+            camel(spec.name),
+            fields,
+            bases=(Message,),
+            frozen=True,
+            namespace={
+                "TYPE": spec.id,
+                "NAME": spec.name,
+                "SENDER": spec.sender,
+                "SPEC": spec,
+                "REPLY": None,
+                "_struct": struct.Struct(fmt),
+                "_enums": {f.name: enums[f.enum] for f in spec.fields if f.enum},
+                "_plan": tuple(
+                    (
+                        f.name,
+                        _BYTES if f.is_bytes else _ARRAY if f.is_array else _SCALAR,
+                        f.count,
+                        enums[f.enum] if f.enum else None,
+                    )
+                    for f in spec.fields
+                ),
+                "__doc__": doc,
+            },
         )
         cls.__module__ = "flaplab.protocol"
         classes[spec.name] = cls

@@ -47,10 +47,10 @@ class FrameStatus(enum.IntEnum):
 
     NEED_MORE = 0
     FRAME_READY = 1
-    COBS_ERROR = 2       # the last COBS block runs past the delimiter
-    LENGTH_ERROR = 3     # decodes to fewer than 8 bytes (header + CRC)
+    COBS_ERROR = 2  # the last COBS block runs past the delimiter
+    LENGTH_ERROR = 3  # decodes to fewer than 8 bytes (header + CRC)
     CRC_ERROR = 4
-    OVERFLOW_ERROR = 5   # more than max_encoded_bytes before the delimiter
+    OVERFLOW_ERROR = 5  # more than max_encoded_bytes before the delimiter
 
 
 @dataclass(frozen=True)
@@ -89,7 +89,9 @@ class Framer:
         self.max_encoded_bytes = self.max_frame_bytes + self.max_frame_bytes // 254 + 1
         self.max_wire_bytes = self.max_encoded_bytes + 1
 
-    def encode_frame(self, type_: int, seq: int, payload: bytes, version: int | None = None) -> bytes:
+    def encode_frame(
+        self, type_: int, seq: int, payload: bytes, version: int | None = None
+    ) -> bytes:
         """Wire bytes of one frame, delimiter included."""
         if len(payload) > self.max_payload:
             raise ValueError(f"payload of {len(payload)} bytes > max_payload {self.max_payload}")

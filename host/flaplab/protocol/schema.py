@@ -39,9 +39,9 @@ class SchemaError(FlaplabError):
 @dataclass(frozen=True)
 class Field:
     name: str
-    type: str            # as written: "u8", "f32[17]", "bytes"
-    scalar: str          # element type: "u8".."f32", or "bytes"
-    count: int           # array length (1 for a scalar); max_len for bytes
+    type: str  # as written: "u8", "f32[17]", "bytes"
+    scalar: str  # element type: "u8".."f32", or "bytes"
+    count: int  # array length (1 for a scalar); max_len for bytes
     enum: str | None = None
     doc: str = ""
 
@@ -63,7 +63,7 @@ class Field:
 class Message:
     name: str
     id: int
-    sender: str          # "device" or "host" (the toml's `dir`)
+    sender: str  # "device" or "host" (the toml's `dir`)
     reply: str | None
     fields: tuple[Field, ...]
     doc: str = ""
@@ -199,14 +199,18 @@ def parse_schema(text: str, origin: str = "messages.toml") -> Schema:
             if f.is_bytes and i != len(fields) - 1:
                 raise SchemaError(f"{origin}: message {name}: bytes field {f.name} must be last")
             if f.enum and f.enum not in enums:
-                raise SchemaError(f"{origin}: message {name}: field {f.name} names unknown enum {f.enum}")
+                raise SchemaError(
+                    f"{origin}: message {name}: field {f.name} names unknown enum {f.enum}"
+                )
             if f.name == "re_seq" and f.type != "u16":
                 raise SchemaError(f"{origin}: message {name}: re_seq must be u16")
         if len({f.name for f in fields}) != len(fields):
             raise SchemaError(f"{origin}: message {name} has duplicate field names")
         msg = Message(name, mid, sender, raw.get("reply"), fields, raw.get("doc", ""))
         if msg.max_bytes > max_payload:
-            raise SchemaError(f"{origin}: message {name} can be {msg.max_bytes} bytes > max_payload {max_payload}")
+            raise SchemaError(
+                f"{origin}: message {name} can be {msg.max_bytes} bytes > max_payload {max_payload}"
+            )
         messages.append(msg)
     by_name = {m.name: m for m in messages}
     by_id = {m.id: m for m in messages}
@@ -214,9 +218,12 @@ def parse_schema(text: str, origin: str = "messages.toml") -> Schema:
         raise SchemaError(f"{origin}: message names and ids must be unique")
     for m in messages:
         if m.reply is not None and (m.reply not in by_name or by_name[m.reply].sender != "device"):
-            raise SchemaError(f"{origin}: message {m.name} reply {m.reply!r} is not a device message")
-    schema = Schema(version, max_payload, dict(proto), constants, enums, tuple(messages),
-                    0, by_name, by_id)
+            raise SchemaError(
+                f"{origin}: message {m.name} reply {m.reply!r} is not a device message"
+            )
+    schema = Schema(
+        version, max_payload, dict(proto), constants, enums, tuple(messages), 0, by_name, by_id
+    )
     object.__setattr__(schema, "hash", schema_hash(schema))
     return schema
 

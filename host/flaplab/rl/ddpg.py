@@ -75,16 +75,28 @@ class DDPGConfig:
             if not layers or any(not isinstance(n, int) or n < 1 for n in layers):
                 raise ValueError(f"DDPGConfig.{name} must be positive layer sizes, got {layers!r}")
             object.__setattr__(self, name, layers)
-        for name in ("total_steps", "batch_size", "buffer_size", "checkpoint_every_steps",
-                     "torch_threads"):
+        for name in (
+            "total_steps",
+            "batch_size",
+            "buffer_size",
+            "checkpoint_every_steps",
+            "torch_threads",
+        ):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 1):
                 raise ValueError(f"DDPGConfig.{name} must be an int >= 1, got {value!r}")
         if not (isinstance(self.learning_starts, int) and self.learning_starts >= 0):
-            raise ValueError(f"DDPGConfig.learning_starts must be an int >= 0, got {self.learning_starts!r}")
+            raise ValueError(
+                f"DDPGConfig.learning_starts must be an int >= 0, got {self.learning_starts!r}"
+            )
         if not (isinstance(self.seed, int) and 0 <= self.seed < 2**32):
             raise ValueError(f"DDPGConfig.seed must be an int in [0, 2**32), got {self.seed!r}")
-        for name in ("actor_learning_rate", "critic_learning_rate", "noise_theta", "noise_dt_steps"):
+        for name in (
+            "actor_learning_rate",
+            "critic_learning_rate",
+            "noise_theta",
+            "noise_dt_steps",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"DDPGConfig.{name} must be finite and > 0, got {value!r}")
@@ -93,7 +105,9 @@ class DDPGConfig:
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"DDPGConfig.{name} must be finite and >= 0, got {value!r}")
         if not (0 <= self.gamma <= 1 and 0 < self.tau <= 1):
-            raise ValueError(f"DDPGConfig needs 0 <= gamma <= 1 and 0 < tau <= 1, got {self.gamma}, {self.tau}")
+            raise ValueError(
+                f"DDPGConfig needs 0 <= gamma <= 1 and 0 < tau <= 1, got {self.gamma}, {self.tau}"
+            )
         if not self.run_name:
             object.__setattr__(self, "run_name", f"ddpg-{self.env.punishment}-seed{self.seed}")
 
@@ -115,7 +129,9 @@ class SplitRateDDPG(DDPG):
         update_learning_rate(self.actor.optimizer, self.actor_lr_schedule(1.0))
         update_learning_rate(self.critic.optimizer, self.lr_schedule(1.0))
 
-    def _update_learning_rate(self, optimizers: list[th.optim.Optimizer] | th.optim.Optimizer) -> None:
+    def _update_learning_rate(
+        self, optimizers: list[th.optim.Optimizer] | th.optim.Optimizer
+    ) -> None:
         progress = self._current_progress_remaining
         for optimizer in optimizers if isinstance(optimizers, list) else [optimizers]:
             if optimizer is self.actor.optimizer:
@@ -137,7 +153,10 @@ def ou_noise(config: DDPGConfig) -> OrnsteinUhlenbeckActionNoise:
     half_range_nm = config.env.pendulum.torque_limit_nm  # actions span [-limit, limit]
     sigma = config.noise_scale_nm * config.noise_sigma / half_range_nm
     return OrnsteinUhlenbeckActionNoise(
-        mean=np.zeros(1), sigma=np.full(1, sigma), theta=config.noise_theta, dt=config.noise_dt_steps
+        mean=np.zeros(1),
+        sigma=np.full(1, sigma),
+        theta=config.noise_theta,
+        dt=config.noise_dt_steps,
     )
 
 
@@ -157,7 +176,9 @@ def make_agent(config: DDPGConfig, env, verbose: int = 0) -> SplitRateDDPG:
         train_freq=1,
         gradient_steps=1,
         action_noise=ou_noise(config),
-        policy_kwargs={"net_arch": {"pi": list(config.actor_layers), "qf": list(config.critic_layers)}},
+        policy_kwargs={
+            "net_arch": {"pi": list(config.actor_layers), "qf": list(config.critic_layers)}
+        },
         seed=config.seed,
         device="cpu",
         verbose=verbose,

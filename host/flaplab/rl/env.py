@@ -40,14 +40,22 @@ class FlapPendulumConfig:
             raise ValueError(f"punishment must be one of {PUNISHMENTS}, got {self.punishment!r}")
         if isinstance(self.pendulum, dict):  # from config.json
             object.__setattr__(self, "pendulum", PendulumParams(**self.pendulum))
-        positive = ("control_hz", "episode_min_s", "episode_max_s", "amplitude_threshold_rad",
-                    "out_of_bounds_rad", "energy_floor_j")
+        positive = (
+            "control_hz",
+            "episode_min_s",
+            "episode_max_s",
+            "amplitude_threshold_rad",
+            "out_of_bounds_rad",
+            "energy_floor_j",
+        )
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"FlapPendulumConfig.{name} must be finite and > 0, got {value!r}")
         if not (isinstance(self.substeps, int) and self.substeps >= 1):
-            raise ValueError(f"FlapPendulumConfig.substeps must be an int >= 1, got {self.substeps!r}")
+            raise ValueError(
+                f"FlapPendulumConfig.substeps must be an int >= 1, got {self.substeps!r}"
+            )
         if self.episode_steps_min > self.episode_steps_max or self.episode_steps_min < 1:
             raise ValueError(
                 f"episode length {self.episode_min_s}-{self.episode_max_s} s is not a range of at "
@@ -131,8 +139,13 @@ class FlapPendulumEnv(gym.Env[np.ndarray, np.ndarray]):
 
     metadata: dict[str, Any] = {"render_modes": []}
 
-    def __init__(self, config: FlapPendulumConfig | None = None, *,
-                 punishment: Punishment | None = None, render_mode: str | None = None) -> None:
+    def __init__(
+        self,
+        config: FlapPendulumConfig | None = None,
+        *,
+        punishment: Punishment | None = None,
+        render_mode: str | None = None,
+    ) -> None:
         config = config or FlapPendulumConfig()
         if punishment is not None:
             config = dataclasses.replace(config, punishment=punishment)
@@ -160,7 +173,9 @@ class FlapPendulumEnv(gym.Env[np.ndarray, np.ndarray]):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         c = self.config
-        self._episode_steps = int(self.np_random.integers(c.episode_steps_min, c.episode_steps_max + 1))
+        self._episode_steps = int(
+            self.np_random.integers(c.episode_steps_min, c.episode_steps_max + 1)
+        )
         self._q = 0.0
         self._qd = 0.0
         self._steps = 0
@@ -177,17 +192,30 @@ class FlapPendulumEnv(gym.Env[np.ndarray, np.ndarray]):
         if not math.isfinite(a[0]):
             raise ValueError(f"action must be finite, got {a[0]}")
         c = self.config
-        tau = advance_zoh(self._q, self._qd, a[0], c.period_s, c.substeps, *self._model_args,
-                          self._q_buf, self._qd_buf)
+        tau = advance_zoh(
+            self._q,
+            self._qd,
+            a[0],
+            c.period_s,
+            c.substeps,
+            *self._model_args,
+            self._q_buf,
+            self._qd_buf,
+        )
         self._steps += 1
         truncated = self._steps >= self._episode_steps
-        r = self._scorer.score_step(self._q_buf[1:], self._qd_buf[1:], tau, c.period_s / c.substeps,
-                                    last=truncated)
+        r = self._scorer.score_step(
+            self._q_buf[1:], self._qd_buf[1:], tau, c.period_s / c.substeps, last=truncated
+        )
         self._q = float(self._q_buf[-1])
         self._qd = float(self._qd_buf[-1])
-        info: dict[str, Any] = {"torque_nm": float(tau), "flap_reward": r.flap_reward,
-                                "flaps": r.flaps, "out_of_bounds": r.out_of_bounds,
-                                "guiding": r.guiding}
+        info: dict[str, Any] = {
+            "torque_nm": float(tau),
+            "flap_reward": r.flap_reward,
+            "flaps": r.flaps,
+            "out_of_bounds": r.out_of_bounds,
+            "guiding": r.guiding,
+        }
         if truncated:
             self._done = True
             info["flap_episode"] = self._scorer.summary()

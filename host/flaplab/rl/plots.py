@@ -62,20 +62,40 @@ def plot_run(run_dir: Path | str, out_dir: Path | str | None = None) -> list[Pat
     paths = []
     for zoom in (False, True):
         fig, ax = plt.subplots(figsize=(10, 4.5), layout="constrained")
-        ax.plot(index, reward, lw=0.6, color="tab:blue", alpha=0.7, label="total reward per episode")
+        ax.plot(
+            index, reward, lw=0.6, color="tab:blue", alpha=0.7, label="total reward per episode"
+        )
         x, smooth = _moving(reward, MOVING_EPISODES, np.median if zoom else np.mean)
         if len(x):
-            ax.plot(x, smooth, lw=1.8, color="tab:orange",
-                    label=f"moving {'median' if zoom else 'mean'} over {MOVING_EPISODES} episodes")
-        ax.scatter(index[flapped], reward[flapped], s=12, color="tab:green", zorder=3,
-                   label="a flap counted in the episode")
+            ax.plot(
+                x,
+                smooth,
+                lw=1.8,
+                color="tab:orange",
+                label=f"moving {'median' if zoom else 'mean'} over {MOVING_EPISODES} episodes",
+            )
+        ax.scatter(
+            index[flapped],
+            reward[flapped],
+            s=12,
+            color="tab:green",
+            zorder=3,
+            label="a flap counted in the episode",
+        )
         if zoom:
             lo, hi = _zoom_limits(reward, in_bounds)
             below = reward < lo
             if below.any():
-                ax.scatter(index[below], np.full(below.sum(), lo), marker="v", s=14,
-                           color="tab:red", clip_on=False, zorder=3,
-                           label="episode below the zoomed range (out of bounds)")
+                ax.scatter(
+                    index[below],
+                    np.full(below.sum(), lo),
+                    marker="v",
+                    s=14,
+                    color="tab:red",
+                    clip_on=False,
+                    zorder=3,
+                    label="episode below the zoomed range (out of bounds)",
+                )
             ax.set_ylim(lo, hi)
         ax.axhline(0.0, color="black", lw=0.6)
         ax.set_xlabel("episode")

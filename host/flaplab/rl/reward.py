@@ -137,8 +137,13 @@ def track_flaps(state, q, qd, tau, dt_s, threshold_rad, energy_floor_j):
     return reward, counted, completed
 
 
-def step_punishment(q_rad: float, episode_max_rad: float, episode_min_rad: float,
-                    threshold_rad: float, gain_per_rad: float) -> float:
+def step_punishment(
+    q_rad: float,
+    episode_max_rad: float,
+    episode_min_rad: float,
+    threshold_rad: float,
+    gain_per_rad: float,
+) -> float:
     """The ``step`` guiding punishment for the current angle (<= 0)."""
     distance = 0.0
     if episode_max_rad < threshold_rad:
@@ -148,8 +153,9 @@ def step_punishment(q_rad: float, episode_max_rad: float, episode_min_rad: float
     return -gain_per_rad * distance
 
 
-def end_punishment(episode_max_rad: float, episode_min_rad: float, threshold_rad: float,
-                   flaps_counted: int) -> float:
+def end_punishment(
+    episode_max_rad: float, episode_min_rad: float, threshold_rad: float, flaps_counted: int
+) -> float:
     """The ``end`` guiding punishment, given once at the last step of an episode (<= 0)."""
     if flaps_counted > 0:
         return 0.0
@@ -172,8 +178,13 @@ class FlapTracker:
     >>> tracker.feed(q, qd, tau, dt_s)        # any chunking gives the same result
     """
 
-    def __init__(self, threshold_rad: float = 0.1, energy_floor_j: float = 1e-3,
-                 q0_rad: float = 0.0, qd0_rad_s: float = 0.0) -> None:
+    def __init__(
+        self,
+        threshold_rad: float = 0.1,
+        energy_floor_j: float = 1e-3,
+        q0_rad: float = 0.0,
+        qd0_rad_s: float = 0.0,
+    ) -> None:
         if not (math.isfinite(threshold_rad) and threshold_rad > 0):
             raise ValueError(f"threshold_rad must be finite and > 0, got {threshold_rad}")
         if not (math.isfinite(energy_floor_j) and energy_floor_j > 0):
@@ -269,12 +280,20 @@ class EpisodeScorer:
         out_of_bounds = abs(q_end) > self.out_of_bounds_rad
         guiding = 0.0
         if self.punishment == "step":
-            guiding = step_punishment(q_end, self.tracker.episode_max_rad,
-                                      self.tracker.episode_min_rad, self.threshold_rad,
-                                      self.step_punishment_per_rad)
+            guiding = step_punishment(
+                q_end,
+                self.tracker.episode_max_rad,
+                self.tracker.episode_min_rad,
+                self.threshold_rad,
+                self.step_punishment_per_rad,
+            )
         elif last:
-            guiding = end_punishment(self.tracker.episode_max_rad, self.tracker.episode_min_rad,
-                                     self.threshold_rad, self.tracker.flaps_counted)
+            guiding = end_punishment(
+                self.tracker.episode_max_rad,
+                self.tracker.episode_min_rad,
+                self.threshold_rad,
+                self.tracker.flaps_counted,
+            )
         total = flap.reward + (self.out_of_bounds_reward if out_of_bounds else 0.0) + guiding
         self.steps += 1
         self.total += total

@@ -46,13 +46,15 @@ def versions() -> dict[str, Any]:
     import torch
 
     out = software_versions()
-    out.update({
-        "scipy": scipy.__version__,
-        "numba": numba.__version__,
-        "torch": torch.__version__,
-        "gymnasium": gymnasium.__version__,
-        "stable_baselines3": stable_baselines3.__version__,
-    })
+    out.update(
+        {
+            "scipy": scipy.__version__,
+            "numba": numba.__version__,
+            "torch": torch.__version__,
+            "gymnasium": gymnasium.__version__,
+            "stable_baselines3": stable_baselines3.__version__,
+        }
+    )
     return out
 
 
@@ -80,11 +82,13 @@ class RunWriter:
             "kind": KIND,
             "name": config.run_name,
             "config": config_to_json(config),
-            "seeds": {"seed": config.seed,
-                      "note": "one seed for python, numpy, torch, the action space and the env "
-                              "(Stable-Baselines3 set_random_seed)"},
+            "seeds": {
+                "seed": config.seed,
+                "note": "one seed for python, numpy, torch, the action space and the env "
+                "(Stable-Baselines3 set_random_seed)",
+            },
             "versions": versions(),
-            "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "command": sys.argv,
         }
         atomic_write_json(self.dir / CONFIG, meta)
@@ -112,8 +116,11 @@ def read_config(run_dir: Path) -> dict[str, Any]:
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise FlaplabError(f"{path} is corrupt: {exc}") from None
     if not isinstance(meta, dict) or meta.get("kind") != KIND:
-        raise FlaplabError(f"{path} is not a chapter 4 run (kind {meta.get('kind')!r}, expected 'rl')"
-                           if isinstance(meta, dict) else f"{path} is corrupt: not a JSON object")
+        raise FlaplabError(
+            f"{path} is not a chapter 4 run (kind {meta.get('kind')!r}, expected 'rl')"
+            if isinstance(meta, dict)
+            else f"{path} is corrupt: not a JSON object"
+        )
     return meta
 
 
@@ -128,7 +135,9 @@ def read_episodes(run_dir: Path) -> tuple[list[dict[str, Any]], str | None]:
     lines = text.split("\n")
     warning = None
     if lines and lines[-1] != "":
-        warning = f"{path}: the last line has no newline (the run was killed while writing it); skipped"
+        warning = (
+            f"{path}: the last line has no newline (the run was killed while writing it); skipped"
+        )
     lines = lines[:-1]
     episodes = []
     for number, line in enumerate(lines, start=1):
@@ -136,8 +145,11 @@ def read_episodes(run_dir: Path) -> tuple[list[dict[str, Any]], str | None]:
             record = json.loads(line)
         except json.JSONDecodeError as exc:
             raise FlaplabError(f"{path}:{number} is corrupt: {exc}") from None
-        if (not isinstance(record, dict) or record.get("episode") != len(episodes)
-                or not isinstance(record.get("reward"), (int, float))):
+        if (
+            not isinstance(record, dict)
+            or record.get("episode") != len(episodes)
+            or not isinstance(record.get("reward"), (int, float))
+        ):
             raise FlaplabError(
                 f"{path}:{number} is not episode {len(episodes)} with a numeric reward: {line[:80]!r}"
             )

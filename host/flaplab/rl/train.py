@@ -23,8 +23,18 @@ from .ddpg import DDPGConfig, make_agent
 from .env import FlapPendulumEnv
 from .run import SUMMARY, RunWriter, read_episodes
 
-EPISODE_FIELDS = ("reward", "length", "flaps", "punishment", "flaps_completed",
-                  "out_of_bounds_steps", "guiding", "flap_reward", "q_max_rad", "q_min_rad")
+EPISODE_FIELDS = (
+    "reward",
+    "length",
+    "flaps",
+    "punishment",
+    "flaps_completed",
+    "out_of_bounds_steps",
+    "guiding",
+    "flap_reward",
+    "q_max_rad",
+    "q_min_rad",
+)
 
 
 @dataclass(frozen=True)
@@ -48,8 +58,14 @@ class _Recorder(BaseCallback):
         self.bar = None
         if progress:
             from tqdm import tqdm
-            self.bar = tqdm(total=config.total_steps, unit="step", mininterval=1.0,
-                            desc=config.run_name, dynamic_ncols=True)
+
+            self.bar = tqdm(
+                total=config.total_steps,
+                unit="step",
+                mininterval=1.0,
+                desc=config.run_name,
+                dynamic_ncols=True,
+            )
 
     def _on_step(self) -> bool:
         for info, done in zip(self.locals["infos"], self.locals["dones"]):
@@ -61,9 +77,12 @@ class _Recorder(BaseCallback):
                 self.run.append_episode(record)
                 self.best = max(self.best, ep["reward"])
                 if self.bar is not None:
-                    self.bar.set_postfix(episode=self.run.episodes_written - 1,
-                                         reward=f"{ep['reward']:.3g}", best=f"{self.best:.3g}",
-                                         refresh=False)
+                    self.bar.set_postfix(
+                        episode=self.run.episodes_written - 1,
+                        reward=f"{ep['reward']:.3g}",
+                        best=f"{self.best:.3g}",
+                        refresh=False,
+                    )
         if self.num_timesteps % self.config.checkpoint_every_steps == 0:
             self.model.save(self.run.dir / "checkpoints" / f"step_{self.num_timesteps}.zip")
         if self.bar is not None:
@@ -95,10 +114,12 @@ def train(config: DDPGConfig, run_dir: Path, *, progress: bool = False) -> Train
     return TrainResult(run.dir, int(agent.num_timesteps), run.episodes_written, wall_s, status)
 
 
-def _write_summary(run: RunWriter, config: DDPGConfig, steps: int, wall_s: float, status: str) -> None:
+def _write_summary(
+    run: RunWriter, config: DDPGConfig, steps: int, wall_s: float, status: str
+) -> None:
     episodes, _ = read_episodes(run.dir)
     rewards = np.array([e["reward"] for e in episodes], dtype=float)
-    tail = rewards[-max(1, len(rewards) // 10):] if len(rewards) else rewards
+    tail = rewards[-max(1, len(rewards) // 10) :] if len(rewards) else rewards
     summary: dict[str, Any] = {
         "status": status,
         "steps": int(steps),

@@ -21,8 +21,14 @@ from flaplab.paths import build_dir, repo_root
 
 from .. import rig
 
-PLANT_FN = ctypes.CFUNCTYPE(None, ctypes.POINTER(ctypes.c_double), ctypes.c_double, ctypes.c_double,
-                            ctypes.c_double, ctypes.POINTER(ctypes.c_double))
+PLANT_FN = ctypes.CFUNCTYPE(
+    None,
+    ctypes.POINTER(ctypes.c_double),
+    ctypes.c_double,
+    ctypes.c_double,
+    ctypes.c_double,
+    ctypes.POINTER(ctypes.c_double),
+)
 
 
 class TickRecord(ctypes.Structure):
@@ -55,20 +61,24 @@ def load_library(build: bool = True) -> ctypes.CDLL:
             return _lib
         root = repo_root()
         if build:
-            proc = subprocess.run(["make", "-s", "-C", str(root), "sil-lib"], capture_output=True,
-                                  text=True)
+            proc = subprocess.run(
+                ["make", "-s", "-C", str(root), "sil-lib"], capture_output=True, text=True
+            )
             if proc.returncode != 0:
                 raise FlaplabError(
                     f"cannot build the SIL library (make -C {root} sil-lib failed):\n"
-                    + (proc.stderr or proc.stdout).strip()[-2000:])
+                    + (proc.stderr or proc.stdout).strip()[-2000:]
+                )
         path = library_path()
         if not path.is_file():
             raise FlaplabError(f"the SIL library {path} does not exist (run `make sil-lib`)")
         lib = ctypes.CDLL(str(path))
         dev_p = ctypes.c_void_p
         sigs = {
-            "sil_create": (dev_p, [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double), ctypes.c_double,
-                                   ctypes.c_float]),
+            "sil_create": (
+                dev_p,
+                [ctypes.c_void_p, ctypes.POINTER(ctypes.c_double), ctypes.c_double, ctypes.c_float],
+            ),
             "sil_destroy": (None, [dev_p]),
             "sil_reset": (None, [dev_p, ctypes.c_double]),
             "sil_loop_rate_hz": (ctypes.c_double, [dev_p]),
@@ -76,14 +86,29 @@ def load_library(build: bool = True) -> ctypes.CDLL:
             "sil_rx": (ctypes.c_size_t, [dev_p, ctypes.c_char_p, ctypes.c_size_t]),
             "sil_tx_pending": (ctypes.c_size_t, [dev_p]),
             "sil_tx": (ctypes.c_size_t, [dev_p, ctypes.c_char_p, ctypes.c_size_t]),
-            "sil_run": (ctypes.c_uint64, [dev_p, ctypes.c_uint64, ctypes.c_size_t,
-                                          ctypes.POINTER(TickRecord), ctypes.c_size_t]),
+            "sil_run": (
+                ctypes.c_uint64,
+                [
+                    dev_p,
+                    ctypes.c_uint64,
+                    ctypes.c_size_t,
+                    ctypes.POINTER(TickRecord),
+                    ctypes.c_size_t,
+                ],
+            ),
             "sil_last": (None, [dev_p, ctypes.POINTER(TickRecord)]),
-            "sil_validate_trajectory": (ctypes.c_int, [dev_p, ctypes.c_float,
-                                                       ctypes.POINTER(ctypes.c_float),
-                                                       ctypes.POINTER(ctypes.c_float), ctypes.c_size_t,
-                                                       ctypes.POINTER(ctypes.c_int16),
-                                                       ctypes.POINTER(ctypes.c_float)]),
+            "sil_validate_trajectory": (
+                ctypes.c_int,
+                [
+                    dev_p,
+                    ctypes.c_float,
+                    ctypes.POINTER(ctypes.c_float),
+                    ctypes.POINTER(ctypes.c_float),
+                    ctypes.c_size_t,
+                    ctypes.POINTER(ctypes.c_int16),
+                    ctypes.POINTER(ctypes.c_float),
+                ],
+            ),
         }
         for name, (res, args) in sigs.items():
             fn = getattr(lib, name)
@@ -103,12 +128,15 @@ class SilDevice:
     def __init__(self, plant: rig.RigPlant, gravity_gain_counts: float | None = None) -> None:
         self.lib = load_library()
         self.plant = plant
-        gain = plant.params.gravity_gain_counts if gravity_gain_counts is None else gravity_gain_counts
+        gain = (
+            plant.params.gravity_gain_counts if gravity_gain_counts is None else gravity_gain_counts
+        )
         self.gravity_gain_counts = float(gain)
         self._fn_addr = ctypes.c_void_p(rig.plant_step_cfunc.address)
         self._ctx = plant.ctx_pointer
-        self._dev = self.lib.sil_create(self._fn_addr, self._ctx, plant.q1_meas_rad,
-                                        ctypes.c_float(self.gravity_gain_counts))
+        self._dev = self.lib.sil_create(
+            self._fn_addr, self._ctx, plant.q1_meas_rad, ctypes.c_float(self.gravity_gain_counts)
+        )
         if not self._dev:
             raise FlaplabError("sil_create failed (out of memory?)")
         self.loop_rate_hz = float(self.lib.sil_loop_rate_hz(self._dev))
@@ -123,7 +151,7 @@ class SilDevice:
             self.lib.sil_destroy(self._dev)
             self._dev = None
 
-    def __enter__(self) -> "SilDevice":
+    def __enter__(self) -> SilDevice:
         return self
 
     def __exit__(self, *exc) -> None:

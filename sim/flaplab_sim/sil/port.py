@@ -78,15 +78,19 @@ class SilOptions:
                 raise ValueError(f"sil:// option {name}={v!r}: a finite number is required")
 
     @classmethod
-    def from_url(cls, url: str) -> "SilOptions":
+    def from_url(cls, url: str) -> SilOptions:
         parts = urlsplit(url)
         if parts.scheme != "sil":
             raise ValueError(f"not a sil:// URL: {url!r}")
         types_ = {f.name: f.type for f in fields(cls)}
         values: dict = {}
-        for key, vals in parse_qs(parts.query, keep_blank_values=True, strict_parsing=False).items():
+        for key, vals in parse_qs(
+            parts.query, keep_blank_values=True, strict_parsing=False
+        ).items():
             if key not in types_:
-                raise ValueError(f"unknown sil:// option {key!r} in {url!r} (known: {', '.join(types_)})")
+                raise ValueError(
+                    f"unknown sil:// option {key!r} in {url!r} (known: {', '.join(types_)})"
+                )
             raw = vals[-1]
             try:
                 values[key] = int(raw, 0) if key == "seed" else float(raw)
@@ -102,8 +106,14 @@ class SilOptions:
 class _Channel:
     """One direction of the wire with its injected faults. Bytes keep their order."""
 
-    def __init__(self, seed_seq: np.random.SeedSequence, drop: float, corrupt: float, delay: float,
-                 delay_ticks: int) -> None:
+    def __init__(
+        self,
+        seed_seq: np.random.SeedSequence,
+        drop: float,
+        corrupt: float,
+        delay: float,
+        delay_ticks: int,
+    ) -> None:
         gens = [np.random.Generator(np.random.PCG64(s)) for s in seed_seq.spawn(4)]
         self._g_drop, self._g_corrupt, self._g_value, self._g_delay = gens
         self.drop, self.corrupt, self.delay = drop, corrupt, delay
@@ -126,7 +136,9 @@ class _Channel:
             keep = self._g_drop.random(n) >= self.drop
         if self.corrupt > 0:
             hit = self._g_corrupt.random(n) < self.corrupt
-            flips = (1.0 + self._g_value.random(n) * 255.0).astype(np.uint8)  # 1..255, one draw per byte
+            flips = (1.0 + self._g_value.random(n) * 255.0).astype(
+                np.uint8
+            )  # 1..255, one draw per byte
             arr[hit] ^= flips[hit]
             self.corrupted += int(np.count_nonzero(hit if keep is None else hit & keep))
         if self.delay > 0:
@@ -195,8 +207,9 @@ class SilPort(SerialBase):
         except ValueError as exc:
             raise serial.SerialException(str(exc)) from None
         self.options = opts
-        self.plant = rig.RigPlant(rig.RigParams().with_sensor(opts.noise), seed=opts.seed,
-                                  q1_rad=opts.q1)
+        self.plant = rig.RigPlant(
+            rig.RigParams().with_sensor(opts.noise), seed=opts.seed, q1_rad=opts.q1
+        )
         self.device = SilDevice(self.plant, opts.gravity_gain)
         self.rate_hz = self.device.loop_rate_hz
         ss = np.random.SeedSequence([int(opts.seed) & 0xFFFFFFFF, 0x51F])
@@ -204,8 +217,12 @@ class SilPort(SerialBase):
         delay_ticks = int(round(opts.delay_ms * 1e-3 * self.rate_hz))
         self._to_dev = _Channel(to_dev_ss, opts.drop, opts.corrupt, opts.delay, delay_ticks)
         self._to_host = _Channel(to_host_ss, opts.drop, opts.corrupt, opts.delay, delay_ticks)
-        self._silent_tick = None if opts.silent_after is None else int(round(opts.silent_after * self.rate_hz))
-        self._reset_tick = None if opts.reset_at is None else int(round(opts.reset_at * self.rate_hz))
+        self._silent_tick = (
+            None if opts.silent_after is None else int(round(opts.silent_after * self.rate_hz))
+        )
+        self._reset_tick = (
+            None if opts.reset_at is None else int(round(opts.reset_at * self.rate_hz))
+        )
         self._rx = bytearray()
         self._silent_lost = 0
         self._overflow = 0
@@ -317,7 +334,11 @@ class SilPort(SerialBase):
             rx += data
         if len(rx) < size and timeout != 0:
             step = int(self.rate_hz)
-            limit = None if timeout is None else dev.ticks + max(1, int(math.ceil(timeout * self.rate_hz)))
+            limit = (
+                None
+                if timeout is None
+                else dev.ticks + max(1, int(math.ceil(timeout * self.rate_hz)))
+            )
             while len(rx) < size:
                 remaining = step if limit is None else limit - dev.ticks
                 if remaining <= 0:
@@ -367,11 +388,16 @@ class SilPort(SerialBase):
         """What was injected or lost, by kind and direction."""
         d, h = self._to_dev, self._to_host
         return {
-            "to_device_dropped": d.dropped, "to_device_corrupted": d.corrupted,
-            "to_device_delayed": d.delayed, "to_host_dropped": h.dropped,
-            "to_host_corrupted": h.corrupted, "to_host_delayed": h.delayed,
-            "silent_lost": self._silent_lost, "device_rx_overflow": self._overflow,
-            "resets": self._resets, "lost_in_reset": self._lost_in_reset,
+            "to_device_dropped": d.dropped,
+            "to_device_corrupted": d.corrupted,
+            "to_device_delayed": d.delayed,
+            "to_host_dropped": h.dropped,
+            "to_host_corrupted": h.corrupted,
+            "to_host_delayed": h.delayed,
+            "silent_lost": self._silent_lost,
+            "device_rx_overflow": self._overflow,
+            "resets": self._resets,
+            "lost_in_reset": self._lost_in_reset,
         }
 
     # modem lines: a USB CDC device has none that matter here

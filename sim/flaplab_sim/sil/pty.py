@@ -26,7 +26,7 @@ import serial
 from .port import SilPort
 
 _MAX_BACKLOG = 64 * 1024
-_FREE_CHUNK_S = 0.002   # simulated time per step when free-running
+_FREE_CHUNK_S = 0.002  # simulated time per step when free-running
 _PACED_SLICE_S = 0.001  # wall time per step when paced
 
 

@@ -31,7 +31,7 @@ _devices: dict[tuple, SilDevice] = {}
 
 @dataclass(frozen=True)
 class TrajectoryCheck:
-    code: object            # flaplab.protocol.NackCode, or None when valid
+    code: object  # flaplab.protocol.NackCode, or None when valid
     detail_index: int
     detail_value: float
 
@@ -66,7 +66,9 @@ def _device(config: dict | None) -> SilDevice:
         if not isinstance(reply, P.Ack):
             names = list(P.SetConfig.__dataclass_fields__)
             field = names[reply.detail_index] if 0 <= reply.detail_index < len(names) else "?"
-            raise ValueError(f"the firmware refuses this config: {reply.code.name} at field {field}")
+            raise ValueError(
+                f"the firmware refuses this config: {reply.code.name} at field {field}"
+            )
     _devices[key] = dev
     return dev
 
@@ -80,21 +82,32 @@ def _reply(dev: SilDevice, dec, P):
     raise RuntimeError("the scratch SIL device did not answer")
 
 
-def validate_trajectory(frequency_hz: float, q1_coeffs, q2_coeffs, *,
-                        config: dict | None = None) -> TrajectoryCheck:
+def validate_trajectory(
+    frequency_hz: float, q1_coeffs, q2_coeffs, *, config: dict | None = None
+) -> TrajectoryCheck:
     """The firmware's verdict on a trajectory (see the module docstring)."""
     from flaplab import protocol as P
 
     q1 = np.ascontiguousarray(q1_coeffs, dtype=np.float32).reshape(-1)
     q2 = np.ascontiguousarray(q2_coeffs, dtype=np.float32).reshape(-1)
     if q1.size != q2.size or not 1 <= q1.size <= 17:
-        raise ValueError(f"need 1..17 coefficients per axis, the same on both (got {q1.size}, {q2.size})")
+        raise ValueError(
+            f"need 1..17 coefficients per axis, the same on both (got {q1.size}, {q2.size})"
+        )
     with _lock:
         dev = _device(config)
         idx = ctypes.c_int16(-1)
         val = ctypes.c_float(0.0)
         fp = ctypes.POINTER(ctypes.c_float)
-        code = dev.lib.sil_validate_trajectory(dev.handle, ctypes.c_float(frequency_hz),
-                                               q1.ctypes.data_as(fp), q2.ctypes.data_as(fp),
-                                               q1.size, ctypes.byref(idx), ctypes.byref(val))
-    return TrajectoryCheck(None if code == 0 else P.NackCode(code), int(idx.value), float(val.value))
+        code = dev.lib.sil_validate_trajectory(
+            dev.handle,
+            ctypes.c_float(frequency_hz),
+            q1.ctypes.data_as(fp),
+            q2.ctypes.data_as(fp),
+            q1.size,
+            ctypes.byref(idx),
+            ctypes.byref(val),
+        )
+    return TrajectoryCheck(
+        None if code == 0 else P.NackCode(code), int(idx.value), float(val.value)
+    )
