@@ -10,6 +10,7 @@
 
 Run it after changing a table size; the output is committed (the build does not need Python).
 """
+
 import math
 import struct
 import sys
@@ -33,16 +34,18 @@ def main() -> int:
     ]
     vals = [round(32767 * math.sin(2 * math.pi * i / 1024)) for i in range(1024)] + [0]
     for i in range(0, len(vals), 12):
-        lines.append("    " + ", ".join(str(v) for v in vals[i:i + 12]) + ",")
+        lines.append("    " + ", ".join(str(v) for v in vals[i : i + 12]) + ",")
     lines += ["};", "", "const uint32_t kSmoothstepQ16[kSmoothstepSize + 1] = {"]
     w = [round(65536 * (10 * x**3 - 15 * x**4 + 6 * x**5)) for x in (i / 1024 for i in range(1025))]
     assert all(b >= a for a, b in zip(w, w[1:])) and w[0] == 0 and w[-1] == 65536
     for i in range(0, len(w), 12):
-        lines.append("    " + ", ".join(str(v) for v in w[i:i + 12]) + ",")
+        lines.append("    " + ", ".join(str(v) for v in w[i : i + 12]) + ",")
     lines += ["};", "", "const float kValidateSin512[kValidateSamples] = {"]
     fv = [f32(math.sin(2 * math.pi * k / 512)) for k in range(512)]
     for i in range(0, 512, 6):
-        lines.append("    " + ", ".join(f"{v!r}f".replace("-0.0f", "-0.0f") for v in fv[i:i + 6]) + ",")
+        lines.append(
+            "    " + ", ".join(f"{v!r}f".replace("-0.0f", "-0.0f") for v in fv[i : i + 6]) + ","
+        )
     lines += ["};", "", "}  // namespace flaplab", ""]
     text = "\n".join(lines)
     OUT.write_text(text)
