@@ -1,8 +1,8 @@
 # host rules for the top-level Makefile (see its header for the shared variables).
 #
 #   make demo    set up (venv, SIL library), then a short energy-minimisation run on the SIL
-#                (experiments/demo_energy.py: 600 episodes of the report's actor-critic) with a
-#                progress bar, then its plots; prints where the run and the plots are
+#                (flaplab/experiment_files/demo_energy.py: 600 episodes of the report's
+#                actor-critic) with a progress bar, then its plots; prints where the run and the plots are
 #   make flash   build and upload the Mechaduino firmware with PlatformIO (`flaplab flash`)
 
 ifndef DEMO_RUN

@@ -1,6 +1,7 @@
 """Experiments as files: one typed, seeded, named config per experiment of the report.
 
-An experiment file (experiments/<name>.py at the repository root, or any path) defines
+An experiment file (flaplab/experiment_files/<name>.py, shipped with the package, or any path)
+defines
 
     EXPERIMENT = Experiment(name=..., source="table 5.2", action=ActionSpace(...), reward=...,
                             punishment=..., optimiser="ac", optimiser_config=ActorCriticConfig(...),
@@ -42,7 +43,6 @@ from typing import Any
 from .action import ActionSpace, AxisSpec
 from .errors import FlaplabError
 from .optim import REGISTRY, OptimiserConfig
-from .paths import repo_root
 from .rewards import Energy, Punishment, Ratio, SquareWave
 
 RIG_KINDS = ("shape", "sil", "board")
@@ -245,7 +245,9 @@ def _tuples(v):
 
 
 def experiments_dir() -> Path:
-    return repo_root() / "experiments"
+    """The report's experiment files: package data of flaplab (flaplab/experiment_files/), so an
+    installed flaplab has them without its checkout."""
+    return Path(__file__).resolve().parent / "experiment_files"
 
 
 def list_experiments() -> list[str]:
@@ -253,7 +255,7 @@ def list_experiments() -> list[str]:
 
 
 def load_experiment(name_or_path: str) -> Experiment:
-    """An experiment by name (experiments/<name>.py) or by the path of a .py file."""
+    """An experiment by name (flaplab/experiment_files/<name>.py) or by the path of a .py file."""
     p = Path(name_or_path)
     if p.suffix == ".py" or p.exists():
         path = p

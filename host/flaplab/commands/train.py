@@ -1,4 +1,5 @@
-"""flaplab train EXPERIMENT: run an experiment of experiments/ (or a .py file) into a run directory."""
+"""flaplab train EXPERIMENT: run an experiment of flaplab/experiment_files/ (or a .py file) into a run
+directory."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="an experiment name (see --list) or the path of an experiment .py file",
     )
     p.add_argument(
-        "--list", action="store_true", help="list the experiments of experiments/ and exit"
+        "--list", action="store_true", help="list the shipped experiments and exit"
     )
     p.add_argument(
         "--rig",
