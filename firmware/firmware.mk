@@ -6,6 +6,9 @@
 #   make firmware-arm     build/arm/flaplab_core.elf: the core cross-compiled and linked for
 #                         Cortex-M0+; fails if malloc/free/new or any double routine is linked
 #   make firmware-bench   bench/tick.py: emulated tick cost on Cortex-M0+ -> build/bench.json
+#   make firmware-image   build/firmware/firmware.elf + .bin: the image `pio run -e mechaduino`
+#                         builds, against the Arduino SAMD framework at ARDUINO_SAMD_PKGS
+#                         (firmware/image.mk; part of `make test`); prints flash/RAM use
 #
 # Every output is written to a temporary name in its directory and renamed (parallel builds).
 
@@ -28,11 +31,17 @@ define fw_atomic
 	@set -e; tmp=$(1).tmp.$$$$; $(2); mv -f $$tmp $(1)
 endef
 
-NATIVE_TEST_TARGETS += firmware-test
-FIRMWARE_TARGETS += sil-lib firmware-arm firmware-test
+NATIVE_TEST_TARGETS += firmware-test firmware-image
+FIRMWARE_TARGETS += sil-lib firmware-arm firmware-test firmware-image
 BENCH_TARGETS += firmware-bench
 
-.PHONY: sil-lib firmware-test firmware-arm firmware-bench firmware-core-testlib firmware-stub-build
+.PHONY: sil-lib firmware-test firmware-arm firmware-bench firmware-core-testlib firmware-stub-build \
+  firmware-image
+
+# ---- the Mechaduino image (firmware/image.mk, its own sub-make so it runs -j$(JOBS)) ---------
+# ARDUINO_SAMD_PKGS (and ARDUINO_SAMD_SERVO) pass through the environment when set.
+firmware-image:
+	@$(MAKE) --no-print-directory -j$(JOBS) -f firmware/image.mk BUILD=$(BUILD) image
 
 # ---- SIL library --------------------------------------------------------------------------
 SIL_SRC := firmware/sil/sil_board.cpp

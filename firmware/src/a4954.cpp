@@ -1,6 +1,6 @@
 #include "a4954.h"
 
-#include <Arduino.h>
+#include "arduino_api.h"
 
 #include "fixed_point.h"
 #include "pins.h"

@@ -1,6 +1,6 @@
 #include "as5047.h"
 
-#include <Arduino.h>
+#include "arduino_api.h"
 #include <SPI.h>
 
 #include "pins.h"

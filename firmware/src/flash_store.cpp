@@ -1,6 +1,6 @@
 #include "flash_store.h"
 
-#include <Arduino.h>
+#include "arduino_api.h"
 #include <string.h>
 
 namespace mechaduino {

@@ -1,6 +1,6 @@
 #include "loop_timer.h"
 
-#include <Arduino.h>
+#include "arduino_api.h"
 
 #include "pins.h"
 

@@ -3,7 +3,7 @@
 //                                             effort and q2 command, episode bookkeeping
 //   loop():                                   Core::poll() (protocol, USB) and board service
 // Nothing in the interrupt prints, blocks or allocates.
-#include <Arduino.h>
+#include "arduino_api.h"
 
 #include "core.h"
 #include "loop_timer.h"

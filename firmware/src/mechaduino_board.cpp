@@ -1,6 +1,6 @@
 #include "mechaduino_board.h"
 
-#include <Arduino.h>
+#include "arduino_api.h"
 #include <Servo.h>
 #include <string.h>
 
