@@ -16,7 +16,10 @@
 SHELL := /bin/bash
 .DEFAULT_GOAL := image
 BUILD ?= $(CURDIR)/build
-ARDUINO_SAMD_PKGS ?= $(abspath $(CURDIR)/../shared/vendor/arduino-samd)
+# Default: ../shared/vendor/arduino-samd beside the checkout (for a git worktree, beside the
+# repository's main checkout, so every worktree finds the same one).
+fw_img_checkout := $(patsubst %/.git,%,$(shell git rev-parse --path-format=absolute --git-common-dir 2>/dev/null))
+ARDUINO_SAMD_PKGS ?= $(abspath $(or $(fw_img_checkout),$(CURDIR))/../shared/vendor/arduino-samd)
 ARDUINO_SAMD_SERVO ?= $(ARDUINO_SAMD_PKGS)/Servo
 FW_IMG_CC ?= arm-none-eabi-gcc
 FW_IMG_CXX ?= arm-none-eabi-g++
