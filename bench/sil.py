@@ -34,7 +34,7 @@ os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / "build" / "numba-cache"))
 
 import numpy as np  # noqa: E402
 
-import flaplab  # noqa: E402,F401  (registers sil://)
+import flaplab_sim  # noqa: E402,F401  (registers sil://)
 from flaplab import protocol as P  # noqa: E402
 from flaplab.link import Link  # noqa: E402
 from flaplab_sim import peer, rig  # noqa: E402

@@ -6,7 +6,7 @@
   kSmoothstepQ16[1025] round(65536 * w(i/1024)), w(s) = 10 s^3 - 15 s^4 + 6 s^5: the blend weight
                        (monotone by construction; interpolated linearly by smoothstep5_q16).
   kValidateSin512[512] sin(2*pi*k/512) rounded to float32: the 512-sample table of the whole-period
-                       limit check (TEAM.md rule 12; the host uses the same phases in float64).
+                       limit check (SPEC §6.5; the host uses the same phases in float64).
 
 Run it after changing a table size; the output is committed (the build does not need Python).
 """

@@ -8,7 +8,7 @@ with one frequency f shared by both axes. The optimisers work on the normalised 
 z in [-1, 1]^dim; this module maps z to coefficients (linearly: coefficient = z * limit, the
 report's "tanh output layer times the maximum values" is the actor-critic's own business -- its
 tanh lands in [-1, 1] and this module does the scaling), and decides whether the trajectory is
-out of bounds with exactly the rule the firmware applies on LOAD_TRAJECTORY (TEAM.md rule 12).
+out of bounds with exactly the rule the firmware applies on LOAD_TRAJECTORY (SPEC §6.5).
 
 Layout of z (eq. 5.5 order): [q1: a0?, a1, b1, ..., a_m, b_m] [q2: a0?, a1, b1, ...] [f?]
   - a DC term is in z only if its limit is > 0 (table 5.2 fixes q1's DC at 0: it is not a

@@ -15,6 +15,8 @@ import importlib
 import os
 import sys
 
+from flaplab_sim.errors import SimError
+
 from .errors import FlaplabError
 
 # name -> (module, one-line help). Add a row when you add a command module.
@@ -77,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv[1:])
     try:
         return int(module.run(args) or 0)
-    except FlaplabError as exc:
+    except (FlaplabError, SimError) as exc:
         print(f"flaplab {name}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -50,7 +50,7 @@ REWARDS = {SquareWave.kind: SquareWave, Energy.kind: Energy, Ratio.kind: Ratio}
 
 
 @dataclass(frozen=True)
-class Controller:
+class ControllerSettings:
     """The controller and safety settings the session sends with SET_CONFIG (units in names).
     None keeps the device's value (GET_CONFIG); the position limits q1_limit_rad/q2_limit_rad
     are not here: they come from the action space's position limits, so the firmware checks
@@ -102,7 +102,7 @@ class Experiment:
     punishment: Punishment | None = None
     rig: str = "shape"
     sil_options: str = "noise=1"
-    controller: Controller = field(default_factory=Controller)
+    controller: ControllerSettings = field(default_factory=ControllerSettings)
     episode_timing: EpisodeTiming = field(default_factory=EpisodeTiming)
     checkpoint_every: int = 25
     on_fault: str = "stop"
@@ -213,7 +213,7 @@ class Experiment:
                 seed=int(d["seed"]),
                 rig=d["rig"],
                 sil_options=d.get("sil_options", ""),
-                controller=_build(Controller, d.get("controller", {})),
+                controller=_build(ControllerSettings, d.get("controller", {})),
                 episode_timing=_build(EpisodeTiming, d.get("episode_timing", {})),
                 checkpoint_every=int(d.get("checkpoint_every", 25)),
                 on_fault=d.get("on_fault", "stop"),

@@ -61,6 +61,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Any
 
+import flaplab_sim  # noqa: F401  (registers the SIL's sil:// URL with pyserial; light)
+
 from . import protocol as P
 from .errors import FlaplabError
 

@@ -12,7 +12,7 @@
                -(constant + scalar * degrees out of bounds).
 
 Each reward is a frozen dataclass (its settings) with `kind` naming it in configs. Rig rewards
-take an `Integrals` (from flaplab.rig's Episode); the shape reward takes the Trajectory.
+take an `Integrals` (from flaplab.session's Episode); the shape reward takes the Trajectory.
 
 Effort unit (the report's u has "no known unit"; its reward scalars and punishments only make sense
 at some scale): the rig rewards convert the Mechaduino effort u [VREF counts] to coil current

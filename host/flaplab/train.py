@@ -88,7 +88,7 @@ class ShapeEvaluator:
 
 class RigEvaluator:
     """A rig experiment: out-of-bounds actions get the punishment and never reach the rig; the
-    rest run one episode each (flaplab.rig) and score the episode's integrals."""
+    rest run one episode each (flaplab.session) and score the episode's integrals."""
 
     def __init__(self, experiment: Experiment, rig):
         self.experiment = experiment
@@ -98,7 +98,7 @@ class RigEvaluator:
         return self.rig.session_record()
 
     def __call__(self, z: np.ndarray) -> Outcome:
-        from .rig import EpisodeFaulted, OutOfBoundsNack
+        from .session import EpisodeFaulted, OutOfBoundsNack
 
         exp = self.experiment
         t0 = time.perf_counter()
@@ -193,9 +193,9 @@ def rig_url(experiment: Experiment, rig: str | None, seed: int) -> str:
 def open_evaluator(experiment: Experiment, url: str, clear_faults: bool = False):
     if url == "shape":
         return ShapeEvaluator(experiment)
-    from .rig import Rig
+    from .session import RigSession
 
-    rig = Rig.open(url, experiment, clear_faults=clear_faults)
+    rig = RigSession.open(url, experiment, clear_faults=clear_faults)
     return RigEvaluator(experiment, rig)
 
 

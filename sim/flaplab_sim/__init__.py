@@ -6,8 +6,9 @@
   flaplab_sim.sil       the SIL emulator: the real firmware core in lockstep with a plant,
                         reachable as a pyserial URL (sil://...) or on a pseudo-terminal
 
-Importing flaplab_sim (flaplab imports it) registers the sil:// URL handler with pyserial; it
-imports nothing heavy (numba is loaded only when a model is used).
+flaplab_sim sits below the host package `flaplab` and imports nothing from it. Importing
+flaplab_sim (flaplab.link does when it opens a URL) registers the sil:// URL handler with
+pyserial; it imports nothing heavy (numba is loaded only when a model is used).
 """
 
 import serial as _serial

@@ -79,7 +79,7 @@ Values and the report's ambiguities, resolved (DESIGN.md, "Simulation and SIL")
 - Encoder: 16384 counts/turn; noise 0.01° rms when enabled (of the order of the AS504x transition
   noise). Both off by default: `RigParams(encoder_quantise=True, encoder_noise_rad=...)`.
 
-Tuning note (measured on this model, see `matched_gains`): the stock Mechaduino gains of TEAM.md
+Tuning note (measured on this model, see `matched_gains`): the stock Mechaduino firmware's gains
 (kp 859 counts/rad, ki 74,500 counts/(rad s), kd 2.2 counts s/rad) are tuned for the bare motor;
 with this wing on the shaft (M11 ~ 1.4e-3 kg m^2) their integral action needs kd kp > M11 ki / k_t
 and the loop limit-cycles at saturation. No Nema 17 torque constant fixes that (it would need

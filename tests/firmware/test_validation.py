@@ -1,4 +1,4 @@
-"""Trajectory validation on arrival (TEAM.md rules 8 and 12): each rule with its NACK code, the
+"""Trajectory validation on arrival (SPEC §6.2 "LOAD_TRAJECTORY validation" and §6.5): each rule with its NACK code, the
 order of the rules, and the whole-period peak bound against float64 (the host's computation)."""
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """A small fake of a flaplab device behind the flaplab.link.Link interface, for the rig's logic.
 
 It speaks in flaplab.protocol message objects (no bytes: the codec and link have their own tests)
-and simulates the device rules the rig relies on (TEAM.md rules 8-11): episode ids (duplicate
+and simulates the device rules the rig relies on (SPEC §5-§6.4): episode ids (duplicate
 ACK, EPISODE_STALE), a 2-slot queue, START only at rest, chaining and HOLD, the episode timeline
 on a simulated clock that moves only while the host waits, the last 4 results for GET_RESULT,
 latched faults and CLEAR_FAULTS, SET_CONFIG only at rest. Its effort is a simple law

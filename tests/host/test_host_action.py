@@ -1,4 +1,4 @@
-"""The Fourier action space (report eq. 5.4-5.5) and the whole-period limit rule (TEAM.md rule 12)."""
+"""The Fourier action space (report eq. 5.4-5.5) and the whole-period limit rule (SPEC §6.5)."""
 
 import math
 

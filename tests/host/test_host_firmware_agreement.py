@@ -7,7 +7,7 @@ import pytest
 
 from flaplab.action import ActionSpace, AxisSpec
 from flaplab.experiments import load_experiment
-from flaplab_sim.sil import validate_trajectory as validate
+from flaplab.validator import validate_trajectory as validate
 
 DEVICE_FREQ_HZ = (0.1, 5.0)  # the core's HELLO range
 #: float32 (firmware) and float64 (host) bounds may land on either side of a limit only when the

@@ -10,7 +10,7 @@ import pytest
 import serial
 from sim_plain_client import PlainClient, matched_config, trajectory
 
-import flaplab  # noqa: F401  (registers sil://)
+import flaplab_sim  # noqa: F401  (registers sil://)
 from flaplab import protocol as P
 from flaplab_sim import peer, rig
 from flaplab_sim.sil.port import SilOptions, _Channel

@@ -13,9 +13,9 @@ import pytest
 import serial
 from sim_plain_client import PlainClient, matched_config, trajectory
 
-import flaplab  # noqa: F401
+import flaplab_sim  # noqa: F401  (registers sil://)
 from flaplab import protocol as P
-from flaplab_sim.sil import validate_trajectory
+from flaplab.validator import validate_trajectory
 
 ROOT = Path(__file__).resolve().parents[2]
 

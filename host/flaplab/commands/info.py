@@ -24,7 +24,7 @@ def _fmt(name: str, value) -> str:
     if name.endswith("_rad") and "_per_" not in name and isinstance(value, float):
         return f"{value:.6g} ({math.degrees(value):.4g} deg)"
     if name in ("faults", "fault_bits"):
-        from ..rig import fault_names
+        from ..session import fault_names
 
         return f"0x{value:08X} ({', '.join(fault_names(value)) or 'none'})"
     if isinstance(value, float):

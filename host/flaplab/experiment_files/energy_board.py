@@ -8,7 +8,7 @@ A faulted episode (tracking or position limit, watchdog) stops the run: inspect 
 `flaplab resume RUN --clear-faults`.
 """
 
-from flaplab.experiments import Controller, load_experiment
+from flaplab.experiments import ControllerSettings, load_experiment
 from flaplab.rewards import Energy, Punishment
 
 BASE = load_experiment("energy_sil")
@@ -20,7 +20,7 @@ EXPERIMENT = BASE.replace(
     punishment=Punishment(constant=70.0, scalar_per_deg=10.0),
     rig="board",
     sil_options="",
-    controller=Controller(telemetry_decimation=65),  # the board's own gains and limits
+    controller=ControllerSettings(telemetry_decimation=65),  # the board's own gains and limits
     on_fault="stop",
     checkpoint_every=10,
 )

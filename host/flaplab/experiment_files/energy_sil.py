@@ -28,7 +28,13 @@ Choices where the report is silent:
 """
 
 from flaplab.action import ActionSpace, AxisSpec
-from flaplab.experiments import Q1_LIMIT_DEG, Q2_LIMIT_DEG, Controller, EpisodeTiming, Experiment
+from flaplab.experiments import (
+    Q1_LIMIT_DEG,
+    Q2_LIMIT_DEG,
+    ControllerSettings,
+    EpisodeTiming,
+    Experiment,
+)
 from flaplab.optim.actor_critic import ActorCriticConfig
 from flaplab.rewards import Energy, Punishment
 
@@ -60,7 +66,7 @@ EXPERIMENT = Experiment(
     seed=0,
     rig="sil",
     sil_options="noise=1",
-    controller=Controller(
+    controller=ControllerSettings(
         tracking_limit_rad=3.0,  # let fast in-bounds motions run and be scored (see the docstring)
         telemetry_decimation=65,
     ),

@@ -15,7 +15,7 @@ from flaplab_sim.pendulum import PendulumParams, advance_zoh
 
 from .reward import EpisodeScorer
 
-Punishment = Literal["end", "step"]
+GuidingPunishment = Literal["end", "step"]  # the guiding punishment design (report 4.3)
 PUNISHMENTS: tuple[str, ...] = ("end", "step")
 
 
@@ -23,7 +23,7 @@ PUNISHMENTS: tuple[str, ...] = ("end", "step")
 class FlapPendulumConfig:
     """Every setting of the environment (defaults: report section 4.3 and table 4.1)."""
 
-    punishment: Punishment = "end"
+    punishment: GuidingPunishment = "end"
     pendulum: PendulumParams = field(default_factory=PendulumParams)
     control_hz: float = 50.0
     substeps: int = 20  # RK4 steps per control period: 1 ms at 50 Hz
@@ -143,7 +143,7 @@ class FlapPendulumEnv(gym.Env[np.ndarray, np.ndarray]):
         self,
         config: FlapPendulumConfig | None = None,
         *,
-        punishment: Punishment | None = None,
+        punishment: GuidingPunishment | None = None,
         render_mode: str | None = None,
     ) -> None:
         config = config or FlapPendulumConfig()

@@ -16,10 +16,9 @@ import subprocess
 import threading
 from pathlib import Path
 
-from flaplab.errors import FlaplabError
-from flaplab.paths import build_dir, repo_root
-
 from .. import rig
+from ..errors import SimError
+from ..paths import build_dir, source_root
 
 PLANT_FN = ctypes.CFUNCTYPE(
     None,
@@ -59,19 +58,19 @@ def load_library(build: bool = True) -> ctypes.CDLL:
     with _lock:
         if _lib is not None:
             return _lib
-        root = repo_root()
+        root = source_root()
         if build:
             proc = subprocess.run(
                 ["make", "-s", "-C", str(root), "sil-lib"], capture_output=True, text=True
             )
             if proc.returncode != 0:
-                raise FlaplabError(
+                raise SimError(
                     f"cannot build the SIL library (make -C {root} sil-lib failed):\n"
                     + (proc.stderr or proc.stdout).strip()[-2000:]
                 )
         path = library_path()
         if not path.is_file():
-            raise FlaplabError(f"the SIL library {path} does not exist (run `make sil-lib`)")
+            raise SimError(f"the SIL library {path} does not exist (run `make sil-lib`)")
         lib = ctypes.CDLL(str(path))
         dev_p = ctypes.c_void_p
         sigs = {
@@ -138,7 +137,7 @@ class SilDevice:
             self._fn_addr, self._ctx, plant.q1_meas_rad, ctypes.c_float(self.gravity_gain_counts)
         )
         if not self._dev:
-            raise FlaplabError("sil_create failed (out of memory?)")
+            raise SimError("sil_create failed (out of memory?)")
         self.loop_rate_hz = float(self.lib.sil_loop_rate_hz(self._dev))
         self._buf = ctypes.create_string_buffer(1 << 16)
         self._run = self.lib.sil_run
@@ -166,7 +165,7 @@ class SilDevice:
     @property
     def handle(self):
         if not self._dev:
-            raise FlaplabError("the SIL device is closed")
+            raise SimError("the SIL device is closed")
         return self._dev
 
     @property

@@ -5,7 +5,7 @@
 // always takes effect between two ticks, never half-way: a trajectory slot is fully written
 // before it is published by one counter update, and coefficients are never changed while in use.
 //
-// Episode timeline (TEAM.md rule 10), in ticks:
+// Episode timeline (SPEC §6.3), in ticks:
 //   BLEND  fx.blend_ticks: ref = from + w(s)*(to - from), s = (k+1)/blend_ticks, w quintic
 //          smoothstep; `from` is rest or the running trajectory (which keeps running).
 //   SETTLE trajectory.settle_ticks (unrecorded).

@@ -5,7 +5,7 @@
 //   loop():                                 core.poll();
 //
 // poll() reads the board's serial bytes through the frame decoder, executes each command
-// (TEAM.md protocol rules 3-13; SPEC.md) and queues its reply, then queues what the tick produced
+// (SPEC §4-§6) and queues its reply, then queues what the tick produced
 // (FAULT, EPISODE_RESULT, CALIB_DONE, TELEMETRY) and hands the tx buffer to the board in
 // whatever amounts the board takes. Telemetry is encoded only while the tx buffer has room to
 // spare for replies; otherwise it stays in the tick's ring, which drops (and counts) the newest

@@ -35,7 +35,7 @@ struct AxisFx {
   uint8_t harmonics = 0;                       // highest n with R_n != 0 (the loop count)
 };
 
-// A validated trajectory ready for the tick. Timeline (TEAM.md rule 10) in ticks.
+// A validated trajectory ready for the tick. Timeline (SPEC §6.3) in ticks.
 struct CompiledTrajectory {
   uint32_t episode_id = 0;
   AxisFx axis[kAxes];

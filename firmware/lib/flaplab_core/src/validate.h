@@ -1,4 +1,4 @@
-// Trajectory validation on arrival (TEAM.md rules 8 and 12), loop() context, float32.
+// Trajectory validation on arrival (SPEC §6.2 "LOAD_TRAJECTORY validation" and §6.5), loop() context, float32.
 //
 // Rules in this order; the first failure is the answer (NACK code, detail_index, detail_value):
 //   BAD_PERIODS        unrecorded_half_periods > 8 or recorded_periods not in 1..8

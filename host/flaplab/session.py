@@ -1,18 +1,18 @@
-"""flaplab.rig: run one episode on a rig (SIL or board) and get its result. No bytes here.
+"""flaplab.session: run one episode on a rig (SIL or board) and get its result. No bytes here.
 
-    rig = Rig.open("sil://?seed=1&noise=1", experiment)      # or "/dev/ttyACM0"
-    ep = rig.run_episode(trajectory)                          # -> Episode
+    session = RigSession.open("sil://?seed=1&noise=1", experiment)   # or "/dev/ttyACM0"
+    ep = session.run_episode(trajectory)                               # -> Episode
     ep.integrals.abs_u, ep.telemetry["q1_rad"], ep.timing_dict()
-    rig.close()                                               # soft stop to rest, close the port
+    session.close()                                    # soft stop to rest, close the port
 
-Session setup (Rig.open / Rig.attach), in order:
+Session setup (RigSession.open / RigSession.attach), in order:
   1. the link's HELLO check (protocol version + schema hash, flaplab.link), then this session's
      needs against HELLO: harmonics per axis, the action's frequency range inside
      [freq_min_hz, freq_max_hz], the experiment's position limits within the device's hard limits;
   2. GET_STATUS: latched faults are cleared only when told (clear_faults=True, the CLI's
      --clear-faults); otherwise a clear error names them. A device still moving from an earlier
      session (HOLD) is soft-stopped (STOP) and waited for until IDLE;
-  3. SET_CONFIG: the device's current CONFIG with the experiment's Controller overrides and the
+  3. SET_CONFIG: the device's current CONFIG with the experiment's ControllerSettings overrides and the
      position limits of the action space (so the firmware's trajectory check and the host's
      flaplab.action check use the same limits), read back with GET_CONFIG and compared;
   4. the first episode id: above every id the device has seen (STATUS; EPISODE_STALE tells the
@@ -163,7 +163,7 @@ class Episode:
 
 
 def integrals_from_result(r, loop_rate_hz: float) -> Integrals:
-    """EPISODE_RESULT wire sums -> integrals (TEAM.md 'Numbers we share')."""
+    """EPISODE_RESULT wire sums -> integrals (SPEC §9, EPISODE_RESULT)."""
     return Integrals(
         abs_u=r.sum_abs_u_q8 / 256.0 / loop_rate_hz,
         u=r.sum_u_q8 / 256.0 / loop_rate_hz,
@@ -180,7 +180,7 @@ def _f32(x: float) -> float:
     return float(np.float32(x))
 
 
-class Rig:
+class RigSession:
     """A session with one device over a flaplab.link.Link (see the module docstring)."""
 
     def __init__(self, link, name: str | None = None):
@@ -196,7 +196,9 @@ class Rig:
 
     # ---------------------------------------------------------------- session
     @classmethod
-    def open(cls, url: str, experiment=None, clear_faults: bool = False, options=None) -> Rig:
+    def open(
+        cls, url: str, experiment=None, clear_faults: bool = False, options=None
+    ) -> RigSession:
         from .link import Link
 
         link = Link.open(url, options)
@@ -209,7 +211,7 @@ class Rig:
         return rig
 
     @classmethod
-    def attach(cls, link, experiment=None, clear_faults: bool = False) -> Rig:
+    def attach(cls, link, experiment=None, clear_faults: bool = False) -> RigSession:
         rig = cls(link)
         rig.setup(experiment, clear_faults=clear_faults)
         return rig

@@ -1,6 +1,6 @@
 """The firmware's own trajectory validation, callable from Python (sil_validate_trajectory).
 
-    from flaplab_sim.sil import validate_trajectory
+    from flaplab.validator import validate_trajectory
     check = validate_trajectory(1.0, q1_coeffs, q2_coeffs)            # default config limits
     check = validate_trajectory(1.0, q1, q2, config={"q1_limit_rad": 1.5})
     check.ok, check.code (NackCode or None), check.detail_index, check.detail_value
@@ -11,7 +11,8 @@ out-of-bounds decision agrees with the firmware's. Coefficients are per axis, ra
 ..., up to 17 values (both axes the same length). `config` holds SET_CONFIG fields (any subset;
 the others keep the core's defaults); it is applied to the scratch device as the host would
 (a SET_CONFIG frame), and a config the device refuses raises ValueError naming the field.
-The episode-id rules (duplicate, stale, queue) are not part of this check.
+The episode-id rules (duplicate, stale, queue) are not part of this check. It lives in the host
+(above flaplab_sim, whose native SIL binding it uses) so the host can ask the firmware's verdict.
 """
 
 from __future__ import annotations
@@ -22,8 +23,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import rig
-from .native import SilDevice
+from flaplab_sim import rig
+from flaplab_sim.sil.native import SilDevice
+
+from . import protocol as P
 
 _lock = threading.Lock()
 _devices: dict[tuple, SilDevice] = {}
@@ -31,7 +34,7 @@ _devices: dict[tuple, SilDevice] = {}
 
 @dataclass(frozen=True)
 class TrajectoryCheck:
-    code: object  # flaplab.protocol.NackCode, or None when valid
+    code: P.NackCode | None  # None when valid
     detail_index: int
     detail_value: float
 
@@ -45,8 +48,6 @@ def _device(config: dict | None) -> SilDevice:
     dev = _devices.get(key)
     if dev is not None:
         return dev
-    from flaplab import protocol as P
-
     dev = SilDevice(rig.RigPlant(rig.RigParams()))
     dev.run(1)
     dev.tx()
@@ -54,7 +55,7 @@ def _device(config: dict | None) -> SilDevice:
         dec = P.FrameDecoder()
         dev.rx(P.encode(P.GetConfig(), seq=1))
         dev.run(2)
-        cfg = _reply(dev, dec, P)
+        cfg = _reply(dev, dec)
         values = {k: getattr(cfg, k) for k in P.SetConfig.__dataclass_fields__}
         unknown = set(config) - set(values)
         if unknown:
@@ -62,7 +63,7 @@ def _device(config: dict | None) -> SilDevice:
         values.update(config)
         dev.rx(P.encode(P.SetConfig(**values), seq=2))
         dev.run(2)
-        reply = _reply(dev, dec, P)
+        reply = _reply(dev, dec)
         if not isinstance(reply, P.Ack):
             names = list(P.SetConfig.__dataclass_fields__)
             field = names[reply.detail_index] if 0 <= reply.detail_index < len(names) else "?"
@@ -73,7 +74,7 @@ def _device(config: dict | None) -> SilDevice:
     return dev
 
 
-def _reply(dev: SilDevice, dec, P):
+def _reply(dev: SilDevice, dec):
     for ev in dec.feed(dev.tx()):
         if ev.status is P.FrameStatus.FRAME_READY:
             msg = P.decode_message(ev.frame, sender="device")
@@ -86,8 +87,6 @@ def validate_trajectory(
     frequency_hz: float, q1_coeffs, q2_coeffs, *, config: dict | None = None
 ) -> TrajectoryCheck:
     """The firmware's verdict on a trajectory (see the module docstring)."""
-    from flaplab import protocol as P
-
     q1 = np.ascontiguousarray(q1_coeffs, dtype=np.float32).reshape(-1)
     q2 = np.ascontiguousarray(q2_coeffs, dtype=np.float32).reshape(-1)
     if q1.size != q2.size or not 1 <= q1.size <= 17:

@@ -1,4 +1,4 @@
-"""flaplab.rig against a small fake device: session setup, episodes, retries, NACKs and faults."""
+"""flaplab.session against a small fake device: session setup, episodes, retries, NACKs and faults."""
 
 import math
 
@@ -7,18 +7,18 @@ import pytest
 from host_fake_device import K_COUNTS_PER_RAD, FakeLink
 
 from flaplab.action import ActionSpace, AxisSpec, Trajectory
-from flaplab.experiments import Controller, EpisodeTiming, load_experiment
-from flaplab.rig import EpisodeFaulted, OutOfBoundsNack, Rig, RigError
+from flaplab.experiments import ControllerSettings, EpisodeTiming, load_experiment
+from flaplab.session import EpisodeFaulted, OutOfBoundsNack, RigError, RigSession
 
 EXP = load_experiment("energy_sil").replace(
-    controller=Controller(blend_s=0.25, telemetry_decimation=650)
+    controller=ControllerSettings(blend_s=0.25, telemetry_decimation=650)
 )
 COS = Trajectory(1.0, [0.0, 0.5, 0.0])  # q1 = 0.5 cos(2 pi t)
 
 
 def attach(link=None, exp=EXP, **kw):
     link = link or FakeLink()
-    return link, Rig.attach(link, exp, **kw)
+    return link, RigSession.attach(link, exp, **kw)
 
 
 def test_setup_sends_the_experiments_controller_settings_and_the_action_limits():
@@ -165,9 +165,9 @@ def test_the_run_loop_never_sends_an_out_of_bounds_action_and_records_both_kinds
 
     def fake_open(cls, url, experiment=None, clear_faults=False, options=None):
         links.append(FakeLink(name=url))
-        return Rig.attach(links[-1], experiment, clear_faults)
+        return RigSession.attach(links[-1], experiment, clear_faults)
 
-    monkeypatch.setattr(Rig, "open", classmethod(fake_open))
+    monkeypatch.setattr(RigSession, "open", classmethod(fake_open))
     action = ActionSpace(
         q1=AxisSpec(4, 60.0, 0.0, 180.0), q2=AxisSpec(2, 20.0, 20.0, 90.0), frequency_hz=1.0
     )
@@ -254,7 +254,7 @@ def test_over_a_link_that_drops_and_corrupts_bytes_every_episode_runs_exactly_on
     exp = EXP.replace(
         controller=dataclasses.replace(load_experiment("energy_sil").controller, watchdog_ms=2000)
     )
-    rig = Rig.open("sil://?seed=5&noise=1&drop=0.002&corrupt=0.002", exp)
+    rig = RigSession.open("sil://?seed=5&noise=1&drop=0.002&corrupt=0.002", exp)
     try:
         traj = Trajectory(1.0, [0.0, 0.0, math.radians(40)], [0.0, 0.0, 0.2])
         eps = [rig.run_episode(traj, exp.episode_timing) for _ in range(12)]
@@ -270,7 +270,7 @@ def test_over_a_link_that_drops_and_corrupts_bytes_every_episode_runs_exactly_on
 
 def test_a_device_that_restarts_mid_run_is_a_clear_error_not_a_silent_default_config():
     # the real SIL, reset (power cycle) during the second episode: its config is gone
-    rig = Rig.open(
+    rig = RigSession.open(
         "sil://?seed=2&reset_at=4.0",
         EXP.replace(controller=load_experiment("energy_sil").controller),
     )
