@@ -118,6 +118,24 @@ void Controller::begin_rest_blend(uint8_t new_state) {
   state_ = new_state;
 }
 
+// The board stops the run; CALIB_DONE(ABORTED) is posted; the device is IDLE (latch() then
+// moves it to FAULT when a fault caused the abort).
+void Controller::abort_calibration() {
+  board_->calib_abort();
+  calib_outcome_ = CalibOutcome{calib_result::ABORTED, 0, 0.0f};
+  calib_done_pending_ = true;
+  state_ = state::IDLE;
+}
+
+const EpisodeResult* Controller::kept_result(uint32_t episode_id) const {
+  const uint32_t kept = results_posted_ < kKeptResults ? results_posted_ : kKeptResults;
+  for (uint32_t i = 0; i < kept; ++i) {
+    const EpisodeResult& e = kept_[(results_posted_ - 1 - i) % kKeptResults];
+    if (e.episode_id == episode_id) return &e;
+  }
+  return nullptr;
+}
+
 void Controller::latch(uint32_t bits, int32_t detail_q16) {
   const uint32_t fresh = bits & ~faults_;
   faults_ |= bits;
@@ -125,12 +143,7 @@ void Controller::latch(uint32_t bits, int32_t detail_q16) {
     new_faults_ |= fresh;
     fault_detail_q16_ = detail_q16;
   }
-  if (state_ == state::CALIBRATING) {
-    board_->calib_abort();
-    calib_outcome_ = CalibOutcome{calib_result::ABORTED, 0, 0.0f};
-    calib_done_pending_ = true;
-    state_ = state::IDLE;
-  }
+  if (state_ == state::CALIBRATING) abort_calibration();
   finish_episode((bits & fault::ESTOP) ? result_status::ABORTED : result_status::FAULTED);
   loaded_ = started_;  // the queue is cleared
   if (bits & fault::kCutEffort) {
@@ -164,26 +177,56 @@ bool Controller::telemetry_pop(TelemetrySample* out) {
   return true;
 }
 
+// One tick, in the order the steps run (each step is a private member below):
+//   read q1; calibration ticks do nothing else; faults; reference; q2 limiter; PIDF on q1;
+//   integrals and telemetry (RECORD only); limits (latched next tick); outputs; timeline.
 void Controller::tick() {
   ++tick_count_;
   int32_t y = 0;
   const bool enc_ok = board_->read_q1(&y);
   snap_.q1_q16 = y;
-
   if (state_ == state::CALIBRATING) {
-    CalibOutcome o;
-    if (board_->calib_tick(&o)) {
-      calib_outcome_ = o;
-      calib_done_pending_ = true;
-      // A valid new table clears NO_CALIBRATION (Core, when it sends CALIB_DONE); any other
-      // latched fault keeps the device in FAULT.
-      const uint32_t cleared_by_run = o.result == calib_result::OK ? fault::NO_CALIBRATION : 0u;
-      state_ = (faults_ & ~cleared_by_run) ? state::FAULT : state::IDLE;
-      pid_.reset();
-    }
+    calibration_step();
     return;
   }
+  latch_tick_faults(enc_ok, y);
+  int32_t r1 = 0, r2 = 0;
+  reference(&r1, &r2);
+  snap_.q1_ref_q16 = r1;
+  snap_.q2_ref_q16 = r2;
+  limit_q2(r2);
+  const PidfOut o = effort_cut_ ? PidfOut{0, 0, false} : pid_.step(fx_, r1, y);
+  snap_.u_q8 = o.u_q8;
+  snap_.error_q16 = o.error_q16;
+  snap_.saturated = o.saturated;
+  if (!effort_cut_) {
+    if (state_ == state::RECORD) {
+      accumulate_integrals(o);
+      sample_telemetry(y, r1, o.u_q8);
+    }
+    check_limits(y, o.error_q16);
+  }
+  board_->write_q1_effort(o.u_q8);
+  board_->write_q2_angle(q2_cmd_q16_);
+  advance_timeline();
+}
 
+// A calibration run owns the motor: the board steps it until it reports the outcome.
+void Controller::calibration_step() {
+  CalibOutcome o;
+  if (!board_->calib_tick(&o)) return;
+  calib_outcome_ = o;
+  calib_done_pending_ = true;
+  // A valid new table clears NO_CALIBRATION (Core, when it sends CALIB_DONE); any other
+  // latched fault keeps the device in FAULT.
+  const uint32_t cleared_by_run = o.result == calib_result::OK ? fault::NO_CALIBRATION : 0u;
+  state_ = (faults_ & ~cleared_by_run) ? state::FAULT : state::IDLE;
+  pid_.reset();
+}
+
+// Faults found before the reference is computed: encoder, overrun, the previous tick's limits,
+// the watchdog.
+void Controller::latch_tick_faults(bool enc_ok, int32_t y) {
   if (enc_ok) {
     enc_bad_run_ = 0;
   } else {
@@ -199,105 +242,102 @@ void Controller::tick() {
     limit_pending_ = 0;
   }
   if (moving() && tick_count_ - last_rx_tick_ > fx_.watchdog_ticks) latch(fault::WATCHDOG, y);
+}
 
-  // ---- reference ----
-  int32_t r1 = 0, r2 = 0;
+// The reference of both axes for this tick (q16 rad); advances the phases of the slots used.
+void Controller::reference(int32_t* r1, int32_t* r2) {
   switch (state_) {
     case state::BLEND: {
       int32_t f1, f2, t1, t2;
       eval_source(from_, &f1, &f2);
       eval_slot(cur_, &t1, &t2);
       const int32_t w = blend_weight_q16(phase_k_);
-      r1 = lerp_q16(f1, t1, w);
-      r2 = lerp_q16(f2, t2, w);
-      break;
+      *r1 = lerp_q16(f1, t1, w);
+      *r2 = lerp_q16(f2, t2, w);
+      return;
     }
     case state::SETTLE:
     case state::RECORD:
     case state::HOLD:
-      eval_slot(cur_, &r1, &r2);
-      break;
+      eval_slot(cur_, r1, r2);
+      return;
     default:
       if (rest_blend_) {
         int32_t f1, f2;
         eval_source(from_, &f1, &f2);
         const int32_t w = blend_weight_q16(rest_k_);
-        r1 = lerp_q16(f1, 0, w);
-        r2 = lerp_q16(f2, 0, w);
+        *r1 = lerp_q16(f1, 0, w);
+        *r2 = lerp_q16(f2, 0, w);
       }
-      break;
+      return;
   }
-  snap_.q1_ref_q16 = r1;
-  snap_.q2_ref_q16 = r2;
+}
 
-  // ---- q2: rate-limited command, inside the limit ----
+// q2: the command follows the reference at most q2_step per tick, inside +-q2_limit; frozen
+// while the effort is cut.
+void Controller::limit_q2(int32_t r2) {
   if (!effort_cut_) {
     const int32_t step = fx_.q2_step_q16;
-    int32_t d = r2 - q2_cmd_q16_;
-    d = clamp_i32(d, -step, step);
+    const int32_t d = clamp_i32(r2 - q2_cmd_q16_, -step, step);
     q2_cmd_q16_ = clamp_i32(q2_cmd_q16_ + d, -fx_.q2_limit_q16, fx_.q2_limit_q16);
   }
   snap_.q2_cmd_q16 = q2_cmd_q16_;
+}
 
-  // ---- q1: PIDF + gravity compensation ----
-  int32_t u = 0;
-  if (!effort_cut_) {
-    const PidfOut o = pid_.step(fx_, r1, y);
-    u = o.u_q8;
-    snap_.error_q16 = o.error_q16;
-    snap_.saturated = o.saturated;
-    const int32_t abs_e = abs_i32(o.error_q16);
-    if (state_ == state::RECORD) {
-      const int32_t au = abs_i32(u);
-      acc_.sum_abs_u_q8 += au;
-      acc_.sum_u_q8 += u;
-      acc_.sum_u2_q16 += static_cast<int64_t>(static_cast<uint32_t>(au) * static_cast<uint32_t>(au));
-      ++acc_.sample_count;
-      if (abs_e > acc_.max_tracking_error_q16) acc_.max_tracking_error_q16 = abs_e;
-      if (o.saturated) ++acc_.saturated_ticks;
-      if (fx_.telemetry_decimation) {
-        if (tel_countdown_ == 0) {
-          tel_countdown_ = fx_.telemetry_decimation - 1u;
-          if (tel_head_ - tel_tail_ < static_cast<uint32_t>(kTelemetryRing)) {
-            TelemetrySample& t = tel_[tel_head_ % kTelemetryRing];
-            t.episode_id = acc_.episode_id;
-            t.sample_index = phase_k_;
-            t.q1_q16 = y;
-            t.q1_ref_q16 = r1;
-            t.q2_cmd_q16 = q2_cmd_q16_;
-            t.u_q8 = u;
-            ++tel_head_;
-            ++acc_.telemetry_sent;
-            ++counters_.telemetry_sent;
-          } else {
-            ++acc_.telemetry_dropped;
-            ++counters_.telemetry_dropped;
-          }
-        } else {
-          --tel_countdown_;
-        }
-      }
-    }
-    const int32_t y_abs = abs_i32(y);
-    // Limits: latched at the start of the next tick, so every state change happens before a
-    // reference is computed or in the timeline step below.
-    if (y_abs > fx_.q1_limit_q16) {
-      limit_pending_ = fault::POSITION_LIMIT;
-      limit_detail_q16_ = y;
-    } else if (abs_e > fx_.tracking_limit_q16 &&
-               (moving() || state_ == state::STOPPING)) {
-      limit_pending_ = fault::TRACKING_LIMIT;
-      limit_detail_q16_ = o.error_q16;
-    }
-  } else {
-    snap_.error_q16 = 0;
-    snap_.saturated = false;
+// RECORD: the effort sums, the worst tracking error and the saturated ticks of the episode.
+void Controller::accumulate_integrals(const PidfOut& o) {
+  const int32_t u = o.u_q8;
+  const int32_t au = abs_i32(u);
+  acc_.sum_abs_u_q8 += au;
+  acc_.sum_u_q8 += u;
+  acc_.sum_u2_q16 += static_cast<int64_t>(static_cast<uint32_t>(au) * static_cast<uint32_t>(au));
+  ++acc_.sample_count;
+  const int32_t abs_e = abs_i32(o.error_q16);
+  if (abs_e > acc_.max_tracking_error_q16) acc_.max_tracking_error_q16 = abs_e;
+  if (o.saturated) ++acc_.saturated_ticks;
+}
+
+// RECORD: every telemetry_decimation-th tick a sample into the ring (dropped, and counted, when
+// the loop has not emptied it).
+void Controller::sample_telemetry(int32_t y, int32_t r1, int32_t u) {
+  if (!fx_.telemetry_decimation) return;
+  if (tel_countdown_ != 0) {
+    --tel_countdown_;
+    return;
   }
-  snap_.u_q8 = u;
-  board_->write_q1_effort(u);
-  board_->write_q2_angle(q2_cmd_q16_);
+  tel_countdown_ = fx_.telemetry_decimation - 1u;
+  if (tel_head_ - tel_tail_ >= static_cast<uint32_t>(kTelemetryRing)) {
+    ++acc_.telemetry_dropped;
+    ++counters_.telemetry_dropped;
+    return;
+  }
+  TelemetrySample& t = tel_[tel_head_ % kTelemetryRing];
+  t.episode_id = acc_.episode_id;
+  t.sample_index = phase_k_;
+  t.q1_q16 = y;
+  t.q1_ref_q16 = r1;
+  t.q2_cmd_q16 = q2_cmd_q16_;
+  t.u_q8 = u;
+  ++tel_head_;
+  ++acc_.telemetry_sent;
+  ++counters_.telemetry_sent;
+}
 
-  // ---- timeline ----
+// Limits: latched at the start of the next tick, so every state change happens before a
+// reference is computed or in the timeline step.
+void Controller::check_limits(int32_t y, int32_t error_q16) {
+  if (abs_i32(y) > fx_.q1_limit_q16) {
+    limit_pending_ = fault::POSITION_LIMIT;
+    limit_detail_q16_ = y;
+  } else if (abs_i32(error_q16) > fx_.tracking_limit_q16 &&
+             (moving() || state_ == state::STOPPING)) {
+    limit_pending_ = fault::TRACKING_LIMIT;
+    limit_detail_q16_ = error_q16;
+  }
+}
+
+// The episode timeline: BLEND -> SETTLE -> RECORD -> result -> next or HOLD; rest blends end.
+void Controller::advance_timeline() {
   if (episode_running_) ++acc_.episode_ticks;
   switch (state_) {
     case state::BLEND:
@@ -307,14 +347,14 @@ void Controller::tick() {
         state_ = slots_[cur_].traj.settle_ticks ? state::SETTLE : state::RECORD;
         tel_countdown_ = 0;
       }
-      break;
+      return;
     case state::SETTLE:
       if (++phase_k_ >= slots_[cur_].traj.settle_ticks) {
         phase_k_ = 0;
         state_ = state::RECORD;
         tel_countdown_ = 0;
       }
-      break;
+      return;
     case state::RECORD:
       if (++phase_k_ >= slots_[cur_].traj.record_ticks) {
         finish_episode(result_status::COMPLETE);
@@ -325,10 +365,10 @@ void Controller::tick() {
           state_ = state::HOLD;
         }
       }
-      break;
+      return;
     case state::HOLD:
       if (loaded_ != started_) start_next(true);
-      break;
+      return;
     default:
       if (rest_blend_ && ++rest_k_ >= fx_.blend_ticks) {
         rest_blend_ = false;
@@ -336,7 +376,7 @@ void Controller::tick() {
         cur_ = -1;
         if (state_ == state::STOPPING) state_ = state::IDLE;
       }
-      break;
+      return;
   }
 }
 
@@ -356,12 +396,9 @@ CommandReply Controller::load(const CompiledTrajectory& traj) {
     r.duplicate = true;
     return r;
   }
-  const uint32_t kept = results_posted_ < kKeptResults ? results_posted_ : kKeptResults;
-  for (uint32_t i = 0; i < kept; ++i) {
-    if (kept_[(results_posted_ - 1 - i) % kKeptResults].episode_id == id) {
-      r.duplicate = true;
-      return r;
-    }
+  if (kept_result(id)) {
+    r.duplicate = true;
+    return r;
   }
   if (any_accepted_ && id < highest_accepted_) {
     r.nack = nack::EPISODE_STALE;
@@ -400,10 +437,7 @@ CommandReply Controller::stop() {
   CommandReply r;
   loaded_ = started_;
   if (state_ == state::CALIBRATING) {
-    board_->calib_abort();
-    calib_outcome_ = CalibOutcome{calib_result::ABORTED, 0, 0.0f};
-    calib_done_pending_ = true;
-    state_ = state::IDLE;
+    abort_calibration();
   } else if (moving()) {
     finish_episode(result_status::ABORTED);
     begin_rest_blend(state::STOPPING);
@@ -463,15 +497,9 @@ CommandReply Controller::calib_run() {
 }
 
 bool Controller::result_for(uint32_t episode_id, EpisodeResult* out) const {
-  const uint32_t kept = results_posted_ < kKeptResults ? results_posted_ : kKeptResults;
-  for (uint32_t i = 0; i < kept; ++i) {
-    const EpisodeResult& e = kept_[(results_posted_ - 1 - i) % kKeptResults];
-    if (e.episode_id == episode_id) {
-      *out = e;
-      return true;
-    }
-  }
-  return false;
+  const EpisodeResult* e = kept_result(episode_id);
+  if (e) *out = *e;
+  return e != nullptr;
 }
 
 }  // namespace flaplab

@@ -168,7 +168,21 @@ class Controller {
   void finish_episode(uint8_t status);
   void begin_rest_blend(uint8_t new_state);
   void latch(uint32_t bits, int32_t detail_q16);
+  void abort_calibration();
+  const EpisodeResult* kept_result(uint32_t episode_id) const;  // nullptr: not kept
   int32_t blend_weight_q16(uint32_t k) const;
+
+  // The steps of tick(), in the order it runs them. Defined in controller.cpp and used only
+  // there, always inlined: the tick costs what it did as one function (`make bench`).
+  [[gnu::always_inline]] inline void calibration_step();
+  [[gnu::always_inline]] inline void latch_tick_faults(bool enc_ok, int32_t y_q16);
+  [[gnu::always_inline]] inline void reference(int32_t* r1_q16, int32_t* r2_q16);
+  [[gnu::always_inline]] inline void limit_q2(int32_t r2_q16);
+  [[gnu::always_inline]] inline void accumulate_integrals(const PidfOut& o);
+  [[gnu::always_inline]] inline void sample_telemetry(int32_t y_q16, int32_t r1_q16,
+                                                     int32_t u_q8);
+  [[gnu::always_inline]] inline void check_limits(int32_t y_q16, int32_t error_q16);
+  [[gnu::always_inline]] inline void advance_timeline();
 
   Board* board_;
   float rate_hz_;

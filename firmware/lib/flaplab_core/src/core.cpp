@@ -77,9 +77,7 @@ void Core::boot() {
   {
     Lock lock(board_);
     ctl_.reset(default_config());
-    if (board_.calibration_supported() && !board_.calibration_valid()) {
-      ctl_.latch_from_loop(fault::NO_CALIBRATION);
-    }
+    latch_missing_calibration();
   }
   dec_ = pr::FrameDecoder();
   tx_len_ = 0;
@@ -161,29 +159,29 @@ pr::EpisodeResult Core::to_wire(const EpisodeResult& r, uint16_t re_seq) const {
   return m;
 }
 
-void Core::reply_ack(uint16_t seq, uint8_t type, bool duplicate) {
+void Core::reply_ack(bool duplicate) {
   pr::Ack a;
-  a.re_seq = seq;
-  a.re_type = type;
+  a.re_seq = cmd_seq_;
+  a.re_type = cmd_type_;
   a.flags = duplicate ? kAckDuplicate : 0;
   reply(a);
 }
 
-void Core::reply_nack(uint16_t seq, uint8_t type, uint8_t code, int16_t index, float value) {
+void Core::reply_nack(uint8_t code, int16_t index, float value) {
   pr::Nack n;
-  n.re_seq = seq;
-  n.re_type = type;
+  n.re_seq = cmd_seq_;
+  n.re_type = cmd_type_;
   n.code = static_cast<pr::NackCode>(code);
   n.detail_index = index;
   n.detail_value = value;
   reply(n);
 }
 
-void Core::reply_command(uint16_t seq, uint8_t type, const CommandReply& r) {
+void Core::reply_command(const CommandReply& r) {
   if (r.nack) {
-    reply_nack(seq, type, r.nack, r.detail_index, r.detail_value);
+    reply_nack(r.nack, r.detail_index, r.detail_value);
   } else {
-    reply_ack(seq, type, r.duplicate);
+    reply_ack(r.duplicate);
   }
 }
 
@@ -232,226 +230,230 @@ void Core::handle_frame(const pr::FrameView& f) {
   last_crc_ = crc;
 }
 
+// Decode the command's payload (already checked by check_message: length and type).
+template <class M>
+M decoded(const pr::FrameView& f) {
+  M m;
+  pr::decode_message(f, m);
+  return m;
+}
+
 void Core::execute(const pr::FrameView& f) {
-  const uint16_t seq = f.header.seq;
-  const uint8_t type = f.header.type;
-  switch (static_cast<pr::MsgType>(type)) {
-    case pr::MsgType::GET_INFO:
-      reply(make_hello(seq));
-      return;
-    case pr::MsgType::PING: {
-      pr::Ping m;
-      pr::decode_message(f, m);
-      pr::Pong p;
-      p.re_seq = seq;
-      p.token = m.token;
-      p.uptime_ms = uptime_ms();
-      reply(p);
-      return;
-    }
-    case pr::MsgType::GET_CONFIG:
-      reply(config_to_wire(ctl_.config(), seq));
-      return;
-    case pr::MsgType::SET_CONFIG: {
-      pr::SetConfig m;
-      pr::decode_message(f, m);
-      const Config cfg = from_wire(m);
-      const int bad = config_invalid_field(cfg, info_.limits);
-      if (bad >= 0) {
-        reply_nack(seq, type, nack::BAD_VALUE, static_cast<int16_t>(bad), config_field_value(cfg, bad));
-        return;
-      }
-      const ControlFx fx = make_control_fx(cfg, info_.limits.loop_rate_hz);
-      CommandReply r;
-      {
-        Lock lock(board_);
-        r = ctl_.apply_config(cfg, fx);
-      }
-      reply_command(seq, type, r);
-      return;
-    }
-    case pr::MsgType::LOAD_TRAJECTORY: {
-      uint8_t st;
-      {
-        Lock lock(board_);
-        st = ctl_.state();
-      }
-      if (st == state::FAULT) {
-        reply_nack(seq, type, nack::FAULT_ACTIVE, -1, 0.0f);
-        return;
-      }
-      if (st == state::STOPPING || st == state::CALIBRATING) {
-        reply_nack(seq, type, nack::BUSY, -1, 0.0f);
-        return;
-      }
-      pr::LoadTrajectory m;
-      pr::decode_message(f, m);
-      TrajectorySpec spec;
-      spec.episode_id = m.episode_id;
-      spec.frequency_hz = m.frequency_hz;
-      spec.unrecorded_half_periods = m.unrecorded_half_periods;
-      spec.recorded_periods = m.recorded_periods;
-      memcpy(spec.coeffs_rad[0], m.q1_coeffs_rad, sizeof m.q1_coeffs_rad);
-      memcpy(spec.coeffs_rad[1], m.q2_coeffs_rad, sizeof m.q2_coeffs_rad);
-      const ValidationResult v = validate_trajectory(spec, trajectory_limits());
-      if (v.code) {
-        reply_nack(seq, type, v.code, v.detail_index, v.detail_value);
-        return;
-      }
-      CompiledTrajectory t;
-      compile_trajectory(spec, info_.limits.loop_rate_hz, &t);
-      CommandReply r;
-      {
-        Lock lock(board_);
-        r = ctl_.load(t);
-      }
-      reply_command(seq, type, r);
-      return;
-    }
-    case pr::MsgType::START:
-    case pr::MsgType::STOP:
-    case pr::MsgType::ESTOP:
-    case pr::MsgType::CLEAR_FAULTS:
-    case pr::MsgType::CALIB_RUN: {
-      CommandReply r;
-      {
-        Lock lock(board_);
-        switch (static_cast<pr::MsgType>(type)) {
-          case pr::MsgType::START: r = ctl_.start(); break;
-          case pr::MsgType::STOP: r = ctl_.stop(); break;
-          case pr::MsgType::ESTOP: r = ctl_.estop(); break;
-          case pr::MsgType::CALIB_RUN: r = ctl_.calib_run(); break;
-          default: {
-            pr::ClearFaults m;
-            pr::decode_message(f, m);
-            r = ctl_.clear_faults(m.mask);
-            if (board_.calibration_supported() && !board_.calibration_valid())
-              ctl_.latch_from_loop(fault::NO_CALIBRATION);  // its cause persists
-            break;
-          }
-        }
-      }
-      reply_command(seq, type, r);
-      return;
-    }
-    case pr::MsgType::GET_STATUS: {
-      pr::Status s;
-      s.re_seq = seq;
-      {
-        Lock lock(board_);
-        s.state = static_cast<pr::State>(ctl_.state());
-        s.queued = static_cast<uint8_t>(ctl_.queued());
-        s.faults = ctl_.faults();
-        s.active_episode_id = ctl_.active_episode_id();
-        s.last_result_episode_id = ctl_.last_result_episode_id();
-        s.telemetry_dropped = ctl_.counters().telemetry_dropped;
-        s.loop_overruns = ctl_.counters().loop_overruns;
-        s.encoder_errors = ctl_.counters().encoder_errors;
-      }
-      s.uptime_ms = uptime_ms();
-      s.rx_frames = dec_.counters().frames;
-      s.rx_crc_errors = dec_.counters().crc_errors;
-      s.rx_framing_errors = dec_.counters().framing_errors();
-      s.tx_frames = tx_frames_;
-      reply(s);
-      return;
-    }
-    case pr::MsgType::GET_RESULT: {
-      pr::GetResult m;
-      pr::decode_message(f, m);
-      EpisodeResult r;
-      bool found;
-      {
-        Lock lock(board_);
-        found = ctl_.result_for(m.episode_id, &r);
-      }
-      if (found) {
-        reply(to_wire(r, seq));
-      } else {
-        reply_nack(seq, type, nack::UNKNOWN_EPISODE, -1, 0.0f);
-      }
-      return;
-    }
-    case pr::MsgType::CALIB_READ: {
-      pr::CalibRead m;
-      pr::decode_message(f, m);
-      const uint16_t size = board_.calib_blob_size();
-      const uint16_t chunks = static_cast<uint16_t>((size + pr::CALIB_CHUNK_BYTES - 1) / pr::CALIB_CHUNK_BYTES);
-      if (!board_.calibration_supported()) {
-        reply_nack(seq, type, nack::UNSUPPORTED, -1, 0.0f);
-      } else if (size == 0 || !board_.calibration_valid()) {
-        reply_nack(seq, type, nack::CALIB_INVALID, -1, 0.0f);
-      } else if (m.chunk >= chunks) {
-        reply_nack(seq, type, nack::CALIB_SEQUENCE, static_cast<int16_t>(chunks), 0.0f);
-      } else {
-        pr::CalibData d;
-        d.re_seq = seq;
-        d.chunk = m.chunk;
-        d.chunks = chunks;
-        const uint16_t off = static_cast<uint16_t>(m.chunk * pr::CALIB_CHUNK_BYTES);
-        const uint16_t n = static_cast<uint16_t>(static_cast<uint32_t>(size - off) < pr::CALIB_CHUNK_BYTES ? size - off : pr::CALIB_CHUNK_BYTES);
-        d.data_len = static_cast<uint8_t>(n);
-        if (!board_.calib_blob_read(d.data, off, n)) {
-          reply_nack(seq, type, nack::CALIB_INVALID, -1, 0.0f);
-        } else {
-          reply(d);
-        }
-      }
-      return;
-    }
-    case pr::MsgType::CALIB_WRITE: {
-      pr::CalibWrite m;
-      pr::decode_message(f, m);
-      if (!board_.calibration_supported()) {
-        reply_nack(seq, type, nack::UNSUPPORTED, -1, 0.0f);
-        return;
-      }
-      uint8_t st;
-      {
-        Lock lock(board_);
-        st = ctl_.state();
-      }
-      if (st != state::IDLE && st != state::FAULT) {
-        reply_nack(seq, type, nack::BUSY, -1, 0.0f);
-        return;
-      }
-      const bool first = m.chunk == 0;
-      const bool in_order = first ? m.chunks > 0 : (m.chunk == calib_next_chunk_ && m.chunks == calib_chunks_);
-      const bool last = m.chunk + 1u == m.chunks;
-      const bool full_chunk = m.data_len == pr::CALIB_CHUNK_BYTES;
-      if (!in_order || static_cast<size_t>(m.chunks) * pr::CALIB_CHUNK_BYTES > kCalibBlobMaxBytes ||
-          (!last && !full_chunk)) {
-        calib_next_chunk_ = 0;
-        calib_chunks_ = 0;
-        reply_nack(seq, type, nack::CALIB_SEQUENCE, static_cast<int16_t>(calib_next_chunk_), 0.0f);
-        return;
-      }
-      memcpy(calib_blob_ + m.chunk * pr::CALIB_CHUNK_BYTES, m.data, m.data_len);
-      calib_chunks_ = m.chunks;
-      calib_next_chunk_ = static_cast<uint16_t>(m.chunk + 1);
-      if (!last) {
-        reply_ack(seq, type, false);
-        return;
-      }
-      const uint16_t total = static_cast<uint16_t>(m.chunk * pr::CALIB_CHUNK_BYTES + m.data_len);
-      calib_next_chunk_ = 0;
-      calib_chunks_ = 0;
-      const int rule = board_.calib_blob_write(calib_blob_, total);
-      if (rule >= 0) {
-        reply_nack(seq, type, nack::CALIB_INVALID, static_cast<int16_t>(rule), 0.0f);
-        return;
-      }
-      {
-        Lock lock(board_);
-        if (ctl_.faults() & fault::NO_CALIBRATION) ctl_.clear_faults(fault::NO_CALIBRATION);
-      }
-      reply_ack(seq, type, false);
-      return;
-    }
-    default:
-      reply_nack(seq, type, nack::UNKNOWN_TYPE, -1, 0.0f);
-      return;
+  cmd_seq_ = f.header.seq;
+  cmd_type_ = f.header.type;
+  switch (static_cast<pr::MsgType>(cmd_type_)) {
+    case pr::MsgType::GET_INFO: return reply(make_hello(cmd_seq_));
+    case pr::MsgType::PING: return on_ping(decoded<pr::Ping>(f));
+    case pr::MsgType::GET_CONFIG: return reply(config_to_wire(ctl_.config(), cmd_seq_));
+    case pr::MsgType::SET_CONFIG: return on_set_config(decoded<pr::SetConfig>(f));
+    case pr::MsgType::LOAD_TRAJECTORY: return on_load_trajectory(decoded<pr::LoadTrajectory>(f));
+    case pr::MsgType::START: return reply_command(locked(&Controller::start));
+    case pr::MsgType::STOP: return reply_command(locked(&Controller::stop));
+    case pr::MsgType::ESTOP: return reply_command(locked(&Controller::estop));
+    case pr::MsgType::CLEAR_FAULTS: return on_clear_faults(decoded<pr::ClearFaults>(f));
+    case pr::MsgType::CALIB_RUN: return reply_command(locked(&Controller::calib_run));
+    case pr::MsgType::GET_STATUS: return on_get_status();
+    case pr::MsgType::GET_RESULT: return on_get_result(decoded<pr::GetResult>(f));
+    case pr::MsgType::CALIB_READ: return on_calib_read(decoded<pr::CalibRead>(f));
+    case pr::MsgType::CALIB_WRITE: return on_calib_write(decoded<pr::CalibWrite>(f));
+    default: return reply_nack(nack::UNKNOWN_TYPE);
   }
+}
+
+CommandReply Core::locked(CommandReply (Controller::*command)()) {
+  Lock lock(board_);
+  return (ctl_.*command)();
+}
+
+uint8_t Core::locked_state() const {
+  Lock lock(board_);
+  return ctl_.state();
+}
+
+void Core::latch_missing_calibration() {
+  if (board_.calibration_supported() && !board_.calibration_valid())
+    ctl_.latch_from_loop(fault::NO_CALIBRATION);
+}
+
+void Core::clear_no_calibration() {
+  if (ctl_.faults() & fault::NO_CALIBRATION) ctl_.clear_faults(fault::NO_CALIBRATION);
+}
+
+void Core::on_ping(const pr::Ping& m) {
+  pr::Pong p;
+  p.re_seq = cmd_seq_;
+  p.token = m.token;
+  p.uptime_ms = uptime_ms();
+  reply(p);
+}
+
+void Core::on_set_config(const pr::SetConfig& m) {
+  const Config cfg = from_wire(m);
+  const int bad = config_invalid_field(cfg, info_.limits);
+  if (bad >= 0) {
+    reply_nack(nack::BAD_VALUE, static_cast<int16_t>(bad), config_field_value(cfg, bad));
+    return;
+  }
+  const ControlFx fx = make_control_fx(cfg, info_.limits.loop_rate_hz);
+  CommandReply r;
+  {
+    Lock lock(board_);
+    r = ctl_.apply_config(cfg, fx);
+  }
+  reply_command(r);
+}
+
+void Core::on_load_trajectory(const pr::LoadTrajectory& m) {
+  const uint8_t st = locked_state();
+  if (st == state::FAULT) {
+    reply_nack(nack::FAULT_ACTIVE);
+    return;
+  }
+  if (st == state::STOPPING || st == state::CALIBRATING) {
+    reply_nack(nack::BUSY);
+    return;
+  }
+  TrajectorySpec spec;
+  spec.episode_id = m.episode_id;
+  spec.frequency_hz = m.frequency_hz;
+  spec.unrecorded_half_periods = m.unrecorded_half_periods;
+  spec.recorded_periods = m.recorded_periods;
+  memcpy(spec.coeffs_rad[0], m.q1_coeffs_rad, sizeof m.q1_coeffs_rad);
+  memcpy(spec.coeffs_rad[1], m.q2_coeffs_rad, sizeof m.q2_coeffs_rad);
+  const ValidationResult v = validate_trajectory(spec, trajectory_limits());
+  if (v.code) {
+    reply_nack(v.code, v.detail_index, v.detail_value);
+    return;
+  }
+  CompiledTrajectory t;
+  compile_trajectory(spec, info_.limits.loop_rate_hz, &t);
+  CommandReply r;
+  {
+    Lock lock(board_);
+    r = ctl_.load(t);
+  }
+  reply_command(r);
+}
+
+void Core::on_clear_faults(const pr::ClearFaults& m) {
+  CommandReply r;
+  {
+    Lock lock(board_);
+    r = ctl_.clear_faults(m.mask);
+    latch_missing_calibration();  // its cause persists
+  }
+  reply_command(r);
+}
+
+void Core::on_get_status() {
+  pr::Status s;
+  s.re_seq = cmd_seq_;
+  {
+    Lock lock(board_);
+    s.state = static_cast<pr::State>(ctl_.state());
+    s.queued = static_cast<uint8_t>(ctl_.queued());
+    s.faults = ctl_.faults();
+    s.active_episode_id = ctl_.active_episode_id();
+    s.last_result_episode_id = ctl_.last_result_episode_id();
+    s.telemetry_dropped = ctl_.counters().telemetry_dropped;
+    s.loop_overruns = ctl_.counters().loop_overruns;
+    s.encoder_errors = ctl_.counters().encoder_errors;
+  }
+  s.uptime_ms = uptime_ms();
+  s.rx_frames = dec_.counters().frames;
+  s.rx_crc_errors = dec_.counters().crc_errors;
+  s.rx_framing_errors = dec_.counters().framing_errors();
+  s.tx_frames = tx_frames_;
+  reply(s);
+}
+
+void Core::on_get_result(const pr::GetResult& m) {
+  EpisodeResult r;
+  bool found;
+  {
+    Lock lock(board_);
+    found = ctl_.result_for(m.episode_id, &r);
+  }
+  if (found) {
+    reply(to_wire(r, cmd_seq_));
+  } else {
+    reply_nack(nack::UNKNOWN_EPISODE);
+  }
+}
+
+void Core::on_calib_read(const pr::CalibRead& m) {
+  const uint16_t size = board_.calib_blob_size();
+  const uint16_t chunks =
+      static_cast<uint16_t>((size + pr::CALIB_CHUNK_BYTES - 1) / pr::CALIB_CHUNK_BYTES);
+  if (!board_.calibration_supported()) {
+    reply_nack(nack::UNSUPPORTED);
+    return;
+  }
+  if (size == 0 || !board_.calibration_valid()) {
+    reply_nack(nack::CALIB_INVALID);
+    return;
+  }
+  if (m.chunk >= chunks) {
+    reply_nack(nack::CALIB_SEQUENCE, static_cast<int16_t>(chunks));
+    return;
+  }
+  pr::CalibData d;
+  d.re_seq = cmd_seq_;
+  d.chunk = m.chunk;
+  d.chunks = chunks;
+  const uint16_t off = static_cast<uint16_t>(m.chunk * pr::CALIB_CHUNK_BYTES);
+  const uint16_t n = static_cast<uint16_t>(
+      static_cast<uint32_t>(size - off) < pr::CALIB_CHUNK_BYTES ? size - off : pr::CALIB_CHUNK_BYTES);
+  d.data_len = static_cast<uint8_t>(n);
+  if (!board_.calib_blob_read(d.data, off, n)) {
+    reply_nack(nack::CALIB_INVALID);
+    return;
+  }
+  reply(d);
+}
+
+void Core::on_calib_write(const pr::CalibWrite& m) {
+  if (!board_.calibration_supported()) {
+    reply_nack(nack::UNSUPPORTED);
+    return;
+  }
+  const uint8_t st = locked_state();
+  if (st != state::IDLE && st != state::FAULT) {
+    reply_nack(nack::BUSY);
+    return;
+  }
+  const bool first = m.chunk == 0;
+  const bool in_order =
+      first ? m.chunks > 0 : (m.chunk == calib_next_chunk_ && m.chunks == calib_chunks_);
+  const bool last = m.chunk + 1u == m.chunks;
+  const bool full_chunk = m.data_len == pr::CALIB_CHUNK_BYTES;
+  if (!in_order || static_cast<size_t>(m.chunks) * pr::CALIB_CHUNK_BYTES > kCalibBlobMaxBytes ||
+      (!last && !full_chunk)) {
+    calib_next_chunk_ = 0;
+    calib_chunks_ = 0;
+    reply_nack(nack::CALIB_SEQUENCE, 0);  // the upload starts again at chunk 0
+    return;
+  }
+  memcpy(calib_blob_ + m.chunk * pr::CALIB_CHUNK_BYTES, m.data, m.data_len);
+  calib_chunks_ = m.chunks;
+  calib_next_chunk_ = static_cast<uint16_t>(m.chunk + 1);
+  if (!last) {
+    reply_ack(false);
+    return;
+  }
+  const uint16_t total = static_cast<uint16_t>(m.chunk * pr::CALIB_CHUNK_BYTES + m.data_len);
+  calib_next_chunk_ = 0;
+  calib_chunks_ = 0;
+  const int rule = board_.calib_blob_write(calib_blob_, total);
+  if (rule >= 0) {
+    reply_nack(nack::CALIB_INVALID, static_cast<int16_t>(rule));
+    return;
+  }
+  {
+    Lock lock(board_);
+    clear_no_calibration();
+  }
+  reply_ack(false);
 }
 
 void Core::send_pending_events() {
@@ -471,8 +473,7 @@ void Core::send_pending_events() {
     if (ctl_.calib_done_pending(&o)) {
       calib_done_ = o;
       calib_done_to_send_ = true;
-      if (o.result == calib_result::OK && (ctl_.faults() & fault::NO_CALIBRATION))
-        ctl_.clear_faults(fault::NO_CALIBRATION);
+      if (o.result == calib_result::OK) clear_no_calibration();
     }
     posted = ctl_.results_posted();
     if (posted - results_sent_ > static_cast<uint32_t>(kKeptResults)) results_sent_ = posted - kKeptResults;

@@ -66,7 +66,24 @@ class Core {
   };
 
   void handle_frame(const protocol::FrameView& f);
+  // Runs one command: keeps its seq and type for the reply, hands the decoded payload to its
+  // handler below, which queues exactly one reply (reply, reply_ack, reply_nack).
   void execute(const protocol::FrameView& f);
+  void on_ping(const protocol::Ping& m);
+  void on_set_config(const protocol::SetConfig& m);
+  void on_load_trajectory(const protocol::LoadTrajectory& m);
+  void on_clear_faults(const protocol::ClearFaults& m);
+  void on_get_status();
+  void on_get_result(const protocol::GetResult& m);
+  void on_calib_read(const protocol::CalibRead& m);
+  void on_calib_write(const protocol::CalibWrite& m);
+  // A Controller command run under the board lock.
+  CommandReply locked(CommandReply (Controller::*command)());
+  uint8_t locked_state() const;
+  // NO_CALIBRATION latched while the board has no valid table / cleared once it has one
+  // (caller holds the lock).
+  void latch_missing_calibration();
+  void clear_no_calibration();
   void send_pending_events();
   void flush();
   size_t tx_free() const { return kTxBufferBytes - tx_len_; }
@@ -89,9 +106,10 @@ class Core {
     reply_len_ = len;
     queue_payload(reply_type_, reply_payload_, reply_len_);
   }
-  void reply_ack(uint16_t seq, uint8_t type, bool duplicate);
-  void reply_nack(uint16_t seq, uint8_t type, uint8_t code, int16_t index, float value);
-  void reply_command(uint16_t seq, uint8_t type, const CommandReply& r);
+  // Replies to the command being executed (cmd_seq_, cmd_type_).
+  void reply_ack(bool duplicate);
+  void reply_nack(uint8_t code, int16_t index = -1, float value = 0.0f);
+  void reply_command(const CommandReply& r);
   protocol::Hello make_hello(uint16_t re_seq) const;
   protocol::EpisodeResult to_wire(const EpisodeResult& r, uint16_t re_seq) const;
 
@@ -112,6 +130,8 @@ class Core {
   bool calib_done_to_send_ = false;
   CalibOutcome calib_done_{};
 
+  uint16_t cmd_seq_ = 0;   // the command being executed
+  uint8_t cmd_type_ = 0;
   bool have_last_ = false;
   uint16_t last_seq_ = 0;
   uint32_t last_crc_ = 0;
