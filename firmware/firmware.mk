@@ -95,7 +95,7 @@ $(FW_OUT)/test_core: firmware/test/test_core.cpp $(FW_CORE_SRC) $(FW_CORE_HDR)
 	$(call fw_atomic,$@,$(FW_CXX) $(FW_WARN) -O1 -g -fsanitize=address$(fw_comma)undefined \
 	  -fno-sanitize-recover=all -I$(FW_CORE) firmware/test/test_core.cpp $(FW_CORE_SRC) -o $$tmp)
 
-# ---- the Mechaduino board layer against the Arduino/SPI/Servo host stub ----------------------
+# ---- the Mechaduino board layer against the Arduino/SPI host stub -----------------------------
 FW_BOARD_SRC := $(wildcard firmware/src/*.cpp)
 FW_BOARD_HDR := $(wildcard firmware/src/*.h)
 FW_STUB := firmware/test/arduino_stub
@@ -108,4 +108,4 @@ firmware-stub-build: $(FW_OUT)/board_stub_test
 
 firmware-test: $(FW_OUT)/test_core $(FW_OUT)/board_stub_test firmware-arm $(FW_ARM_OUT)/forbidden.ok
 	@$(FW_OUT)/test_core
-	@$(FW_OUT)/board_stub_test
+	@timeout 120 $(FW_OUT)/board_stub_test

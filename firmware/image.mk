@@ -11,8 +11,6 @@
 #   ARDUINO_SAMD_PKGS  directory in PlatformIO's package layout holding framework-arduino-samd/,
 #                      framework-cmsis/ and framework-cmsis-atmel/ (PlatformIO's own:
 #                      ~/.platformio/packages)
-#   ARDUINO_SAMD_SERVO the Servo 1.2.1 library (default $(ARDUINO_SAMD_PKGS)/Servo; PlatformIO's
-#                      own: firmware/.pio/libdeps/mechaduino/Servo)
 SHELL := /bin/bash
 .DEFAULT_GOAL := image
 BUILD ?= $(CURDIR)/build
@@ -20,7 +18,6 @@ BUILD ?= $(CURDIR)/build
 # repository's main checkout, so every worktree finds the same one).
 fw_img_checkout := $(patsubst %/.git,%,$(shell git rev-parse --path-format=absolute --git-common-dir 2>/dev/null))
 ARDUINO_SAMD_PKGS ?= $(abspath $(or $(fw_img_checkout),$(CURDIR))/../shared/vendor/arduino-samd)
-ARDUINO_SAMD_SERVO ?= $(ARDUINO_SAMD_PKGS)/Servo
 FW_IMG_CC ?= arm-none-eabi-gcc
 FW_IMG_CXX ?= arm-none-eabi-g++
 FW_IMG_AR ?= arm-none-eabi-gcc-ar
@@ -43,27 +40,20 @@ endif
 
 # The flags (rewritten only when they change, so objects rebuild only then).
 fw_img_gen := $(shell python3 firmware/tools/image_flags.py --pkgs '$(ARDUINO_SAMD_PKGS)' \
-  --servo '$(ARDUINO_SAMD_SERVO)' --make '$(FW_IMG_FLAGS_MK)' 2>&1 || echo FAILED)
+  --make '$(FW_IMG_FLAGS_MK)' 2>&1 || echo FAILED)
 ifneq ($(fw_img_gen),)
 $(error firmware-image: $(fw_img_gen))
 endif
 include $(FW_IMG_FLAGS_MK)
 
-ifneq ($(FW_IMG_USES_SERVO),)
-ifeq ($(wildcard $(FW_IMG_SERVO)/src/Servo.h),)
-$(error firmware-image: the Servo library is not at ARDUINO_SAMD_SERVO=$(FW_IMG_SERVO))
-endif
-FW_IMG_LIBDIR_Servo := $(FW_IMG_SERVO)/src
-endif
-
 FW_IMG_LIBDIR_flaplab_core := $(CURDIR)/firmware/lib/flaplab_core/src
 FW_IMG_LIBDIR_src := $(CURDIR)/firmware/src
-FW_IMG_ARCHIVES := FrameworkArduino FrameworkArduinoVariant SPI $(if $(FW_IMG_USES_SERVO),Servo) flaplab_core
+FW_IMG_ARCHIVES := FrameworkArduino FrameworkArduinoVariant SPI flaplab_core
 
 # Include path of every unit: the framework's, then each library's (as PlatformIO's LDF finds
 # them for our sources; the framework's own units need only theirs and it does no harm).
 FW_IMG_INCLUDES := $(addprefix -I,$(FW_IMG_FRAMEWORK_INCLUDES) $(FW_IMG_LIBDIR_SPI) \
-  $(FW_IMG_LIBDIR_Servo) $(FW_IMG_LIBDIR_flaplab_core))
+  $(FW_IMG_LIBDIR_flaplab_core))
 FW_IMG_CPP := $(FW_IMG_DEFINES) $(FW_IMG_INCLUDES)
 
 fw_img_sources = $(shell find $(1) \( -name '*.c' -o -name '*.cpp' -o -name '*.S' \) -print | LC_ALL=C sort)

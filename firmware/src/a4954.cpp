@@ -4,6 +4,7 @@
 
 #include "fixed_point.h"
 #include "pins.h"
+#include "port_mux.h"
 
 namespace mechaduino {
 
@@ -26,18 +27,6 @@ void pwm_timer_begin(Tcc* tcc) {
   }
 }
 
-void pin_to_timer(uint32_t port_pin) {
-  // Peripheral function E (TCC) on port A pin `port_pin`.
-  PORT->Group[0].PINCFG[port_pin].reg |= PORT_PINCFG_PMUXEN;
-  if (port_pin & 1u) {
-    PORT->Group[0].PMUX[port_pin >> 1].reg =
-        static_cast<uint8_t>((PORT->Group[0].PMUX[port_pin >> 1].reg & 0x0Fu) | PORT_PMUX_PMUXO_E);
-  } else {
-    PORT->Group[0].PMUX[port_pin >> 1].reg =
-        static_cast<uint8_t>((PORT->Group[0].PMUX[port_pin >> 1].reg & 0xF0u) | PORT_PMUX_PMUXE_E);
-  }
-}
-
 inline void set_pins(uint32_t set, uint32_t clear) {
   PORT->Group[0].OUTSET.reg = set;
   PORT->Group[0].OUTCLR.reg = clear;
@@ -57,8 +46,8 @@ void A4954::begin() {
   }
   pwm_timer_begin(TCC0);
   pwm_timer_begin(TCC1);
-  pin_to_timer(kPortPinVrefA);
-  pin_to_timer(kPortPinVrefB);
+  port_a_to_function_e(kPortPinVrefA);
+  port_a_to_function_e(kPortPinVrefB);
   off();
 }
 

@@ -24,7 +24,7 @@ void loop_timer_begin() {
   TC5->COUNT16.CC[0].reg = static_cast<uint16_t>(kLoopTimerTop);
   tc5_sync();
   TC5->COUNT16.INTENSET.reg = TC_INTENSET_MC0;
-  NVIC_SetPriority(TC5_IRQn, 0);  // above USB: the loop must not wait for it
+  NVIC_SetPriority(TC5_IRQn, kIrqPriorityLoop);  // alone at the top (pins.h)
   NVIC_EnableIRQ(TC5_IRQn);
   TC5->COUNT16.CTRLA.reg |= TC_CTRLA_ENABLE;
   tc5_sync();

@@ -33,6 +33,8 @@ extern "C" void TC5_Handler() {
 
 void setup() {
   SerialUSB.begin(115200);  // the rate is ignored on native USB; never wait for the host here
+  // The core's USBDevice.init() (before setup()) put USB at priority 0, the control loop's.
+  NVIC_SetPriority(USB_IRQn, mechaduino::kIrqPriorityUsb);
   g_board.begin();
   g_core.boot();
   mechaduino::loop_timer_begin();

@@ -1,71 +1,90 @@
 #include "mechaduino_board.h"
 
 #include "arduino_api.h"
-#include <Servo.h>
 #include <string.h>
 
 #include "flash_store.h"
 #include "pins.h"
 #include "protocol_enums.h"
+#include "servo_pwm.h"
 
 namespace mechaduino {
 
 namespace {
-Servo g_servo;
-flaplab::CalibLookup g_fresh_lookup;  // built outside the lock, then copied in (use_table)
-constexpr int32_t kTurnQ16Num = 12868;  // 2 pi * 2^16 / 2^16 ~ 12868 / 2^11 (q16 rad per u16 turn)
+// q16 rad per u16 turn: 2 pi * 2^16 / 2^16 ~ 12868 / 2^11 (3 ppm); one whole turn is exactly
+// 12868 * 2^16 / 2^11 = 411776.
+constexpr int32_t kTurnQ16Num = 12868;
+constexpr int32_t kTurnQ16 = kTurnQ16Num << 5;
+constexpr int32_t kUnwrapMaxTurns = 5000;  // |q1| stays exact (and in int32 q16) below this
+constexpr int32_t kUnwrapMaxU16 = kUnwrapMaxTurns << 16;
 }  // namespace
+
+int32_t unwrapped_q1_q16(int32_t turns_acc_u16) {
+  // acc = whole turns * 2^16 + frac: the product of whole turns is exact and cannot overflow,
+  // the fraction's is below 2^30.
+  const int32_t whole = turns_acc_u16 >> 16;  // floor
+  const int32_t frac = turns_acc_u16 & 0xFFFF;
+  return whole * kTurnQ16 + ((frac * kTurnQ16Num) >> 11);
+}
 
 void MechaduinoBoard::begin() {
   pinMode(kPinLed, OUTPUT);
   digitalWrite(kPinLed, LOW);
   driver_.begin();
   encoder_.begin();
-  g_servo.attach(kPinServo, 500, 2500);
-  g_servo.writeMicroseconds(kServoCenterUs);
+  // The hanging rest (q1 = 0): the first good reading at power-up.
+  for (int i = 0; i < 8 && !encoder_.read(&rest_raw_u16_); ++i) {
+  }
+  servo_pwm_begin(kServoCenterCounts);
   uint8_t stored[flaplab::calib_blob_bytes(flaplab::kCalibMaxSteps)];
   flash_store_read(stored, sizeof stored);
+  rotor_zero_u16_ = rest_raw_u16_;
   use_table(stored, flaplab::calib_blob_bytes(kStepsPerRev));
 }
 
 bool MechaduinoBoard::use_table(const uint8_t* blob, size_t n) {
   flaplab::CalibTable t;
   if (flaplab::calib_parse_blob(blob, n, kStepsPerRev, &t) >= 0) return false;
-  // Build outside the lock (1025 divisions, ~1 ms); only the copy is done with the tick held.
-  flaplab::CalibLookup& fresh = g_fresh_lookup;
-  fresh.build(t);
-  lock();
-  table_ = t;
-  lookup_ = fresh;
-  memcpy(blob_, blob, n);
+  // Built into the spare lookup (1025 divisions, ~1 ms) while the tick uses the other; only the
+  // pointer, the rest's rotor angle and the re-zero flag change with the tick held.
+  flaplab::CalibLookup* spare = lookup_ == &lookups_[0] ? &lookups_[1] : &lookups_[0];
+  spare->build(t);
+  const uint16_t rest_rotor = spare->rotor_u16(rest_raw_u16_);
+  memcpy(blob_, blob, n);  // loop context only (CALIB_READ), no lock needed
   blob_len_ = n;
-  have_angle_ = false;  // re-zero on the next reading
+  lock();
+  lookup_ = spare;
+  rotor_zero_u16_ = rest_rotor;
+  have_angle_ = false;  // q1 restarts from the next reading, relative to the rest
   unlock();
   return true;
 }
 
 int32_t MechaduinoBoard::q1_from_rotor(uint16_t rotor) {
   if (!have_angle_) {
-    rotor_zero_u16_ = rotor;
-    turns_acc_u16_ = 0;
+    // The rotor's shortest angle from the hanging rest (within half a turn).
+    turns_acc_u16_ = static_cast<int16_t>(static_cast<uint16_t>(rotor - rotor_zero_u16_));
     rotor_u16_ = rotor;
     have_angle_ = true;
   }
   turns_acc_u16_ += static_cast<int16_t>(static_cast<uint16_t>(rotor - rotor_u16_));
+  if (turns_acc_u16_ > kUnwrapMaxU16) turns_acc_u16_ = kUnwrapMaxU16;
+  if (turns_acc_u16_ < -kUnwrapMaxU16) turns_acc_u16_ = -kUnwrapMaxU16;
   rotor_u16_ = rotor;
-  return (turns_acc_u16_ * kTurnQ16Num) >> 11;  // |acc| < 2.5 turns while limits hold
+  return unwrapped_q1_q16(turns_acc_u16_);
 }
 
 bool MechaduinoBoard::read_q1(int32_t* q1_q16) {
   uint16_t raw;
   const bool ok = encoder_.read(&raw);
-  const uint16_t rotor = lookup_.valid() ? lookup_.rotor_u16(raw) : raw;
+  const flaplab::CalibLookup& lookup = *lookup_;
+  const uint16_t rotor = lookup.valid() ? lookup.rotor_u16(raw) : raw;
   *q1_q16 = q1_from_rotor(rotor);
   return ok;
 }
 
 void MechaduinoBoard::write_q1_effort(int32_t u_q8) {
-  if (!lookup_.valid() || u_q8 == 0) {
+  if (!lookup_->valid() || u_q8 == 0) {
     driver_.off();
     return;
   }
@@ -91,7 +110,10 @@ size_t MechaduinoBoard::serial_write(const uint8_t* buf, size_t n) {
   if (room <= 0) return 0;
   size_t k = n < static_cast<size_t>(room) ? n : static_cast<size_t>(room);
   if (k > 64) k = 64;
-  return SerialUSB.write(buf, k);
+  // The SAMD core answers (size_t)-1 when USB is not configured or its send timed out (the
+  // host stopped reading); nothing was taken then, and the caller must see 0, never -1.
+  const size_t sent = SerialUSB.write(buf, k);
+  return sent <= k ? sent : 0;
 }
 
 void MechaduinoBoard::lock() {
@@ -181,16 +203,10 @@ void MechaduinoBoard::service() {
     store_done_ = true;
     unlock();
   }
-  int32_t q2;
-  lock();
-  q2 = q2_cmd_q16_;
-  unlock();
+  const int32_t q2 = q2_cmd_q16_;  // one aligned word: read atomically, no lock needed
   const float q2_rad = static_cast<float>(q2) * (1.0f / 65536.0f);
-  const int us = kServoCenterUs + static_cast<int>(q2_rad * kServoUsPerRad);
-  if (us != last_servo_us_) {
-    g_servo.writeMicroseconds(us);
-    last_servo_us_ = us;
-  }
+  const float counts = static_cast<float>(kServoCenterCounts) + q2_rad * kServoCountsPerRad;
+  servo_pwm_set(static_cast<uint16_t>(counts < 0.0f ? 0.0f : counts + 0.5f));
 }
 
 void MechaduinoBoard::show_status(uint8_t state, uint32_t faults, uint32_t now_ms) {
@@ -200,7 +216,7 @@ void MechaduinoBoard::show_status(uint8_t state, uint32_t faults, uint32_t now_m
   if (faults) {
     on = (now_ms / 100u) & 1u;
   } else if (state == flaplab::state::IDLE) {
-    on = lookup_.valid();
+    on = lookup_->valid();
   } else {
     on = (now_ms / 500u) & 1u;
   }

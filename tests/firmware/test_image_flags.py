@@ -53,11 +53,20 @@ def test_a_flag_added_to_build_flags_in_platformio_ini_reaches_the_makefile_buil
 
 def test_the_fragment_links_with_the_bootloader_linker_script_and_the_zero_usb_defines(tmp_path):
     tool = load_tool()
-    text = tool.make_fragment(tool.read_flags(), tmp_path / "pkgs", tmp_path / "servo")
+    text = tool.make_fragment(tool.read_flags(), tmp_path / "pkgs")
     assert "variants/arduino_zero/linker_scripts/gcc/flash_with_bootloader.ld" in text
     for define in ("-DARDUINO=10805", "-DF_CPU=48000000L", "-DUSBCON", "-D__SAMD21G18A__"):
         assert define in text
     assert f"FW_IMG_PKGS := {tmp_path / 'pkgs'}" in text
+
+
+def test_a_library_added_to_lib_deps_that_the_makefile_does_not_build_is_refused(tmp_path):
+    ini = edited_ini(
+        tmp_path, "lib_ldf_mode", "lib_deps = arduino-libraries/Servo@1.2.1\nlib_ldf_mode"
+    )
+    tool = load_tool()
+    with pytest.raises(SystemExit, match="not known to the Makefile build"):
+        tool.make_fragment(tool.read_flags(ini, LIB_JSON), tmp_path)
 
 
 @pytest.mark.parametrize(
@@ -74,7 +83,7 @@ def test_a_platform_or_board_the_script_does_not_hold_flags_for_is_refused(tmp_p
 
 
 @pytest.mark.skipif(shutil.which("arm-none-eabi-nm") is None, reason="no arm-none-eabi binutils")
-def test_the_built_image_runs_our_control_interrupt_and_keeps_its_symbols():
+def test_the_built_image_has_our_interrupt_handlers_and_keeps_its_symbols():
     elf = ROOT / "build" / "firmware" / "firmware.elf"
     if not elf.exists():
         pytest.skip("make firmware-image has not run (make test runs it before pytest)")
@@ -86,5 +95,7 @@ def test_the_built_image_runs_our_control_interrupt_and_keeps_its_symbols():
             syms[parts[2]] = parts[1]
     # Strong (T), not the core's weak default or Tone's weak alias of TC5_Handler.
     assert syms.get("TC5_Handler") == "T"
+    # The servo's frame interrupt is ours (hardware PWM); no software-pulse Servo library on TC4.
+    assert syms.get("TC3_Handler") == "T" and syms.get("TC4_Handler") != "T"
     assert syms.get("setup") == "T" and syms.get("loop") == "T"
     assert "Reset_Handler" in syms

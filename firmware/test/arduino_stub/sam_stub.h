@@ -9,7 +9,7 @@
 #define __IO volatile
 
 // ---- CMSIS-Core ----
-typedef enum IRQn { TC5_IRQn = 20 } IRQn_Type;
+typedef enum IRQn { USB_IRQn = 7, TC3_IRQn = 18, TC5_IRQn = 20 } IRQn_Type;
 void NVIC_EnableIRQ(IRQn_Type IRQn);
 void NVIC_SetPriority(IRQn_Type IRQn, uint32_t priority);
 uint32_t __get_PRIMASK(void);
@@ -46,6 +46,7 @@ typedef struct {
   __IO uint32_t GENCTRL, GENDIV;
 } Gclk;
 #define GCLK_CLKCTRL_ID_TCC0_TCC1 (0x1Au)
+#define GCLK_CLKCTRL_ID_TCC2_TC3 (0x1Bu)
 #define GCLK_CLKCTRL_ID_TC4_TC5 (0x1Cu)
 #define GCLK_CLKCTRL_GEN_GCLK0 (0x0u << 8)
 #define GCLK_CLKCTRL_CLKEN (0x1u << 14)
@@ -62,16 +63,18 @@ struct StubW1C8 {
 };
 typedef struct { StubW1C8 reg; } TC_INTFLAG_Type;
 typedef union { uint16_t reg; } TC_COUNT16_CC_Type;
+typedef union { uint16_t reg; } TC_COUNT16_COUNT_Type;
+typedef union { uint16_t reg; } TC_READREQ_Type;
 typedef struct {
   __IO TC_CTRLA_Type CTRLA;
-  __IO uint16_t READREQ;
+  __IO TC_READREQ_Type READREQ;
   __IO uint8_t CTRLBCLR, CTRLBSET, CTRLC, Reserved1, DBGCTRL, Reserved2;
   __IO uint16_t EVCTRL;
   __IO uint8_t INTENCLR;
   __IO union { uint8_t reg; } INTENSET;
   __IO TC_INTFLAG_Type INTFLAG;
   __IO TC_STATUS_Type STATUS;
-  __IO uint16_t COUNT;
+  __IO TC_COUNT16_COUNT_Type COUNT;
   uint8_t Reserved3[6];
   __IO TC_COUNT16_CC_Type CC[2];
 } TcCount16;
@@ -79,8 +82,14 @@ typedef union { TcCount16 COUNT16; } Tc;
 #define TC_CTRLA_ENABLE (0x1u << 1)
 #define TC_CTRLA_MODE_COUNT16 (0x0u << 2)
 #define TC_CTRLA_WAVEGEN_MFRQ (0x1u << 5)
+#define TC_CTRLA_WAVEGEN_NPWM (0x2u << 5)
 #define TC_CTRLA_PRESCALER_DIV1 (0x0u << 8)
+#define TC_CTRLA_PRESCALER_DIV16 (0x4u << 8)
+#define TC_READREQ_RREQ (0x1u << 15)
+#define TC_READREQ_ADDR(value) ((value) & 0x1Fu)
+#define TC_INTENSET_OVF (0x1u << 0)
 #define TC_INTENSET_MC0 (0x1u << 4)
+#define TC_INTFLAG_OVF (0x1u << 0)
 #define TC_INTFLAG_MC0 (0x1u << 4)
 
 // ---- TCC ----
@@ -138,6 +147,7 @@ typedef struct {
 
 extern Port* const PORT;
 extern Gclk* const GCLK;
+extern Tc* const TC3;
 extern Tc* const TC5;
 extern Tcc* const TCC0;
 extern Tcc* const TCC1;

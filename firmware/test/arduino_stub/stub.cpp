@@ -1,4 +1,4 @@
-// Definitions behind the Arduino/SPI/Servo/CMSIS host stub: plain memory and recorders that
+// Definitions behind the Arduino/SPI/CMSIS host stub: plain memory and recorders that
 // stub_main.cpp inspects.
 #include "stub.h"
 
@@ -8,7 +8,7 @@ StubState g_stub;
 
 static Port g_port;
 static Gclk g_gclk;
-static Tc g_tc5;
+static Tc g_tc3, g_tc5;
 static Tcc g_tcc0, g_tcc1;
 static Nvmctrl g_nvmctrl;
 static const bool g_nvm_ready = [] {
@@ -17,13 +17,17 @@ static const bool g_nvm_ready = [] {
 }();
 Port* const PORT = &g_port;
 Gclk* const GCLK = &g_gclk;
+Tc* const TC3 = &g_tc3;
 Tc* const TC5 = &g_tc5;
 Tcc* const TCC0 = &g_tcc0;
 Tcc* const TCC1 = &g_tcc1;
 Nvmctrl* const NVMCTRL = &g_nvmctrl;
 
-void NVIC_EnableIRQ(IRQn_Type) { g_stub.irq_enabled = true; }
-void NVIC_SetPriority(IRQn_Type, uint32_t) {}
+void NVIC_EnableIRQ(IRQn_Type n) {
+  g_stub.irq_enabled = true;
+  g_stub.irq_enabled_mask |= 1u << n;
+}
+void NVIC_SetPriority(IRQn_Type n, uint32_t p) { g_stub.irq_priority[n] = p; }
 uint32_t __get_PRIMASK(void) { return g_stub.primask; }
 void __set_PRIMASK(uint32_t m) { g_stub.primask = m; }
 void __disable_irq(void) { g_stub.primask = 1; }
@@ -47,6 +51,7 @@ int Serial_::read(void) {
   return g_stub.rx[g_stub.rx_pos++];
 }
 size_t Serial_::write(const uint8_t* buffer, size_t size) {
+  if (g_stub.usb_refuses) return static_cast<size_t>(-1);
   g_stub.writes.push_back(size);
   g_stub.tx.insert(g_stub.tx.end(), buffer, buffer + size);
   return size;
@@ -65,12 +70,3 @@ uint16_t SPIClass::transfer16(uint16_t data) {
   if (g_stub.encoder_bad_parity) f ^= 0x8000u;
   return f;
 }
-
-Servo::Servo() : servoIndex(0), min(0), max(0) {}
-uint8_t Servo::attach(int pin) { return attach(pin, 544, 2400); }
-uint8_t Servo::attach(int pin, int, int) { g_stub.servo_pin = pin; return 0; }
-void Servo::detach() {}
-void Servo::write(int value) { g_stub.servo_us = value; }
-void Servo::writeMicroseconds(int value) { g_stub.servo_us = value; }
-int Servo::readMicroseconds() { return g_stub.servo_us; }
-bool Servo::attached() { return true; }

@@ -9,7 +9,6 @@
 
 #include "Arduino.h"
 #include "SPI.h"
-#include "Servo.h"
 
 struct StubState {
   uint8_t pin[64] = {};
@@ -27,8 +26,10 @@ struct StubState {
   uint16_t encoder_angle14 = 0;
   bool encoder_error_flag = false;
   bool encoder_bad_parity = false;
-  int servo_pin = -1;
-  int servo_us = 0;
+  uint32_t irq_priority[32] = {};  // NVIC_SetPriority by IRQ number
+  uint32_t irq_enabled_mask = 0;
+  bool usb_refuses = false;        // SerialUSB.write answers (size_t)-1, as the SAMD core does
+                                   // when USB is not configured or its send timed out
 };
 extern StubState g_stub;
 

@@ -5,12 +5,18 @@
 #include <stdio.h>
 #include <string.h>
 
+#include <math.h>
+
 #include "calibration.h"
+#include "mechaduino_board.h"
+#include "pins.h"
 #include "protocol_enums.h"
 #include "protocol/protocol.h"
+#include "servo_pwm.h"
 #include "stub.h"
 
 extern "C" void TC5_Handler();
+extern "C" void TC3_Handler();
 
 namespace pr = flaplab::protocol;
 
@@ -67,7 +73,15 @@ int main() {
   setup();
   check(g_stub.irq_enabled, "setup starts the loop timer interrupt");
   check(g_stub.spi_mode == SPI_MODE1 && g_stub.spi_clock <= 8000000, "encoder SPI is mode 1 at <= 8 MHz");
-  check(g_stub.servo_pin == 10 && g_stub.servo_us == 1500, "servo on D10 at the centre");
+  check(TC3->COUNT16.CC[0].reg == 4500 &&
+            (TC3->COUNT16.CTRLA.reg & (TC_CTRLA_WAVEGEN_NPWM | TC_CTRLA_PRESCALER_DIV16 | TC_CTRLA_ENABLE)) ==
+                (TC_CTRLA_WAVEGEN_NPWM | TC_CTRLA_PRESCALER_DIV16 | TC_CTRLA_ENABLE),
+        "servo: TC3 single-slope PWM at 3 MHz, 1500 us (the centre) at boot");
+  check((PORT->Group[0].PINCFG[18].reg & PORT_PINCFG_PMUXEN) && PORT->Group[0].PMUX[9].bit.PMUXE == 4,
+        "servo: D10 = PA18 handed to TC3/WO[0] (function E)");
+  check(g_stub.irq_priority[TC5_IRQn] == 0 && g_stub.irq_priority[USB_IRQn] > 0 &&
+            g_stub.irq_priority[TC3_IRQn] > 0 && (g_stub.irq_enabled_mask & (1u << TC3_IRQn)),
+        "the control interrupt alone at priority 0, USB and the servo frame below it");
 
   // Boot HELLO goes out in packets of at most 64 bytes, only as the endpoint has room.
   g_stub.usb_room = 0;
@@ -177,7 +191,10 @@ int main() {
           "a corrupted table: CALIB_INVALID, rule 4 (crc)");
   }
 
-  // A calibration run with an encoder that never moves ends with DIRECTION, motor off.
+  // A calibration run with an encoder that never moves ends with DIRECTION, motor off. The
+  // shaft hangs at the rest (the boot reading), so the controller holding q1 = 0 after the run
+  // has nothing to correct.
+  g_stub.encoder_angle14 = 0;
   host_send(pr::CalibRun{});
   run(3);
   host_send(pr::GetStatus{});
@@ -193,6 +210,74 @@ int main() {
   run(3);
   msgs = host_receive();
   check(find(msgs, &st) && st.state == pr::State::IDLE, "back to IDLE, the stored table still used");
+
+  // q2: the command reaches the timer at a frame's start, never mid-frame past an edge.
+  {
+    pr::Start start;  // IDLE: the q2 command stays 0 -> 1500 us
+    (void)start;
+    mechaduino::servo_pwm_set(6000);  // 2000 us, as loop() would post it
+    TC3->COUNT16.COUNT.reg = 2000;     // the interrupt came late: the count is past 500 us
+    TC3_Handler();
+    check(TC3->COUNT16.CC[0].reg == 4500, "servo: a late frame interrupt leaves this frame's width");
+    TC3->COUNT16.COUNT.reg = 30;       // at the frame's start
+    TC3_Handler();
+    check(TC3->COUNT16.CC[0].reg == 6000, "servo: the new width is written at the frame's start");
+    mechaduino::servo_pwm_set(100);
+    TC3_Handler();
+    check(TC3->COUNT16.CC[0].reg == mechaduino::kServoMinCounts, "servo: the width is clamped to 500 us");
+    run(2);  // loop() posts the IDLE command (q2 = 0) again
+    TC3_Handler();
+    check(TC3->COUNT16.CC[0].reg == 4500, "servo: loop() posts q2 = 0 as 1500 us");
+  }
+
+  // A USB stack that refuses every write ((size_t)-1: not configured / host stopped reading):
+  // loop() keeps running, nothing is lost, the link works again when the host comes back.
+  {
+    host_receive();
+    g_stub.usb_refuses = true;
+    host_send(pr::GetInfo{});
+    run(50);
+    check(g_stub.tx.empty(), "a refused write hands nothing to the host");
+    g_stub.usb_refuses = false;
+    run(20);
+    auto back = host_receive();
+    check(find(back, &hello) && hello.loop_rate_hz > 6499.0f, "after the refusals the reply arrives whole");
+  }
+
+  // q1 unwrap: exact (the u16 count times 2 pi / 2^16, floored) far beyond +-2.55 turns.
+  {
+    bool exact = true;
+    const int32_t cases[] = {0, 1, -1, 65535, 65536, -65536, 167000, -167000, 3 * 65536 + 17,
+                             -(3 * 65536 + 17), 4999 * 65536, -4999 * 65536};
+    for (int32_t acc : cases) {
+      const int64_t want = (static_cast<int64_t>(acc) * 12868) >> 11;
+      exact = exact && mechaduino::unwrapped_q1_q16(acc) == want;
+    }
+    check(exact, "q1 unwrap: exact for every case to +-4999 turns (no overflow at 2.55)");
+  }
+
+  // q1 = 0 is the hanging rest (the reading at boot), also after a new table, not wherever
+  // the shaft is when the table arrives.
+  {
+    mechaduino::MechaduinoBoard b;
+    g_stub.encoder_angle14 = 4000;  // at rest at power-up
+    b.begin();
+    int32_t q1 = 1;
+    b.read_q1(&q1);
+    check(q1 == 0, "q1 is 0 at the rest position at boot");
+    g_stub.encoder_angle14 = 4000 + 2048;  // the shaft an eighth of a turn away
+    check(b.calib_blob_write(blob, static_cast<uint16_t>(n)) == -1, "a valid table is taken");
+    b.read_q1(&q1);
+    const float q1_rad = static_cast<float>(q1) / 65536.0f;
+    check(fabsf(q1_rad - 0.785398f) < 0.01f, "after the import q1 is the angle from the rest (pi/4)");
+    // Three and a half turns forward in 1/64-turn steps: q1 follows, no wrap.
+    for (int k = 0; k < 224; ++k) {
+      g_stub.encoder_angle14 = static_cast<uint16_t>((g_stub.encoder_angle14 + 256) & 0x3FFF);
+      b.read_q1(&q1);
+    }
+    const float turns = static_cast<float>(q1) / 65536.0f / 6.2831853f;
+    check(fabsf(turns - 3.625f) < 0.01f, "q1 unwraps past 2.55 turns (3.625 turns)");
+  }
 
   printf("firmware board layer (Arduino stub): %d passed, %d failed\n", g_passed, g_failed);
   return g_failed ? 1 : 0;
