@@ -27,7 +27,7 @@ Equations (derived with sympy from the report's method; sim/tools/derive_rig.py 
     C from the Christoffel symbols of M (B.15-B.16), with h = dM11/dq2 = (J2y - J2x) sin 2q2:
       C11 = h q2'/2,  C12 = h q1'/2,  C21 = -h q1'/2,  C22 = 0
     V = g (m1 c1 + m2 d)(1 - cos q1) (zero at rest hanging),  G = dV/dq = (g (m1 c1 + m2 d) sin q1, 0)
-    tau1 = k_t sat(u) - k_drag |cos q2| q1' |q1'| - b1 q1'
+    tau1 = k_t sat(u) - k_drag |cos q2| q1' |q1'| - b1 q1' - f_c tanh(q1' / v_c)
     tau2 = servo(q2_cmd, q2, q2')  - b2 q2'
 
 Wing drag (eq. 3.1 turned into a torque): a strip dr at radius r moves at r q1' and presents the
@@ -70,6 +70,10 @@ Values and the report's ambiguities, resolved (DESIGN.md, "Simulation and SIL")
   MECHADUINO.md), so k_t = 1.935e-3 N m/count. The driver's full scale is 255 counts (8-bit PWM,
   ~2.2 A); the firmware limits effort to ±115 counts (~1 A) itself. Bearing/iron-loss damping
   b1 = 1e-4 N m s/rad (a guess: 1 % of the motor's torque at 20 rad/s).
+- q1 Coulomb (dry) friction f_c (`q1_coulomb_friction_nm`), 0 by default (the placeholder rig
+  has none; an identified rig has its own, `flaplab identify`). Smoothed as f_c tanh(q1'/v_c)
+  with v_c = COULOMB_SMOOTHING_RAD_S = 0.01 rad/s, so the right-hand side stays continuous for
+  RK4 (its slope f_c / v_c is far below 1 / dt at the loop rate).
 - Gravity load: m g r = g (m1 c1 + m2 d) = 0.102 N m, i.e. a plant-matched gravity gain of
   52.7 counts (`RigParams.gravity_gain_counts`, passed to sil_create): gravity alone needs at most
   46 % of the ±115-count limit, leaving the rest for the motion.
@@ -124,6 +128,11 @@ COUNT_AMPS = 0.0086  # one Mechaduino VREF count, A (MECHADUINO.md)
 AS5047_COUNTS_PER_REV = 16384
 
 
+#: RigParams fields that may be negative: a servo centre of mass beyond the q1 axis (a counterweight
+#: on the arm) lowers the gravity torque; an identified rig may need it (flaplab_sim.identify).
+SIGNED_FIELDS = ("servo_cog_radius_m",)
+
+
 @dataclass(frozen=True)
 class RigParams:
     """Physical parameters of the 2-DoF placeholder rig. See the module docstring for sources."""
@@ -145,6 +154,7 @@ class RigParams:
     drag_coefficient: float = 1.17
     q1_damping_nm_s_per_rad: float = 1e-4
     q2_damping_nm_s_per_rad: float = 0.0
+    q1_coulomb_friction_nm: float = 0.0
     # q1 drive: Nema 17 (0.225 N m/A) on the Mechaduino's A4954 (8.6 mA per count)
     torque_constant_nm_per_count: float = 0.225 * COUNT_AMPS
     effort_saturation_counts: float = 255.0
@@ -171,7 +181,7 @@ class RigParams:
                 or not math.isfinite(value)
             ):
                 raise ValueError(f"RigParams.{f.name} must be a finite number, got {value!r}")
-            if value < 0:
+            if value < 0 and f.name not in SIGNED_FIELDS:
                 raise ValueError(f"RigParams.{f.name} must be >= 0, got {value!r}")
         for name in (
             "wing_mass_kg",
@@ -262,6 +272,7 @@ class RigParams:
         p[P_QUANT] = 1.0 if self.encoder_quantise else 0.0
         p[P_LSB] = 2.0 * math.pi / self.encoder_counts_per_rev
         p[P_NOISE] = self.encoder_noise_rad
+        p[P_FC] = self.q1_coulomb_friction_nm
         return p
 
     def with_sensor(self, noise_scale: float) -> RigParams:
@@ -280,6 +291,8 @@ class RigParams:
 
 
 ENCODER_NOISE_RAD = math.radians(0.01)
+#: v_c of the smoothed Coulomb friction f_c tanh(q1' / v_c) (rad/s).
+COULOMB_SMOOTHING_RAD_S = 0.01
 
 # packed parameter indices
 (
@@ -300,8 +313,9 @@ ENCODER_NOISE_RAD = math.radians(0.01)
     P_QUANT,
     P_LSB,
     P_NOISE,
-) = range(17)
-N_PARAMS = 17
+    P_FC,
+) = range(18)
+N_PARAMS = 18
 
 # plant context: the packed parameters first (so the context itself is the `p` the model
 # functions take: no slice, no view on the per-tick path), then the state slots
@@ -381,6 +395,12 @@ def drag_torque(q2, q1d, p):
 
 
 @_jit
+def coulomb_friction_torque(q1d, p):
+    """The q1 dry friction (N m, opposing q1'): f_c tanh(q1' / v_c), v_c = COULOMB_SMOOTHING_RAD_S."""
+    return p[P_FC] * math.tanh(q1d * (1.0 / COULOMB_SMOOTHING_RAD_S))
+
+
+@_jit
 def motor_torque(u_counts, p):
     """q1 motor torque (N m) for effort u: torque constant x effort, saturated at the driver."""
     u = u_counts
@@ -416,7 +436,10 @@ def _accelerations_sc(s1, s2, c2, q1d, q2d, tau1, tau2, p):
     m11, m12, m21, m22 = _mass_matrix_sc(s2, p)
     c11, c12, c21, c22 = _coriolis_matrix_sc(s2, c2, q1d, q2d, p)
     g1, g2 = _gravity_vector_sc(s1, p)
-    f1 = tau1 + _drag_torque_sc(c2, q1d, p) - p[P_B1] * q1d - (c11 * q1d + c12 * q2d) - g1
+    f1 = tau1 + _drag_torque_sc(c2, q1d, p) - p[P_B1] * q1d
+    if p[P_FC] != 0.0:  # the placeholder rig has none: no tanh on its per-tick path
+        f1 -= coulomb_friction_torque(q1d, p)
+    f1 = f1 - (c11 * q1d + c12 * q2d) - g1
     f2 = tau2 - p[P_B2] * q2d - (c21 * q1d + c22 * q2d) - g2
     det = m11 * m22 - m12 * m21
     return (m22 * f1 - m12 * f2) / det, (m11 * f2 - m21 * f1) / det

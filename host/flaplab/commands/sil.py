@@ -2,6 +2,7 @@
 
     flaplab sil                         # real time, ideal sensor, no faults
     flaplab sil --noise 1 --seed 3      # AS5047-like sensor noise, seeded
+    flaplab sil --rig rig.toml          # the plant of an identified rig (flaplab identify)
     flaplab sil --free                  # free-running: as fast as the machine goes
     flaplab sil --drop 0.001 --corrupt 0.001 --silent-after 30 --reset-at 60
 
@@ -29,6 +30,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=0.0,
         help="sensor: 0 ideal, X > 0 14-bit quantisation + X x default noise",
+    )
+    parser.add_argument(
+        "--rig",
+        metavar="FILE",
+        default=None,
+        help="the plant's parameters from a rig.toml (default: the placeholder rig)",
     )
     parser.add_argument("--drop", type=float, default=0.0, help="probability a byte is lost")
     parser.add_argument("--corrupt", type=float, default=0.0, help="probability a byte is altered")
@@ -78,6 +85,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def url_of(args: argparse.Namespace) -> str:
     opts = [f"seed={args.seed}", f"noise={args.noise}"]
+    if args.rig is not None:
+        from urllib.parse import quote
+
+        opts.append("rig=" + quote(os.path.abspath(args.rig), safe="/"))
     for name in ("drop", "corrupt", "delay"):
         if getattr(args, name):
             opts.append(f"{name}={getattr(args, name)}")
@@ -97,6 +108,13 @@ def run(args: argparse.Namespace) -> int:
     if not speed >= 0:
         raise FlaplabError(f"--speed must be >= 0, got {args.speed}")
     url = url_of(args)
+    if args.rig is not None:
+        from flaplab_sim.rigfile import RigFileError, load_rig
+
+        try:
+            load_rig(args.rig)  # a clear error before any pty exists
+        except RigFileError as exc:
+            raise FlaplabError(str(exc)) from None
     try:
         server = PtyServer(url, speed=speed)
     except (ValueError, OSError) as exc:

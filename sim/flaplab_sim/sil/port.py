@@ -26,6 +26,8 @@ URL options (all optional; sil:// alone is an ideal, fault-free rig):
                       flight are lost, the plant keeps its motion
     q1=RAD            initial q1 of the plant (default 0, hanging at rest)
     gravity_gain=C    the board's default gravity gain (default: the plant-matched m g r / k_t)
+    rig=FILE          the plant's parameters from a rig.toml (flaplab_sim.rigfile; e.g. written
+                      by `flaplab identify`); default: the placeholder rig of flaplab_sim.rig
 
 Fault draws use one numpy PCG64 stream per direction and fault kind, one draw per byte, so a run
 is the same for a seed whatever the chunking of reads and writes. `port.stats` counts what was
@@ -45,6 +47,7 @@ from serial import SerialBase
 from serial.serialutil import PortNotOpenError
 
 from .. import rig
+from ..rigfile import RigFileError, load_rig
 from .native import SilDevice
 
 
@@ -62,6 +65,7 @@ class SilOptions:
     reset_at: float | None = None
     q1: float = 0.0
     gravity_gain: float | None = None
+    rig: str | None = None
 
     def __post_init__(self) -> None:
         for name in ("drop", "corrupt", "delay"):
@@ -92,6 +96,11 @@ class SilOptions:
                     f"unknown sil:// option {key!r} in {url!r} (known: {', '.join(types_)})"
                 )
             raw = vals[-1]
+            if key == "rig":
+                if not raw:
+                    raise ValueError("sil:// option rig= needs the path of a rig.toml")
+                values[key] = raw
+                continue
             try:
                 values[key] = int(raw, 0) if key == "seed" else float(raw)
             except ValueError:
@@ -207,9 +216,11 @@ class SilPort(SerialBase):
         except ValueError as exc:
             raise serial.SerialException(str(exc)) from None
         self.options = opts
-        self.plant = rig.RigPlant(
-            rig.RigParams().with_sensor(opts.noise), seed=opts.seed, q1_rad=opts.q1
-        )
+        try:
+            params = rig.RigParams() if opts.rig is None else load_rig(opts.rig)
+        except RigFileError as exc:
+            raise serial.SerialException(str(exc)) from None
+        self.plant = rig.RigPlant(params.with_sensor(opts.noise), seed=opts.seed, q1_rad=opts.q1)
         self.device = SilDevice(self.plant, opts.gravity_gain)
         self.rate_hz = self.device.loop_rate_hz
         ss = np.random.SeedSequence([int(opts.seed) & 0xFFFFFFFF, 0x51F])
