@@ -43,6 +43,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "flaplab.commands.sil",
         "serve the SIL emulator on a pseudo-terminal (sil [--seed S] [--noise X] [--free|--speed X])",
     ),
+    "identify": (
+        "flaplab.commands.identify",
+        "fit the rig model to a rig's telemetry (identify PORT --out rig.toml) or check one (--validate rig.toml)",
+    ),
     "rl": (
         "flaplab.commands.rl",
         "chapter 4: train DDPG on the pendulum (rl train --punishment end|step)",

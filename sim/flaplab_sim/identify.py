@@ -28,8 +28,10 @@ ruler or known; the sensor's noise is the SIL's option, not the rig's.
 Mapping back to RigParams (so rig.toml holds the model's own names and units): with the geometry
 fixed, B = m_w W^2 / 12 gives the wing mass; k_drag = rho C_D W (r_tip^4 - r_root^4) / 8 the drag
 coefficient; mgr = g (m_s c_s + m_w d) the servo's centre-of-mass radius (servo mass fixed); A =
-J_servo,x + J_rotor + m_w d^2 + m_w l^2 / 12 the rotor inertia (servo inertia fixed); b1 and f_c
-are fields themselves. This mapping is one-to-one, so `params_from_theta(theta)` reproduces theta
+J_servo,x + J_rotor + m_w d^2 + m_w l^2 / 12 + J_added the added q1 inertia (servo and rotor
+fixed: the plate's inertia is 97 % of A, so A minus the plate is the part a real wing's shape
+moves); b1 and f_c are fields themselves (an estimate below 0 -- a rig without that term -- is
+stored as 0). This mapping is one-to-one, so `params_from_theta(theta)` reproduces theta
 exactly (the packed model values, `RigParams.packed()`).
 
 Form of the fit (why not q1'' directly): (*) is integrated over short intervals [t_i, t_i + L]
@@ -66,6 +68,26 @@ THETA_NAMES = (
 )
 
 
+#: RigParams fields the fit keeps at the base rig's values (not carried by q1, q2 command and u).
+FIXED_FIELDS = (
+    "torque_constant_nm_per_count",
+    "servo_mass_kg",
+    "servo_inertia_x_kg_m2",
+    "wing_chord_m",
+    "wing_span_m",
+    "wing_root_radius_m",
+    "q2_output_inertia_kg_m2",
+    "gravity_m_s2",
+    "air_density_kg_m3",
+    "q2_damping_nm_s_per_rad",
+    "effort_saturation_counts",
+    "q2_servo_stall_torque_nm",
+    "q2_servo_no_load_speed_rad_s",
+    "q2_servo_bandwidth_hz",
+    "q2_servo_damping_ratio",
+)
+
+
 def theta_of(params: RigParams) -> np.ndarray:
     """The identifiable theta of (*) for a parameter set (N m units, at its own k_t)."""
     p = params.packed()
@@ -96,27 +118,26 @@ def params_from_theta(theta: np.ndarray, base: RigParams) -> RigParams:
     wing_mass = 12.0 * b / (w * w)
     drag_c = 8.0 * kdrag / (base.air_density_kg_m3 * w * ((r0 + span) ** 4 - r0**4))
     cog = (mgr / base.gravity_m_s2 - wing_mass * d) / base.servo_mass_kg
-    rotor = a - base.servo_inertia_x_kg_m2 - wing_mass * d * d - wing_mass * span * span / 12.0
-    if not math.isfinite(cog):
-        raise ValueError(f"the fit gives a non-finite servo centre-of-mass radius ({cog!r})")
-    for name, v in (
-        ("wing mass", wing_mass),
-        ("drag coefficient", drag_c),
-        ("q1 rotor inertia", rotor),
-        ("q1 damping", b1),
-        ("q1 Coulomb friction", fc),
-    ):
-        if not (math.isfinite(v) and v >= 0):
+    added = a - (
+        base.servo_inertia_x_kg_m2
+        + base.q1_rotor_inertia_kg_m2
+        + wing_mass * d * d
+        + wing_mass * span * span / 12.0
+    )
+    for name, v in (("wing mass", wing_mass), ("servo centre-of-mass radius", cog), ("A", added)):
+        if not math.isfinite(v) or (name == "wing mass" and v <= 0):
             raise ValueError(
                 f"the fit gives a {name} of {v:.4g}: no physical rig with the fixed geometry "
-                "has these signals (too little excitation, or the wrong fixed values)"
+                "has these signals (too little excitation?)"
             )
+    # dissipation estimates of a rig that has (nearly) none can come out just below 0: none
+    drag_c, b1, fc = max(drag_c, 0.0), max(b1, 0.0), max(fc, 0.0)
     return replace(
         base,
         wing_mass_kg=wing_mass,
         drag_coefficient=drag_c,
         servo_cog_radius_m=cog,
-        q1_rotor_inertia_kg_m2=rotor,
+        q1_added_inertia_kg_m2=added,
         q1_damping_nm_s_per_rad=b1,
         q1_coulomb_friction_nm=fc,
     )
@@ -345,3 +366,38 @@ def _fit_once(records: list[Record], base: RigParams, servo: RigParams, options:
         samples=len(b),
         fixed=fixed,
     )
+
+
+#: The fields `perturbed_rig` changes, and the nominal values it perturbs where the placeholder's
+#: are 0 or below what the effort resolves (friction: the placeholder has no Coulomb friction and
+#: a guessed 1e-4 N m s/rad of damping, a quarter of an effort count at the rig's speeds).
+PERTURBED_NOMINAL = {
+    "servo_mass_kg": None,
+    "servo_cog_radius_m": None,
+    "servo_inertia_x_kg_m2": None,
+    "q1_rotor_inertia_kg_m2": None,
+    "wing_mass_kg": None,
+    "drag_coefficient": None,
+    "q1_damping_nm_s_per_rad": 1e-3,
+    "q1_coulomb_friction_nm": 5e-3,
+    "torque_constant_nm_per_count": None,
+}
+
+
+def perturbed_rig(seed: int, low: float = 0.3, high: float = 0.5) -> RigParams:
+    """A rig the fit has never seen: each PERTURBED_NOMINAL field of the placeholder (or the
+    nominal given there) times 1 +- U(low, high), the sign and size drawn per field from `seed`."""
+    rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x7E57])
+    base = RigParams()
+    changes = {}
+    for name, nominal in PERTURBED_NOMINAL.items():
+        v = getattr(base, name) if nominal is None else nominal
+        changes[name] = v * (1.0 + rng.choice([-1.0, 1.0]) * rng.uniform(low, high))
+    return replace(base, **changes)
+
+
+def relative_errors(fit_theta: np.ndarray, fixed_kt: float, truth: RigParams) -> np.ndarray:
+    """|theta / k_t - truth's theta / k_t| / |truth's|, per THETA_NAMES entry (what the effort
+    identifies: the comparison is in effort counts, independent of the unidentifiable k_t)."""
+    t = theta_counts_of(truth)
+    return np.abs(fit_theta / fixed_kt - t) / np.abs(t)

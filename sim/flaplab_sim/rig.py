@@ -70,6 +70,8 @@ Values and the report's ambiguities, resolved (DESIGN.md, "Simulation and SIL")
   MECHADUINO.md), so k_t = 1.935e-3 N m/count. The driver's full scale is 255 counts (8-bit PWM,
   ~2.2 A); the firmware limits effort to ±115 counts (~1 A) itself. Bearing/iron-loss damping
   b1 = 1e-4 N m s/rad (a guess: 1 % of the motor's torque at 20 rad/s).
+- q1_added_inertia_kg_m2 (signed, 0 by default): what an identified rig's q1 inertia needs beyond
+  the servo, the rotor and the homogeneous plate (flaplab_sim.identify); it adds to M11.
 - q1 Coulomb (dry) friction f_c (`q1_coulomb_friction_nm`), 0 by default (the placeholder rig
   has none; an identified rig has its own, `flaplab identify`). Smoothed as f_c tanh(q1'/v_c)
   with v_c = COULOMB_SMOOTHING_RAD_S = 0.01 rad/s, so the right-hand side stays continuous for
@@ -129,8 +131,9 @@ AS5047_COUNTS_PER_REV = 16384
 
 
 #: RigParams fields that may be negative: a servo centre of mass beyond the q1 axis (a counterweight
-#: on the arm) lowers the gravity torque; an identified rig may need it (flaplab_sim.identify).
-SIGNED_FIELDS = ("servo_cog_radius_m",)
+#: on the arm) lowers the gravity torque; q1_added_inertia_kg_m2 is the identified correction of the
+#: q1 inertia to the homogeneous-plate model (a real wing is no plate). Both 0-free in the placeholder.
+SIGNED_FIELDS = ("servo_cog_radius_m", "q1_added_inertia_kg_m2")
 
 
 @dataclass(frozen=True)
@@ -142,6 +145,7 @@ class RigParams:
     servo_cog_radius_m: float = 0.004
     servo_inertia_x_kg_m2: float = 3e-5
     q1_rotor_inertia_kg_m2: float = 54e-7
+    q1_added_inertia_kg_m2: float = 0.0
     # body 2: the wing plate (report 3.2, B.3, B.5; 220 mm x 200 mm)
     wing_mass_kg: float = 0.1
     wing_chord_m: float = 0.22
@@ -241,6 +245,7 @@ class RigParams:
         base = (
             self.servo_inertia_x_kg_m2
             + self.q1_rotor_inertia_kg_m2
+            + self.q1_added_inertia_kg_m2
             + self.wing_mass_kg * self.wing_cog_radius_m**2
         )
         return (base + jx, base + jy)
@@ -254,6 +259,7 @@ class RigParams:
         p[P_M11_BASE] = (
             self.servo_inertia_x_kg_m2
             + self.q1_rotor_inertia_kg_m2
+            + self.q1_added_inertia_kg_m2
             + self.wing_mass_kg * self.wing_cog_radius_m**2
         )
         p[P_J2X] = jx

@@ -1,0 +1,87 @@
+"""flaplab identify PORT|URL: fit the rig model to this rig's telemetry, or validate a fit.
+
+    flaplab identify /dev/ttyACM0 --out rig.toml [--episodes 3] [--seed 0]
+    flaplab identify /dev/ttyACM0 --validate rig.toml [--episodes 2] [--plot validate.png] [--json]
+
+See flaplab.identify (the excitation, the twin replay) and flaplab_sim.identify (the fit: what
+the signals identify and what stays fixed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+HELP = "identify the rig model from telemetry (--out rig.toml) or validate one (--validate rig.toml)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("port", help="a serial port (e.g. /dev/ttyACM0), a pyserial URL, or sil://...")
+    mode = p.add_mutually_exclusive_group(required=True)
+    mode.add_argument("--out", metavar="FILE", help="write the identified rig.toml here")
+    mode.add_argument(
+        "--validate", metavar="FILE", help="replay held-out trajectories on the rig and its twin"
+    )
+    p.add_argument(
+        "--episodes", type=int, default=None, help="episodes (default 3 to identify, 2 to validate)"
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the excitation's phases")
+    p.add_argument("--plot", metavar="PNG", help="validation plot (default: <rig>.validate.png)")
+    p.add_argument("--json", action="store_true", help="last line: one JSON object of the figures")
+    p.add_argument(
+        "--clear-faults", action="store_true", help="clear faults latched on the device first"
+    )
+
+
+def _say(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from ..identify import identify, validate
+
+    if args.out is not None:
+        result = identify(
+            args.port,
+            args.out,
+            episodes=3 if args.episodes is None else args.episodes,
+            seed=args.seed,
+            clear_faults=args.clear_faults,
+            log=_say,
+        )
+        f = result.fit
+        print(
+            f"identified {args.port} from {result.episodes} episodes "
+            f"({result.rig_device_s:.1f} s on the rig, {result.rig_wall_s:.1f} s wall) -> {args.out}"
+        )
+        for name, e in f.table().items():
+            fixed = " (fixed)" if e["std"] == 0 else ""
+            print(
+                f"  {name:32s} {e['value']:.5g} +- {e['std']:.2g}   "
+                f"[{e['value_counts']:.5g} +- {e['std_counts']:.2g} counts]{fixed}"
+            )
+        if args.json:
+            print(json.dumps(result.summary()))
+        return 0
+    plot = args.plot or str(Path(args.validate).with_suffix(".validate.png"))
+    v = validate(
+        args.port,
+        args.validate,
+        episodes=2 if args.episodes is None else args.episodes,
+        seed=args.seed,
+        plot=plot,
+        clear_faults=args.clear_faults,
+    )
+    print(f"held-out effort on {args.port}: twin {args.validate} vs rig, {v.episodes} episodes")
+    for k, e in enumerate(v.per_episode_nrmse):
+        print(f"  episode {k}: NRMSE {100 * e:.2f} % of the effort's RMS")
+    print(
+        f"  all: NRMSE {100 * v.effort_nrmse:.2f} % (below 10 Hz; {100 * v.effort_nrmse_raw:.1f} % raw) "
+        f"of the effort RMS {v.effort_rms_counts:.3g} counts; plot: {v.plot}"
+    )
+    if args.json:
+        print(json.dumps(v.as_dict()))
+    return 0
