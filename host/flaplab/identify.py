@@ -41,7 +41,7 @@ from .errors import FlaplabError
 from .experiments import (
     Q1_LIMIT_DEG,
     Q2_LIMIT_DEG,
-    Controller,
+    ControllerSettings,
     EpisodeTiming,
     Experiment,
 )
@@ -80,12 +80,12 @@ class ExcitationOptions:
         if not (self.frequency_hz > 0 and self.telemetry_decimation >= 1):
             raise FlaplabError("frequency_hz must be > 0 and telemetry_decimation >= 1")
 
-    def experiment(self, controller: Controller | None = None) -> Experiment:
+    def experiment(self, controller: ControllerSettings | None = None) -> Experiment:
         """The session's experiment: the action space the excitation lives in (position limits of
         the report's experiments), the device's controller with the raised telemetry rate."""
         from .optim.random_search import RandomSearchConfig
 
-        ctl = controller or Controller()
+        ctl = controller or ControllerSettings()
         ctl = dataclasses.replace(ctl, telemetry_decimation=self.telemetry_decimation)
         return Experiment(
             name="identify",
@@ -142,9 +142,9 @@ class ExcitationOptions:
 
 
 def _open_session(url: str, experiment: Experiment, clear_faults: bool = False):
-    from .rig import Rig
+    from .session import RigSession
 
-    return Rig.open(url, experiment, clear_faults=clear_faults)
+    return RigSession.open(url, experiment, clear_faults=clear_faults)
 
 
 def _run(session, experiment: Experiment, traj: Trajectory):
@@ -294,12 +294,12 @@ def twin_url(rig_toml: str | Path, seed: int = 0, noise: float = 0.0) -> str:
     return f"sil://?seed={seed}&noise={noise:g}&rig={path}"
 
 
-def controller_of(config) -> Controller:
+def controller_of(config) -> ControllerSettings:
     """The session's controller settings copied from a device's CONFIG (so the twin runs the
     rig's own gains, gravity gain, limits and telemetry rate)."""
-    names = {f.name for f in dataclasses.fields(Controller)}
+    names = {f.name for f in dataclasses.fields(ControllerSettings)}
     values = {f.name: getattr(config, f.name) for f in config.SPEC.fields if f.name in names}
-    return Controller(**values)
+    return ControllerSettings(**values)
 
 
 def validate(

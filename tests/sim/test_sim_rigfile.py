@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import serial
 
-import flaplab  # noqa: F401  (registers sil://)
+import flaplab_sim  # noqa: F401  (registers sil://)
 from flaplab_sim.identify import perturbed_rig
 from flaplab_sim.rig import RigParams
 from flaplab_sim.rigfile import RigFileError, dump_rig, dumps_rig, load_rig
