@@ -151,13 +151,13 @@ bool MechaduinoBoard::calib_tick(flaplab::CalibOutcome* out) {
     driver_.off();
   }
   if (!done) return false;
-  outcome_.result = run_.result();
-  outcome_.steps = kStepsPerRev;
-  outcome_.detail_value = run_.worst_step_error_rad();
-  if (outcome_.result == flaplab::calib_result::OK) {
-    store_pending_ = true;  // finished by service()
+  if (run_.measured()) {
+    store_pending_ = true;  // service() checks, stores and uses the table; the motor stays off
     return false;
   }
+  outcome_.result = run_.result();  // DIRECTION or ABORTED: final already
+  outcome_.steps = kStepsPerRev;
+  outcome_.detail_value = 0.0f;
   *out = outcome_;
   return true;
 }
@@ -193,12 +193,20 @@ bool MechaduinoBoard::store_blob(const uint8_t* blob, size_t n) {
 
 void MechaduinoBoard::service() {
   if (store_pending_) {
-    uint8_t blob[flaplab::calib_blob_bytes(flaplab::kCalibMaxSteps)];
-    const size_t n = flaplab::calib_write_blob(run_.table(), blob, sizeof blob);
-    const bool stored = n > 0 && store_blob(blob, n);
-    const bool used = stored && use_table(blob, n);
+    // The measured table's check (finish(): ~42,000 cycles with divisions) and the flash write
+    // run here, in loop context; the tick waits (calib_tick) with the motor off.
+    uint8_t result = run_.finish();
+    if (result == flaplab::calib_result::OK) {
+      uint8_t blob[flaplab::calib_blob_bytes(flaplab::kCalibMaxSteps)];
+      const size_t n = flaplab::calib_write_blob(run_.table(), blob, sizeof blob);
+      const bool used = n > 0 && store_blob(blob, n) && use_table(blob, n);
+      if (!used) result = flaplab::calib_result::INVALID;
+    }
+    const float worst_rad = run_.worst_step_error_rad();
     lock();
-    if (!used) outcome_.result = flaplab::calib_result::INVALID;
+    outcome_.result = result;
+    outcome_.steps = kStepsPerRev;
+    outcome_.detail_value = worst_rad;
     store_pending_ = false;
     store_done_ = true;
     unlock();

@@ -68,6 +68,7 @@ class FakeBoard final : public Board {
     return n;
   }
   size_t serial_write(const uint8_t* buf, size_t n) override {
+    if (answer_minus_one) return static_cast<size_t>(-1);  // a broken board's answer
     const size_t k = n < tx_room ? n : tx_room;
     tx.insert(tx.end(), buf, buf + k);
     return k;
@@ -79,6 +80,7 @@ class FakeBoard final : public Board {
   int32_t u_q8 = 0;
   int32_t q2_q16 = 0;
   size_t tx_room = static_cast<size_t>(-1);
+  bool answer_minus_one = false;
   std::vector<uint8_t> rx, tx;
 };
 
@@ -729,6 +731,20 @@ TEST(an_invalid_trajectory_is_refused_with_its_rule_and_never_queued) {
   CHECK_EQ(nack_code(r.request(pr::Start{})), nack::NOTHING_LOADED);
 }
 
+TEST(a_board_answering_more_than_it_was_given_loses_and_moves_nothing) {
+  Rig r;
+  r.board.answer_minus_one = true;
+  r.send(pr::GetInfo{});
+  r.send(pr::Ping{});
+  for (int i = 0; i < 20; ++i) r.core.poll();
+  CHECK(r.board.tx.empty());
+  r.board.answer_minus_one = false;
+  r.core.poll();
+  r.drain();
+  CHECK_EQ(r.take<pr::Hello>().size(), 1);
+  CHECK_EQ(r.take<pr::Pong>().size(), 1);
+}
+
 TEST(hello_on_boot_and_on_get_info_and_ping_pong) {
   Rig r;
   r.core.boot();
@@ -827,6 +843,9 @@ TEST(a_calibration_run_measures_every_step_or_reports_a_wrong_direction) {
     enc = static_cast<uint16_t>(5000 - rotor_step * 65536 / 200);
     ++ticks;
   }
+  CHECK(run.measured());  // the tick only measures; the table is checked in loop context
+  CHECK_EQ(run.finish(), calib_result::OK);
+  CHECK(!run.measured());
   CHECK_EQ(run.result(), calib_result::OK);
   CHECK_EQ(run.table().direction, -1);
   CHECK(run.worst_step_error_rad() < 0.001f);
@@ -834,7 +853,9 @@ TEST(a_calibration_run_measures_every_step_or_reports_a_wrong_direction) {
   run.begin(p);
   ticks = 0;
   while (!run.tick(1234, true, &cmd) && ticks < 100000) ++ticks;
+  CHECK(!run.measured());
   CHECK_EQ(run.result(), calib_result::DIRECTION);
+  CHECK_EQ(run.finish(), calib_result::DIRECTION);
   CHECK_EQ(cmd.current_q8, 0);
 }
 

@@ -8,6 +8,7 @@
 #include <math.h>
 
 #include "calibration.h"
+#include "flash_store.h"
 #include "mechaduino_board.h"
 #include "pins.h"
 #include "protocol_enums.h"
@@ -277,6 +278,47 @@ int main() {
     }
     const float turns = static_cast<float>(q1) / 65536.0f / 6.2831853f;
     check(fabsf(turns - 3.625f) < 0.01f, "q1 unwraps past 2.55 turns (3.625 turns)");
+  }
+
+  // A whole calibration run with a rotor that follows the coils: the table is measured in the
+  // ticks, checked and stored by loop() (CalibrationRun::finish in service()), then used.
+  {
+    host_receive();
+    host_send(cf);
+    run(3);
+    host_send(pr::CalibRun{});
+    double rotor_e = 0.0;  // continuous electrical angle of the rotor, rad
+    bool got_done = false;
+    pr::CalibDone result;
+    for (int i = 0; i < 20000 && !got_done; ++i) {
+      for (int k = 0; k < 10; ++k) {
+        TC5_Handler();
+        const uint32_t set = PORT->Group[0].OUTSET.reg;
+        const double a = (set & mechaduino::kBitIn1 ? 1.0 : -1.0) * TCC1->CCB[1].reg;
+        const double b = (set & mechaduino::kBitIn3 ? 1.0 : -1.0) * TCC0->CCB[0].reg;
+        if (TCC1->CCB[1].reg != 0 || TCC0->CCB[0].reg != 0) {
+          double d = atan2(a, b) - rotor_e;
+          d -= 2.0 * M_PI * floor((d + M_PI) / (2.0 * M_PI));
+          rotor_e += d;  // to the nearest equilibrium
+        }
+        const double turns = rotor_e / (2.0 * M_PI * 50.0);
+        g_stub.encoder_angle14 = static_cast<uint16_t>(static_cast<int64_t>(floor(turns * 16384.0 + 0.5)) & 0x3FFF);
+      }
+      loop();
+      ++g_stub.millis;
+      got_done = find(host_receive(), &result);
+    }
+    check(got_done && result.result == pr::CalibResult::OK && result.steps == 200 && result.detail_value < 0.01f,
+          "a calibration run with a following rotor: CALIB_DONE OK, checked in loop()");
+    uint8_t stored[flaplab::calib_blob_bytes(200)];
+    mechaduino::flash_store_read(stored, sizeof stored);
+    flaplab::CalibTable parsed;
+    check(flaplab::calib_parse_blob(stored, sizeof stored, 200, &parsed) == -1 && parsed.direction == 1,
+          "the measured table is stored in flash and valid");
+    host_send(pr::GetStatus{});
+    run(3);
+    check(find(host_receive(), &st) && st.state == pr::State::IDLE && st.faults == 0,
+          "after the run: IDLE, no fault");
   }
 
   printf("firmware board layer (Arduino stub): %d passed, %d failed\n", g_passed, g_failed);

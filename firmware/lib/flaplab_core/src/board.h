@@ -33,7 +33,7 @@ class Board {
   // Bytes received from the host; returns the count copied (0 when none). Never blocks.
   virtual size_t serial_read(uint8_t* buf, size_t cap) = 0;
   // Hands bytes to the host link; returns how many were taken (possibly fewer, 0 when the link
-  // is full). Never blocks.
+  // is full or down), never more than n. Never blocks.
   virtual size_t serial_write(const uint8_t* buf, size_t n) = 0;
   // Critical section against the tick (interrupts off on the board; nothing on the SIL). Held
   // only for a few microseconds: a command's effect on the shared state, never a validation.

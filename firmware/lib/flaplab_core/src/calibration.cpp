@@ -99,6 +99,7 @@ void CalibrationRun::begin(const Params& p) {
   n_ = 0;
   acc_ = 0;
   done_ = false;
+  measured_ = false;
   result_ = calib_result::ABORTED;
   worst_rad_ = 0.0f;
 }
@@ -142,15 +143,22 @@ bool CalibrationRun::tick(uint16_t enc, bool ok, CalibCommand* cmd) {
   }
   table_.points[step_] = mean;
   if (++step_ < p_.steps_per_rev) return false;
+  measured_ = true;  // finish() checks the table, in loop context
+  done_ = true;
+  cmd->current_q8 = 0;
+  return true;
+}
+
+uint8_t CalibrationRun::finish() {
+  if (!measured_) return result_;
   // Validate what was measured by the same rules as an imported table.
   uint8_t blob[calib_blob_bytes(kCalibMaxSteps)];
   const size_t len = calib_write_blob(table_, blob, sizeof blob);
   CalibTable check;
   worst_rad_ = calib_worst_step_error_rad(table_);
   result_ = calib_parse_blob(blob, len, p_.steps_per_rev, &check) < 0 ? calib_result::OK : calib_result::INVALID;
-  done_ = true;
-  cmd->current_q8 = 0;
-  return true;
+  measured_ = false;
+  return result_;
 }
 
 }  // namespace flaplab

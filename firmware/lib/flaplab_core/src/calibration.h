@@ -75,12 +75,18 @@ class CalibrationRun {
     uint32_t samples = 10;            // readings averaged per step
   };
   void begin(const Params& p);
-  // One tick: the last encoder reading (u16 turns) and whether it was good. Returns false
-  // while running, true once done (then result()/table() hold the outcome).
+  // Tick context. One tick: the last encoder reading (u16 turns) and whether it was good.
+  // Returns false while running, true once done. A run that measured every step is done with
+  // measured() true and its table not yet checked: the check (a blob, its CRC and the import
+  // rules, ~42,000 cycles with divisions) does not belong in the tick; finish() does it.
   bool tick(uint16_t encoder_u16, bool encoder_ok, CalibCommand* cmd);
-  void abort() { done_ = true; result_ = 3; }
+  // Loop context, once measured(): validates the table by the rules of an imported one and
+  // sets result() (OK or INVALID) and worst_step_error_rad(). Returns result().
+  uint8_t finish();
+  void abort() { done_ = true; measured_ = false; result_ = 3; }
   bool running() const { return !done_; }
-  uint8_t result() const { return result_; }    // protocol enum calib_result
+  bool measured() const { return measured_; }
+  uint8_t result() const { return result_; }    // protocol enum calib_result; final unless measured()
   float worst_step_error_rad() const { return worst_rad_; }
   const CalibTable& table() const { return table_; }
 
@@ -95,6 +101,7 @@ class CalibrationRun {
   uint16_t first_ = 0;
   uint16_t dir_ref_ = 0;
   bool done_ = true;
+  bool measured_ = false;  // every step measured, finish() not yet run
   uint8_t result_ = 0;
   float worst_rad_ = 0.0f;
 };

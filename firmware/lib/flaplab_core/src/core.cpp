@@ -113,7 +113,9 @@ bool Core::queue_payload(pr::MsgType type, const uint8_t* payload, size_t len) {
 void Core::flush() {
   while (tx_len_ > 0) {
     const size_t n = board_.serial_write(tx_, tx_len_);
-    if (n == 0) return;
+    // A board answering more than it was given (e.g. a USB stack's (size_t)-1 passed through)
+    // took nothing we can account for: keep the bytes, try again next poll.
+    if (n == 0 || n > tx_len_) return;
     memmove(tx_, tx_ + n, tx_len_ - n);
     tx_len_ -= n;
   }
