@@ -2,7 +2,8 @@
 #
 #   make setup        venv in .venv with the pinned CPU torch and the project (editable), plus the
 #                     system toolchains (arm-none-eabi) when they are missing and we may install them
-#   make test         native C++ tests, cross-compile checks, then the whole pytest suite
+#   make test         lint, native C++ tests, cross-compile checks, then the whole pytest suite
+#   make lint         ruff (lint + format check) on every Python file
 #   make demo         a short energy-minimisation run on the SIL emulator, with progress and plots
 #   make fuzz         the long protocol fuzz run -> build/fuzz.json
 #   make bench        firmware tick cost and SIL speed -> build/bench.json
@@ -30,10 +31,10 @@ FIRMWARE_TARGETS :=
 FUZZ_TARGETS :=
 BENCH_TARGETS :=
 
-.PHONY: help setup setup-system test native-test pytest fuzz bench bench-optim demo firmware flash clean
+.PHONY: help setup setup-system lint test native-test pytest fuzz bench bench-optim demo firmware flash clean
 
 help:
-	@sed -n '1,16p' Makefile | sed 's/^# \{0,1\}//'
+	@sed -n '/^[^#]/q;p' Makefile | sed 's/^# \{0,1\}//'
 
 setup: setup-system $(VENV)/.installed
 
@@ -57,7 +58,12 @@ native-test: setup $(NATIVE_TEST_TARGETS)
 pytest: setup
 	$(PY) -m pytest -q -n $(JOBS) tests
 
-test: native-test pytest
+# ruff's rules and format are in pyproject.toml; `ruff format .` fixes the format.
+lint: setup
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+test: lint native-test pytest
 
 fuzz: setup $(FUZZ_TARGETS)
 

@@ -39,6 +39,8 @@ import sys
 import time
 from pathlib import Path
 
+from flaplab.experiments import load_experiment
+
 ROOT = Path(__file__).resolve().parents[1]
 
 EXPERIMENTS = {
@@ -77,8 +79,9 @@ def checks(key: str, s: dict) -> dict:
         n, v = best_at(300)
         opt = s["optimum"]
         out = {
-            "criterion": "best optimiser reaches >= 99% of the analytic optimum reward within 300 episodes "
-            "(reward >= optimum / 0.99: at most 1% more error energy than the exact optimum)",
+            "criterion": "best optimiser reaches >= 99% of the analytic optimum reward within "
+            "300 episodes (reward >= optimum / 0.99: at most 1% more error energy than the "
+            "exact optimum)",
             "best_optimiser_300": n,
             "best_reward_300": v,
             "fraction_of_optimum_300": (opt / v)
@@ -97,8 +100,8 @@ def checks(key: str, s: dict) -> dict:
         n, v = best_at(200)
         span = s["best_known"] - s["random_median"]
         out = {
-            "criterion": "best optimiser covers >= 95% of the gap from the median random reward to the best "
-            "reward any method found, within 200 episodes",
+            "criterion": "best optimiser covers >= 95% of the gap from the median random "
+            "reward to the best reward any method found, within 200 episodes",
             "best_optimiser_200": n,
             "best_reward_200": v,
             "gap_closed_200": None if v is None or span <= 0 else (v - s["random_median"]) / span,
@@ -111,7 +114,8 @@ def checks(key: str, s: dict) -> dict:
     elif key == "ratio_small":
         n, v = best_at(300)
         out = {
-            "criterion": "best optimiser after 300 episodes beats random search after 3,000 and the actor-critic after 6,000",
+            "criterion": "best optimiser after 300 episodes beats random search after 3,000 "
+            "and the actor-critic after 6,000",
             "best_optimiser_300": n,
             "best_reward_300": v,
             "random_3000": at("random", 3000),
@@ -146,8 +150,7 @@ def main(argv=None) -> int:
     )
     args = ap.parse_args(argv)
     os.environ.setdefault("FLAPLAB_ROOT", str(ROOT))
-    from flaplab.compare import CompareSpec, compare, format_table
-    from flaplab.experiments import load_experiment
+    from flaplab.compare import CompareSpec, compare, format_table  # noqa: PLC0415 (heavy; loaded only when used)
 
     seeds = 2 if args.quick else args.seeds
     out_root = args.out.with_name(args.out.name + "-quick") if args.quick else args.out

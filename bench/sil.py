@@ -125,7 +125,7 @@ def bench_peer(frequency_hz: float, seed: int) -> peer.PeerEpisode:
 
 
 def main(argv=None) -> int:
-    from benchjson import merge_json  # bench/ helper (this script's directory is on sys.path)
+    from benchjson import merge_json  # bench/ helper (this script's directory is on sys.path)  # noqa: PLC0415 (heavy; loaded only when used)
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=40)
@@ -163,17 +163,20 @@ def main(argv=None) -> int:
     merge_json(args.out, out)
     print(
         f"sil_realtime_factor {out['sil_realtime_factor']}  ({sil['episodes']} episodes, "
-        f"{sil['sim_s']:.1f} s simulated in {sil['wall_s']:.2f} s, {sil['telemetry']} telemetry frames)"
+        f"{sil['sim_s']:.1f} s simulated in {sil['wall_s']:.2f} s, {sil['telemetry']} telemetry "
+        "frames)"
     )
     print(
         f"peer_scipy_realtime_factor {out['peer_scipy_realtime_factor']}  "
         f"({pe.episode_s:.1f} s in {pe.wall_s:.2f} s, {pe.rhs_evaluations} rhs evaluations)"
     )
     print(
-        f"sil_realtime_factor_cpu {out['sil_realtime_factor_cpu']}  (per CPU second of this process)"
+        f"sil_realtime_factor_cpu {out['sil_realtime_factor_cpu']}  (per CPU second of this "
+        "process)"
     )
     print(
-        f"sil_idle_ns_per_tick {out['sil_idle_ns_per_tick']}  (load average {load0:.2f} -> {load1:.2f} "
+        f"sil_idle_ns_per_tick {out['sil_idle_ns_per_tick']}  (load average {load0:.2f} -> "
+        f"{load1:.2f} "
         f"on {os.cpu_count()} cores)"
     )
     return 0

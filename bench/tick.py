@@ -157,7 +157,9 @@ def measure(freq_hz: float) -> dict:
         if state == STATE_RECORD and not checked:
             # The first recorded tick is also counted instruction by instruction: the two counts
             # must agree exactly (this checks the per-block decoding).
-            code_hook = m.uc.hook_add(UC_HOOK_CODE, lambda *_: exact.__setitem__(0, exact[0] + 1))
+            code_hook = m.uc.hook_add(
+                UC_HOOK_CODE, lambda *_, exact=exact: exact.__setitem__(0, exact[0] + 1)
+            )
             m.uc.ctl_flush_tb()
         m.call("bench_tick")
         if m.counting:
@@ -191,7 +193,7 @@ def measure(freq_hz: float) -> dict:
 
 
 def main() -> int:
-    from benchjson import merge_json  # bench/ helper (this script's directory is on sys.path)
+    from benchjson import merge_json  # bench/ helper (this script's directory is on sys.path)  # noqa: PLC0415 (heavy; loaded only when used)
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--freq", type=float, default=2.0, help="trajectory frequency, Hz")

@@ -64,7 +64,8 @@ def _pack(m: Message, schema: Schema) -> list[str]:
         if f.is_array:
             step = f.fixed_bytes // f.count
             lines.append(
-                f"  for (size_t i = 0; i < {f.count}u; ++i) {put}(out + {off} + {step} * i, m.{f.name}[i]);"
+                f"  for (size_t i = 0; i < {f.count}u; ++i) {put}(out + {off} + {step} * i, "
+                f"m.{f.name}[i]);"
             )
         elif f.enum:
             lines.append(f"  {put}(out + {off}, static_cast<{CTYPE[f.scalar]}>(m.{f.name}));")
@@ -96,7 +97,8 @@ def _unpack(m: Message, schema: Schema) -> list[str]:
         if f.is_array:
             step = f.fixed_bytes // f.count
             lines.append(
-                f"  for (size_t i = 0; i < {f.count}u; ++i) m.{f.name}[i] = {get}(in + {off} + {step} * i);"
+                f"  for (size_t i = 0; i < {f.count}u; ++i) m.{f.name}[i] = {get}(in + {off} + "
+                f"{step} * i);"
             )
         elif f.enum:
             lines.append(f"  m.{f.name} = static_cast<{camel(f.enum)}>({get}(in + {off}));")
@@ -127,23 +129,29 @@ def generate(schema: Schema) -> str:
     w("// schema, run `make protocol-gen`, commit both. protocol/SPEC.md documents every message.")
     w("//")
     w(
-        "// Per message M (e.g. LoadTrajectory): fields in wire order (units in the names; an enum field"
+        "// Per message M (e.g. LoadTrajectory): fields in wire order (units in the names; an "
+        "enum field"
     )
     w(
-        "// holds the raw wire value, named or not), M::TYPE, M::SENDER, M::FIXED_BYTES, M::MAX_BYTES, and"
+        "// holds the raw wire value, named or not), M::TYPE, M::SENDER, M::FIXED_BYTES, "
+        "M::MAX_BYTES, and"
     )
     w(
-        "//   bool pack(const M&, uint8_t* out, size_t cap, size_t& len)   false: cap too small, or a"
+        "//   bool pack(const M&, uint8_t* out, size_t cap, size_t& len)   false: cap too small, "
+        "or a"
     )
     w(
-        "//                                                                bytes tail over its max_len"
+        "//                                                                bytes tail over its "
+        "max_len"
     )
     w(
-        "//   bool unpack(const uint8_t* in, size_t len, M&)               false (M unchanged): len does"
+        "//   bool unpack(const uint8_t* in, size_t len, M&)               false (M unchanged): "
+        "len does"
     )
     w("//                                                                not fit the layout")
     w(
-        "//   for_each_field(M&, f)   calls f(name, field) per field, f(name, data, data_len) for a bytes"
+        "//   for_each_field(M&, f)   calls f(name, field) per field, f(name, data, data_len) for "
+        "a bytes"
     )
     w("//                           tail (tests, logging)")
     w("// A bytes tail is `uint8_t NAME[max_len]` plus `uint8_t NAME_len` (not on the wire).")
@@ -163,7 +171,8 @@ def generate(schema: Schema) -> str:
     for n in names:
         w(f"#ifdef {n}")
         w(
-            f'#error "macro {n} collides with a flaplab protocol enumerator; #undef it before protocol_schema.h"'
+            f'#error "macro {n} collides with a flaplab protocol enumerator; #undef it before '
+            'protocol_schema.h"'
         )
         w("#endif")
     w("")
@@ -171,7 +180,8 @@ def generate(schema: Schema) -> str:
     w("")
     w(f"constexpr uint8_t PROTOCOL_VERSION = {schema.version};")
     w(
-        f"constexpr uint32_t SCHEMA_HASH = 0x{schema.hash:08X}u;  // CRC-32 of the canonical schema (SPEC.md)"
+        f"constexpr uint32_t SCHEMA_HASH = 0x{schema.hash:08X}u;  // CRC-32 of the canonical "
+        "schema (SPEC.md)"
     )
     w(f"constexpr size_t MAX_PAYLOAD = {schema.max_payload};  // payload bytes per frame")
     w("")
@@ -249,7 +259,8 @@ def generate(schema: Schema) -> str:
     w(f"inline constexpr MessageInfo MESSAGES[{len(schema.messages)}] = {{")
     for m in schema.messages:
         w(
-            f'    {{MsgType::{m.name}, Sender::{m.sender.upper()}, {m.fixed_bytes}, {m.max_bytes}, "{m.name}"}},'
+            f"    {{MsgType::{m.name}, Sender::{m.sender.upper()}, {m.fixed_bytes}, "
+            f'{m.max_bytes}, "{m.name}"}},'
         )
     w("};")
     w("")

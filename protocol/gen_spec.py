@@ -81,7 +81,8 @@ def generate() -> str:
     for m in s.messages:
         size = f"{m.fixed_bytes}" + (f"..{m.max_bytes}" if m.tail else "")
         w(
-            f"| 0x{m.id:02X} | [{m.name}](#{m.name.lower()}) | {m.sender} | {m.reply or '—'} | {size} |"
+            f"| 0x{m.id:02X} | [{m.name}](#{m.name.lower()}) | {m.sender} | {m.reply or '—'} | "
+            f"{size} |"
         )
     w("")
     w("### Constants")

@@ -1,4 +1,5 @@
-"""Shared pytest setup. Tests live in one folder per area (protocol, firmware, sim, host, optim, rl)."""
+"""Shared pytest setup. Tests live in one folder per area (protocol, firmware, sim, host, optim,
+rl)."""
 
 import os
 from pathlib import Path

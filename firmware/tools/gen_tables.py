@@ -37,7 +37,7 @@ def main() -> int:
         lines.append("    " + ", ".join(str(v) for v in vals[i : i + 12]) + ",")
     lines += ["};", "", "const uint32_t kSmoothstepQ16[kSmoothstepSize + 1] = {"]
     w = [round(65536 * (10 * x**3 - 15 * x**4 + 6 * x**5)) for x in (i / 1024 for i in range(1025))]
-    assert all(b >= a for a, b in zip(w, w[1:])) and w[0] == 0 and w[-1] == 65536
+    assert all(b >= a for a, b in zip(w, w[1:], strict=False)) and w[0] == 0 and w[-1] == 65536
     for i in range(0, len(w), 12):
         lines.append("    " + ", ".join(str(v) for v in w[i : i + 12]) + ",")
     lines += ["};", "", "const float kValidateSin512[kValidateSamples] = {"]

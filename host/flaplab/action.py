@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -293,7 +293,7 @@ class ActionSpace:
     def to_z(self, traj: Trajectory) -> np.ndarray:
         """Inverse of to_trajectory (up to the float32 rounding of the coefficients)."""
         out = []
-        for ax, c in zip(self.axes, traj.coeffs()):
+        for ax, c in zip(self.axes, traj.coeffs(), strict=False):
             full = np.zeros(1 + 2 * ax.harmonics)
             full[: min(len(c), len(full))] = c[: len(full)]
             lim = np.deg2rad(ax.limits_deg())
@@ -309,7 +309,8 @@ class ActionSpace:
     def check(
         self, traj: Trajectory, device_freq_range_hz: tuple[float, float] | None = None
     ) -> LimitCheck:
-        """Out of bounds or not, and by how many degrees; the firmware's decision on this trajectory.
+        """Out of bounds or not, and by how many degrees; the firmware's decision on this
+        trajectory.
 
         Rule order as the firmware's: non-finite, coefficient bound, frequency range, q1, q2.
         A non-finite trajectory is not "out of bounds", it is an error (never sent, never scored).
@@ -319,7 +320,7 @@ class ActionSpace:
         bounds = [peak_bound_rad(c) for c in traj.coeffs()]
         degrees_out = 0.0
         reason = ""
-        for ax, c in zip(self.axes, traj.coeffs()):
+        for ax, c in zip(self.axes, traj.coeffs(), strict=False):
             if ax.position_limit_deg is not None and not reason:
                 if np.any(np.abs(c) > ax.position_limit_rad32):
                     reason = "COEFF_BOUND"
@@ -327,7 +328,7 @@ class ActionSpace:
             lo, hi = device_freq_range_hz
             if not lo <= traj.frequency_hz <= hi:
                 reason = "FREQ_RANGE"
-        for j, (ax, b) in enumerate(zip(self.axes, bounds), start=1):
+        for j, (ax, b) in enumerate(zip(self.axes, bounds, strict=False), start=1):
             if ax.position_limit_deg is None:
                 continue
             if b > ax.position_limit_rad32:
@@ -345,11 +346,10 @@ class ActionSpace:
         """Mean |coefficient| of the action in degrees (the report's figure 5.10 measure)."""
         traj = self.to_trajectory(z)
         vals = []
-        for ax, c in zip(self.axes, traj.coeffs()):
+        for ax, c in zip(self.axes, traj.coeffs(), strict=False):
             vals += list(np.abs(c if ax.has_dc else c[1:]))
         return float(np.degrees(np.mean(vals))) if vals else 0.0
 
     def to_dict(self) -> dict:
-        from dataclasses import asdict
 
         return asdict(self)

@@ -17,7 +17,9 @@ from pathlib import Path
 
 from . import protocol as P
 from .errors import FlaplabError
+from .link import LinkTimeout, NackError
 from .protocol import calib as C
+from .runs import atomic_write_bytes
 
 CALIB_RULES = {
     0: "magic",
@@ -44,7 +46,6 @@ def _require_idle(link) -> None:
 
 def run_calibration(link, timeout_s: float = 120.0):
     """Step the motor through every full step and store the new table. Returns CALIB_DONE."""
-    from .link import LinkTimeout, NackError
 
     _require_idle(link)
     try:
@@ -53,7 +54,9 @@ def run_calibration(link, timeout_s: float = 120.0):
         code = _nack_name(exc)
         hint = {
             "UNSUPPORTED": "this device cannot calibrate (the SIL has no stepper to step)",
-            "FAULT_ACTIVE": "clear the latched faults first (they are shown by `flaplab info PORT`)",
+            "FAULT_ACTIVE": (
+                "clear the latched faults first (they are shown by `flaplab info PORT`)"
+            ),
             "BUSY": "the device is moving; stop it first",
         }.get(code, "")
         raise FlaplabError(
@@ -66,7 +69,9 @@ def run_calibration(link, timeout_s: float = 120.0):
     result = getattr(done.result, "name", str(done.result))
     if result != "OK":
         what = {
-            "DIRECTION": "one step did not increase the reading: check the motor wiring / direction",
+            "DIRECTION": (
+                "one step did not increase the reading: check the motor wiring / direction"
+            ),
             "INVALID": "the measured table failed validation (steps of very unequal size)",
             "ABORTED": "it was aborted",
         }.get(result, result)
@@ -79,7 +84,6 @@ def run_calibration(link, timeout_s: float = 120.0):
 
 def export_table(link) -> bytes:
     """The device's calibration blob (validated on the host before it is returned)."""
-    from .link import NackError
 
     parts: list[bytes] = []
     chunks = None
@@ -93,7 +97,8 @@ def export_table(link) -> bytes:
             ) from None
         if data.chunk != i or (chunks is not None and data.chunks != chunks) or data.chunks == 0:
             raise FlaplabError(
-                f"the device on {link.name} answered CALIB_READ({i}) with chunk {data.chunk} of {data.chunks}"
+                f"the device on {link.name} answered CALIB_READ({i}) with chunk {data.chunk} of "
+                f"{data.chunks}"
             )
         chunks = data.chunks
         parts.append(bytes(data.data))
@@ -108,7 +113,6 @@ def export_table(link) -> bytes:
 
 def import_table(link, blob: bytes, steps_per_rev: int | None = None) -> C.CalibTable:
     """Validate the blob here, then send it; the device validates and stores it."""
-    from .link import NackError
 
     try:
         table = C.unpack_blob(blob, steps_per_rev)
@@ -143,7 +147,6 @@ def read_blob_file(path: Path | str) -> bytes:
 
 
 def write_blob_file(path: Path | str, blob: bytes) -> None:
-    from .runs import atomic_write_bytes
 
     p = Path(path)
     if p.parent and not p.parent.exists():

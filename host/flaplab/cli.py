@@ -23,7 +23,8 @@ from .errors import FlaplabError
 COMMANDS: dict[str, tuple[str, str]] = {
     "train": (
         "flaplab.commands.train",
-        "run an experiment (train EXPERIMENT [--rig sil|PORT] [--episodes N] [--seed S] [--run DIR])",
+        "run an experiment (train EXPERIMENT [--rig sil|PORT] [--episodes N] [--seed S] [--run "
+        "DIR])",
     ),
     "resume": (
         "flaplab.commands.resume",
@@ -36,12 +37,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "info": ("flaplab.commands.info", "show a device's HELLO, config and status (info PORT)"),
     "calibrate": (
         "flaplab.commands.calibrate",
-        "run, export or import a board's calibration table (calibrate PORT run|export FILE|import FILE)",
+        "run, export or import a board's calibration table (calibrate PORT run|export FILE|import "
+        "FILE)",
     ),
     "flash": ("flaplab.commands.flash", "build and upload the Mechaduino firmware with PlatformIO"),
     "sil": (
         "flaplab.commands.sil",
-        "serve the SIL emulator on a pseudo-terminal (sil [--seed S] [--noise X] [--free|--speed X])",
+        "serve the SIL emulator on a pseudo-terminal (sil [--seed S] [--noise X] [--free|--speed "
+        "X])",
     ),
     "identify": (
         "flaplab.commands.identify",
@@ -53,7 +56,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "compare": (
         "flaplab.commands.compare",
-        "optimisers over seeds on one experiment (compare EXPERIMENT --optimisers ac,random,cmaes,bo --seeds K --episodes N)",
+        "optimisers over seeds on one experiment (compare EXPERIMENT --optimisers "
+        "ac,random,cmaes,bo --seeds K --episodes N)",
     ),
 }
 

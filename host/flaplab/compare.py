@@ -1,7 +1,9 @@
 """Compare optimisers on one experiment over seeds: sample efficiency, measured honestly.
 
-    summary = compare(CompareSpec(experiment="square_fixed", optimisers=("ac", "random", "cmaes", "bo"),
-                                  seeds=(0, 1, 2, 3, 4), episodes={"bo": 300}, out_dir=Path("runs/cmp")))
+    summary = compare(CompareSpec(experiment="square_fixed",
+                                  optimisers=("ac", "random", "cmaes", "bo"),
+                                  seeds=(0, 1, 2, 3, 4), episodes={"bo": 300},
+                                  out_dir=Path("runs/cmp")))
 
 What it does, per (optimiser, seed):
   1. a run like any other (a run directory <out>/<opt>-s<seed>/ with episodes.jsonl and
@@ -44,6 +46,7 @@ from __future__ import annotations
 
 import json
 import math
+import multiprocessing as mp
 import os
 import sys
 import time
@@ -55,8 +58,13 @@ from typing import Any
 from urllib.parse import parse_qsl, urlencode
 
 import numpy as np
+from tqdm import tqdm
 
 from .errors import FlaplabError
+from .experiments import Experiment, load_experiment
+from .rewards import SquareWave
+from .runs import RunDir, atomic_write_json
+from .train import build_optimiser, open_evaluator, resume_run, rig_url, run_config
 
 #: The budgets of the table (plus the experiment's own budget).
 TABLE_BUDGETS = (100, 300, 1000, 3000)
@@ -121,7 +129,7 @@ class CompareSpec:
 def experiment_for(experiment, optimiser: str, on_sil: bool):
     """The experiment run with `optimiser`: its own config if it is the experiment's optimiser
     (the report's table settings for the actor-critic), else the optimiser's default config."""
-    from .optim import REGISTRY
+    from .optim import REGISTRY  # noqa: PLC0415 (heavy; loaded only when used)
 
     if optimiser not in REGISTRY:
         raise FlaplabError(f"unknown optimiser {optimiser!r} (known: {', '.join(REGISTRY)})")
@@ -144,7 +152,6 @@ def noise_free_sil_options(options: str) -> str:
 
 def exact_optimum(experiment) -> float | None:
     """The exact optimum reward where the experiment has one (see the module docstring)."""
-    from .rewards import SquareWave
 
     r, a = experiment.reward, experiment.action
     if not isinstance(r, SquareWave) or a.free_frequency:
@@ -174,9 +181,6 @@ def grid_for(budget: int, extra: Sequence[int] = ()) -> list[int]:
 def _recommend_from_checkpoint(run_dir: Path, episodes: int) -> np.ndarray | None:
     """recommend() of the optimiser restored from the run's checkpoint, if it covers exactly
     `episodes` episodes (the end of a segment always does)."""
-    from .experiments import Experiment
-    from .runs import RunDir
-    from .train import build_optimiser
 
     run, _ = RunDir.open(run_dir)
     covered, state = run.load_checkpoint()
@@ -202,8 +206,6 @@ def run_in_segments(
     stopped at each grid budget to take the optimiser's recommendation from its checkpoint, then
     resumed (flaplab.train.resume_run: exact, nothing lost or repeated). The recommendations are
     kept in <run>.recs.json as they come, so a comparison killed at any point continues."""
-    from .runs import RunDir, atomic_write_json
-    from .train import resume_run, rig_url, run_config
 
     recs_path = run_dir.with_name(run_dir.name + ".recs.json")
     recs: dict[int, np.ndarray] = {}
@@ -258,7 +260,7 @@ def run_in_segments(
     missing = [b for b in grid if b not in recs]
     if missing:
         log(f"{run_dir.name}: replaying the run for the recommendations at {missing}")
-        for b, rec in zip(missing, recommendations(run_dir, missing)):
+        for b, rec in zip(missing, recommendations(run_dir, missing), strict=False):
             recs[b] = rec
     RunDir.open(run_dir)[0].set_state(target_episodes=budget, completed=done >= budget)
     return recs
@@ -268,9 +270,6 @@ def recommendations(run_dir: Path, grid: Sequence[int]) -> list[np.ndarray]:
     """Replay a stored run through a fresh optimiser built from its own config (every replayed
     ask must equal the recorded action); its recommend() after each grid budget. For runs that
     were not stopped at those budgets (e.g. made by `flaplab train`)."""
-    from .experiments import Experiment
-    from .runs import RunDir
-    from .train import build_optimiser
 
     run, _ = RunDir.open(run_dir)
     exp = Experiment.from_dict(run.config["experiment"])
@@ -300,7 +299,6 @@ class NoiseFreeEvaluator:
     docstring). One device session for all evaluations."""
 
     def __init__(self, experiment, rig: str | None, seed: int, reruns: int):
-        from .train import open_evaluator, rig_url
 
         self.experiment = experiment
         if experiment.needs_rig:
@@ -345,7 +343,6 @@ def evaluate_run(
 ) -> dict[str, Any]:
     """Run (or finish) one run in segments, then evaluate its recommendations noise-free: the
     per-run result compare() aggregates (also written beside the run as <run>.eval.json)."""
-    from .runs import RunDir
 
     grid = grid_for(budget, extra)
     by_budget = run_in_segments(exp, rig, budget, seed, run_dir, grid, log)
@@ -377,10 +374,9 @@ def _task(args: tuple) -> dict[str, Any]:
     """One (optimiser, seed): run + evaluate. Runs in a worker process when jobs > 1."""
     exp_dict, rig, seed, budget, run_dir, extra, reruns, threads = args
     if threads:
-        import torch
+        import torch  # noqa: PLC0415 (heavy; loaded only when used)
 
         torch.set_num_threads(threads)
-    from .experiments import Experiment
 
     exp = Experiment.from_dict(exp_dict)
     run_dir = Path(run_dir)
@@ -395,7 +391,6 @@ def _task(args: tuple) -> dict[str, Any]:
             pass
     result = evaluate_run(run_dir, exp, rig, seed, budget, extra, reruns)
     result["wall_s"] = time.perf_counter() - t0
-    from .runs import atomic_write_json
 
     atomic_write_json(eval_path, result)
     return result
@@ -409,8 +404,6 @@ def compare(
     spec: CompareSpec, log: Callable[[str], None] | None = None, progress: bool = True
 ) -> dict[str, Any]:
     """Run (or finish) every run of the comparison, evaluate, aggregate, write compare.json/png."""
-    from .experiments import load_experiment
-    from .runs import atomic_write_json
 
     say = log or (lambda m: print(m, file=sys.stderr, flush=True))
     base = load_experiment(spec.experiment)
@@ -447,7 +440,6 @@ def compare(
             )
     tasks.sort(key=lambda t: (t[0], t[2]))
     results: list[dict[str, Any]] = []
-    from tqdm import tqdm
 
     bar = tqdm(
         total=len(tasks),
@@ -463,14 +455,12 @@ def compare(
                 bar.update(1)
                 bar.set_postfix(last=f"{name}-s{seed}", refresh=False)
         else:
-            import multiprocessing as mp
-
             with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
                 futures = {pool.submit(_task, args): (name, seed) for _, name, seed, args in tasks}
                 for fut in as_completed(futures):
                     results.append(fut.result())
                     bar.update(1)
-                    bar.set_postfix(last="%s-s%d" % futures[fut], refresh=False)
+                    bar.set_postfix(last="{}-s{}".format(*futures[fut]), refresh=False)
     finally:
         bar.close()
     summary = summarise(base, spec, results, say)
@@ -479,14 +469,14 @@ def compare(
         summary["plot"] = str(plot_summary(summary, out / "compare.png"))
     except Exception as exc:  # a plot failure must not lose the figures
         say(
-            f"compare: plotting failed ({type(exc).__name__}: {exc}); the figures are in {out / 'compare.json'}"
+            f"compare: plotting failed ({type(exc).__name__}: {exc}); the figures are in "
+            f"{out / 'compare.json'}"
         )
     atomic_write_json(out / "compare.json", summary)
     return summary
 
 
 def _random_median(base, spec: CompareSpec, results: list[dict[str, Any]]) -> tuple[float, str]:
-    from .runs import RunDir
 
     rnd = [r for r in results if r["optimiser"] == "random"]
     if rnd:
@@ -494,7 +484,7 @@ def _random_median(base, spec: CompareSpec, results: list[dict[str, Any]]) -> tu
         for r in rnd:  # fresh draws only: random search also re-runs its incumbent
             run = RunDir.open(Path(r["run"]))[0]
             seen: set[bytes] = set()
-            for z, reward in zip(run.actions(), run.rewards()[: r["budget"]]):
+            for z, reward in zip(run.actions(), run.rewards()[: r["budget"]], strict=False):
                 if z.tobytes() not in seen:
                     seen.add(z.tobytes())
                     rewards.append(reward)
@@ -551,7 +541,7 @@ def summarise(base, spec: CompareSpec, results: list[dict[str, Any]], say=print)
             "runs": [r["run"] for r in runs],
         }
     span = best_known - random_median
-    for name, d in per_opt.items():
+    for d in per_opt.values():
         d["gap_closed"] = {
             b: (v - random_median) / span if span > 0 else None for b, v in d["median_best"].items()
         }
@@ -583,7 +573,8 @@ def format_table(summary: dict[str, Any]) -> str:
     budgets = summary["table_budgets"]
     head = f"{'optimiser':10s}" + "".join(f"{b:>12d}" for b in budgets) + f"{'at its end':>22s}"
     lines = [
-        f"{summary['experiment']} ({summary['source']}), {summary['seeds']} seeds: median noise-free reward of the "
+        f"{summary['experiment']} ({summary['source']}), {summary['seeds']} seeds: median "
+        "noise-free reward of the "
         f"recommendation (higher is better; report budget {summary['report_budget']})",
         head,
     ]
@@ -613,10 +604,10 @@ def plot_summary(summary: dict[str, Any], path: Path) -> Path:
     """compare.png: (1) noise-free reward of the recommendation, (2) its distance to the best
     known reward (log), (3) the best observed (noisy) reward so far -- median and interquartile
     band across seeds, against episodes."""
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 (heavy; loaded only when used)
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415 (heavy; loaded only when used)
 
     fig, axes = plt.subplots(1, 3, figsize=(17, 5))
     best, rnd, opt = summary["best_known"], summary["random_median"], summary["optimum"]

@@ -111,7 +111,8 @@ class Experiment:
     def __post_init__(self):
         if self.on_fault not in ("stop", "punish"):
             raise FlaplabError(
-                f"experiment {self.name}: on_fault must be 'stop' or 'punish', got {self.on_fault!r}"
+                f"experiment {self.name}: on_fault must be 'stop' or 'punish', got "
+                f"{self.on_fault!r}"
             )
         if self.rig not in RIG_KINDS:
             raise FlaplabError(
@@ -119,11 +120,13 @@ class Experiment:
             )
         if self.optimiser not in REGISTRY:
             raise FlaplabError(
-                f"experiment {self.name}: unknown optimiser {self.optimiser!r} (known: {', '.join(REGISTRY)})"
+                f"experiment {self.name}: unknown optimiser {self.optimiser!r} (known: "
+                f"{', '.join(REGISTRY)})"
             )
         if self.optimiser_config.name != self.optimiser:
             raise FlaplabError(
-                f"experiment {self.name}: optimiser_config is for {self.optimiser_config.name!r}, not {self.optimiser!r}"
+                f"experiment {self.name}: optimiser_config is for {self.optimiser_config.name!r}, "
+                f"not {self.optimiser!r}"
             )
         if self.episodes < 1 or self.checkpoint_every < 1:
             raise FlaplabError(

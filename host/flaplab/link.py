@@ -61,6 +61,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Any
 
+import serial
+
 import flaplab_sim  # noqa: F401  (registers the SIL's sil:// URL with pyserial; light)
 
 from . import protocol as P
@@ -168,13 +170,6 @@ class Link:
     # ------------------------------------------------------------------ opening and closing
     @classmethod
     def open(cls, url: str, options: LinkOptions | None = None, **serial_kwargs) -> Link:
-        import serial
-
-        if url.startswith("sil://"):
-            try:
-                import flaplab_sim  # noqa: F401  (registers the sil:// URL handler)
-            except ImportError:
-                pass
         serial_kwargs.setdefault("timeout", (options or LinkOptions()).read_slice_s)
         try:
             port = serial.serial_for_url(url, **serial_kwargs)

@@ -24,6 +24,7 @@ import numpy as np
 
 from .action import Trajectory
 from .errors import FlaplabError
+from .experiments import Experiment
 from .runs import RunDir, _read_json
 
 FILTER_SAMPLES = 30  # the report's "uniform convolution of 30 samples wide"
@@ -46,7 +47,7 @@ def plot_run(run_dir: Path | str, out_dir: Path | str | None = None) -> list[Pat
     config = _read_json(run_dir / "config.json", "config")
     if config.get("kind") == "rl":
         try:
-            from .rl.plots import plot_run as rl_plot_run
+            from .rl.plots import plot_run as rl_plot_run  # noqa: PLC0415 (heavy; loaded only when used)
         except ImportError as exc:
             raise FlaplabError(
                 f"{run_dir} is a chapter-4 (rl) run, and its plotting is unavailable ({exc})"
@@ -56,21 +57,21 @@ def plot_run(run_dir: Path | str, out_dir: Path | str | None = None) -> list[Pat
     if partial:
         print(
             f"flaplab plot: note: {run_dir / 'episodes.jsonl'} ends in a cut-off line "
-            f"(episode {len(run.episodes)}, not recorded); plotting the {len(run.episodes)} complete episodes",
+            f"(episode {len(run.episodes)}, not recorded); plotting the {len(run.episodes)} "
+            "complete episodes",
             file=sys.stderr,
         )
     if not run.episodes:
         raise FlaplabError(f"{run_dir} has no recorded episode to plot yet")
-    from .experiments import Experiment
 
     exp = Experiment.from_dict(run.config["experiment"])
     out = Path(out_dir) if out_dir is not None else run_dir / "plots"
     out.mkdir(parents=True, exist_ok=True)
 
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 (heavy; loaded only when used)
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415 (heavy; loaded only when used)
 
     paths = [
         _rewards(plt, run, exp, out),

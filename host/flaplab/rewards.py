@@ -141,7 +141,7 @@ class SquareWave:
         half = self.period_s / 2.0
         edges = np.arange(t0, t1 + half / 2.0, half)
         cross = 0.0
-        for lo, hi in zip(edges[:-1], edges[1:]):
+        for lo, hi in zip(edges[:-1], edges[1:], strict=False):
             sign = 1.0 if math.floor(round(lo / half)) % 2 == 0 else -1.0
             cross += sign * A * integral_p(c, w, lo, hi)
         s2 = A * A * (t1 - t0)

@@ -8,7 +8,8 @@
     <run>/episodes.jsonl   one JSON object per episode, in order, episode counting from 0;
                            appended, flushed and fsync'ed as each episode ends
     <run>/telemetry/NNNNNN.npz   the episode's decimated telemetry (written before its line)
-    <run>/checkpoint.pt    the optimiser's state_dict after `episodes` tells, pickled (atomic replace)
+    <run>/checkpoint.pt    the optimiser's state_dict after `episodes` tells, pickled (atomic
+                           replace)
     <run>/state.json       {"target_episodes", "completed"} (atomic replace)
     <run>/plots/           written by `flaplab plot`
 
@@ -25,6 +26,7 @@ their own files; `flaplab plot` dispatches on it.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import math
@@ -41,7 +43,9 @@ from typing import Any
 
 import numpy as np
 
+from . import __version__, protocol
 from .errors import FlaplabError
+from .paths import repo_root
 
 CONFIG = "config.json"
 VERSIONS = "versions.json"
@@ -95,8 +99,6 @@ def _json_default(o):
     if isinstance(o, bytes):
         return o.hex()
     if hasattr(o, "__dataclass_fields__"):
-        import dataclasses
-
         return dataclasses.asdict(o)
     if hasattr(o, "name") and hasattr(o, "value"):  # enums
         return o.name
@@ -137,8 +139,6 @@ def git_version(root: Path) -> dict[str, Any]:
 
 
 def software_versions() -> dict[str, Any]:
-    from . import __version__
-    from .paths import repo_root
 
     out: dict[str, Any] = {
         "flaplab": __version__,
@@ -147,8 +147,6 @@ def software_versions() -> dict[str, Any]:
     }
     out.update(git_version(repo_root()))
     try:
-        from . import protocol
-
         out["protocol_version"] = protocol.PROTOCOL_VERSION
         out["schema_hash"] = f"0x{protocol.SCHEMA_HASH:08X}"
     except Exception as exc:  # the codec is another area's; a run without it still records why
@@ -198,7 +196,8 @@ def read_episodes(path: Path) -> LoadedEpisodes:
             )
         if rec["episode"] != len(records):
             raise FlaplabError(
-                f"{where} holds episode {rec['episode']!r}, expected {len(records)}: the run directory is corrupt"
+                f"{where} holds episode {rec['episode']!r}, expected {len(records)}: the run "
+                "directory is corrupt"
             )
         records.append(rec)
         pos += len(line) + 1
@@ -232,7 +231,8 @@ class RunDir:
         path = Path(path)
         if path.exists() and any(path.iterdir()):
             raise FlaplabError(
-                f"run directory {path} already exists and is not empty; use `flaplab resume {path}` or another --run"
+                f"run directory {path} already exists and is not empty; use `flaplab resume "
+                f"{path}` or another --run"
             )
         path.mkdir(parents=True, exist_ok=True)
         (path / TELEMETRY).mkdir(exist_ok=True)
@@ -336,7 +336,8 @@ class RunDir:
             ) from None
         if n > len(self.episodes):
             raise FlaplabError(
-                f"{p} covers {n} episodes but {self.path / EPISODES} holds {len(self.episodes)}: the run directory is corrupt"
+                f"{p} covers {n} episodes but {self.path / EPISODES} holds {len(self.episodes)}: "
+                "the run directory is corrupt"
             )
         return n, state
 

@@ -12,7 +12,8 @@ Session setup (RigSession.open / RigSession.attach), in order:
   2. GET_STATUS: latched faults are cleared only when told (clear_faults=True, the CLI's
      --clear-faults); otherwise a clear error names them. A device still moving from an earlier
      session (HOLD) is soft-stopped (STOP) and waited for until IDLE;
-  3. SET_CONFIG: the device's current CONFIG with the experiment's ControllerSettings overrides and the
+  3. SET_CONFIG: the device's current CONFIG with the experiment's ControllerSettings overrides and
+  the
      position limits of the action space (so the firmware's trajectory check and the host's
      flaplab.action check use the same limits), read back with GET_CONFIG and compared;
   4. the first episode id: above every id the device has seen (STATUS; EPISODE_STALE tells the
@@ -50,6 +51,7 @@ import numpy as np
 from . import protocol as P
 from .action import Trajectory
 from .errors import FlaplabError
+from .link import Link, LinkTimeout, NackError
 from .rewards import Integrals
 
 #: NACK codes that mean "this trajectory is out of bounds" (rule 8) rather than a fault of ours.
@@ -96,7 +98,8 @@ class EpisodeFaulted(RigError):
         self.fault_names = fault_names(fault_bits)
         eid = episode.episode_id if episode is not None else "?"
         super().__init__(
-            f"episode {eid} on {port} ended in a fault: {', '.join(self.fault_names) or 'unknown'}; "
+            f"episode {eid} on {port} ended in a fault: "
+            f"{', '.join(self.fault_names) or 'unknown'}; "
             "inspect the rig, then continue with --clear-faults"
         )
 
@@ -199,7 +202,6 @@ class RigSession:
     def open(
         cls, url: str, experiment=None, clear_faults: bool = False, options=None
     ) -> RigSession:
-        from .link import Link
 
         link = Link.open(url, options)
         try:
@@ -227,7 +229,8 @@ class RigSession:
         state = _name(status.state)
         if state == "CALIBRATING":
             raise RigError(
-                f"the device on {self.name} is calibrating; wait for it to finish (or STOP it) and retry"
+                f"the device on {self.name} is calibrating; wait for it to finish (or STOP it) "
+                "and retry"
             )
         if state in MOVING or state == "STOPPING":
             self.link.request(P.Stop())
@@ -266,7 +269,8 @@ class RigSession:
         ):
             if ax.position_limit_deg is not None and ax.position_limit_rad32 > hard:
                 raise RigError(
-                    f"experiment {experiment.name} allows q{j} up to {ax.position_limit_deg:g} deg; "
+                    f"experiment {experiment.name} allows q{j} up to {ax.position_limit_deg:g} "
+                    "deg; "
                     f"the device on {self.name} is hard-limited to {math.degrees(hard):.4g} deg"
                 )
 
@@ -281,8 +285,6 @@ class RigSession:
         try:
             self.link.request(want)
         except Exception as exc:
-            from .link import NackError
-
             if isinstance(exc, NackError) and _name(exc.code) == "BAD_VALUE":
                 names = [f.name for f in P.SetConfig.SPEC.fields]
                 field_name = (
@@ -313,7 +315,7 @@ class RigSession:
         self._moving = False
         # a fault soft-stops to rest over blend_s: let that finish first, so the cause is gone
         self.link.pump(self._blend_s() + 0.25)
-        for attempt in range(4):
+        for _attempt in range(4):
             if every:  # what is latched now: the fault and any its soft stop added
                 mask = int(self.link.request(P.GetStatus()).faults)
             mask = int(mask) & 0xFFFFFFFF
@@ -344,7 +346,8 @@ class RigSession:
                 return status
             if self.link.clock() >= deadline:
                 raise RigError(
-                    f"the device on {self.name} stays in {_name(status.state)} (waited {timeout_s:g} s "
+                    f"the device on {self.name} stays in {_name(status.state)} (waited "
+                    f"{timeout_s:g} s "
                     f"for {' or '.join(states)})"
                 )
             self.link.pump(0.05)
@@ -378,7 +381,6 @@ class RigSession:
 
     # ---------------------------------------------------------------- episodes
     def run_episode(self, trajectory: Trajectory, timing=None) -> Episode:
-        from .link import NackError
 
         if not trajectory.is_finite():
             raise RigError(
@@ -438,7 +440,8 @@ class RigSession:
                     self._stop_quietly()
                     raise RigError(
                         f"the device on {self.name} has latched faults "
-                        f"({', '.join(fault_names(status.faults))}); inspect the rig, then continue "
+                        f"({', '.join(fault_names(status.faults))}); inspect the rig, then "
+                        "continue "
                         "with --clear-faults"
                     ) from None
                 if code != "BUSY":  # BUSY: already moving, the load starts by itself
@@ -478,7 +481,6 @@ class RigSession:
     def _request_idempotent(self, msg, attempts: int = 3):
         """request(), and if the link gives up, the same command again in a new frame: safe for
         LOAD_TRAJECTORY (same episode id -> duplicate ACK) and START (BUSY if already moving)."""
-        from .link import LinkTimeout
 
         for i in range(attempts):
             try:
@@ -494,11 +496,10 @@ class RigSession:
         return self._blend_s() + (uh / 2.0 + rp) / f_hz
 
     def _await_result(self, eid: int, f_hz: float, uh: int, rp: int):
-        from .link import LinkTimeout, NackError
 
         expected = self._expected_s(f_hz, uh, rp)
         timeout = 1.5 * expected + 2.0
-        for round_ in range(4):
+        for _round in range(4):
             try:
                 msg = self.link.wait_for(
                     P.EpisodeResult,
@@ -550,7 +551,8 @@ class RigSession:
                 self._moving = False
                 raise RigError(
                     f"the device on {self.name} reported a fault between episodes: "
-                    f"{', '.join(fault_names(m.new_faults))}; inspect the rig, then continue with --clear-faults"
+                    f"{', '.join(fault_names(m.new_faults))}; inspect the rig, then continue with "
+                    "--clear-faults"
                 )
 
     def _collect_telemetry(self, eid: int) -> dict[str, np.ndarray]:

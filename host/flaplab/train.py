@@ -29,12 +29,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
 from .action import Trajectory
 from .errors import FlaplabError
 from .experiments import Experiment
 from .optim import REGISTRY, Optimiser
+from .paths import repo_root
 from .runs import RunDir
+from .session import EpisodeFaulted, OutOfBoundsNack, RigSession
 
 #: A replayed ask may differ from the recorded action by this much (float64 noise) and still match.
 REPLAY_ATOL = 1e-9
@@ -98,7 +101,6 @@ class RigEvaluator:
         return self.rig.session_record()
 
     def __call__(self, z: np.ndarray) -> Outcome:
-        from .session import EpisodeFaulted, OutOfBoundsNack
 
         exp = self.experiment
         t0 = time.perf_counter()
@@ -176,7 +178,8 @@ def rig_url(experiment: Experiment, rig: str | None, seed: int) -> str:
     if not experiment.needs_rig:
         if rig not in (None, "shape"):
             raise FlaplabError(
-                f"experiment {experiment.name} needs no rig (square-wave shape fit); leave out --rig"
+                f"experiment {experiment.name} needs no rig (square-wave shape fit); leave out "
+                "--rig"
             )
         return "shape"
     rig = rig or experiment.rig
@@ -193,7 +196,6 @@ def rig_url(experiment: Experiment, rig: str | None, seed: int) -> str:
 def open_evaluator(experiment: Experiment, url: str, clear_faults: bool = False):
     if url == "shape":
         return ShapeEvaluator(experiment)
-    from .session import RigSession
 
     rig = RigSession.open(url, experiment, clear_faults=clear_faults)
     return RigEvaluator(experiment, rig)
@@ -204,7 +206,6 @@ def open_evaluator(experiment: Experiment, url: str, clear_faults: bool = False)
 
 
 def default_run_dir(experiment: Experiment, seed: int) -> Path:
-    from .paths import repo_root
 
     stamp = time.strftime("%Y%m%d-%H%M%S")
     return repo_root() / "runs" / f"{experiment.name}-s{seed}-{stamp}"
@@ -291,13 +292,15 @@ def resume_run(
         if z_ask.shape != z_rec.shape or not np.allclose(z_ask, z_rec, rtol=0.0, atol=REPLAY_ATOL):
             diff = float(np.max(np.abs(z_ask - z_rec))) if z_ask.shape == z_rec.shape else math.inf
             msg = (
-                f"replaying episode {rec['episode']}: the optimiser asks a different action than the run "
+                f"replaying episode {rec['episode']}: the optimiser asks a different action than "
+                "the run "
                 f"recorded (max |dz| = {diff:.3g}); different software versions or thread counts?"
             )
             if not force:
                 raise FlaplabError(
                     msg
-                    + " Nothing was changed; `resume --force` continues from the recorded actions anyway"
+                    + " Nothing was changed; `resume --force` continues from the recorded actions"
+                    + " anyway"
                 )
             say(f"warning: {msg}; continuing (--force)")
         optimiser.tell(z_rec, float(rec["reward"]))
@@ -324,7 +327,8 @@ def resume_run(
             }
         )
         say(
-            f"{run.path}: resuming at episode {done} of {target} (checkpoint at {covered}, replayed {done - covered})"
+            f"{run.path}: resuming at episode {done} of {target} (checkpoint at {covered}, "
+            f"replayed {done - covered})"
         )
         _loop(run, experiment, optimiser, evaluator, done, target, progress, log)
     finally:
@@ -346,7 +350,6 @@ def _loop(
     progress: bool,
     log,
 ) -> None:
-    from tqdm import tqdm
 
     rewards = run.rewards()
     best = float(np.max(rewards)) if len(rewards) else -math.inf

@@ -115,10 +115,13 @@ def mutate(rng: random.Random, s: bytes) -> bytes:
             b.pop()
         b += rng.randbytes(rng.randrange(20))
     elif kind == 7:
-        g = lambda: bytes(
-            0 if rng.random() < 0.1 else rng.randrange(256)  # noqa: E731
-            for _ in range(rng.randrange(40))
-        )
+
+        def g():
+            return bytes(
+                0 if rng.random() < 0.1 else rng.randrange(256)  # noqa: E731
+                for _ in range(rng.randrange(40))
+            )
+
         b = bytearray(g()) + b + g()
     elif kind == 8:
         pass

@@ -18,6 +18,7 @@ import argparse
 import concurrent.futures as cf
 import json
 import os
+import random
 import subprocess
 import sys
 import time
@@ -102,7 +103,6 @@ def python_events(stream: bytes) -> list[str]:
 
 
 def run_diff(seed: int, frames: int) -> dict:
-    import random
 
     rng = random.Random(seed + 7919)
     stream = b"".join(fuzz_py.stream_for(rng, i, 2 * i)[1] for i in range(frames))
@@ -111,8 +111,8 @@ def run_diff(seed: int, frames: int) -> dict:
     assert cpp and cpp[-1].startswith("COUNTERS"), "vector_driver raw gave no counters"
     cpp = cpp[:-1]
     py = python_events(stream)
-    mismatches = sum(a != b for a, b in zip(cpp, py)) + abs(len(cpp) - len(py))
-    first = next((i for i, (a, b) in enumerate(zip(cpp, py)) if a != b), None)
+    mismatches = sum(a != b for a, b in zip(cpp, py, strict=False)) + abs(len(cpp) - len(py))
+    first = next((i for i, (a, b) in enumerate(zip(cpp, py, strict=False)) if a != b), None)
     return {
         "diff_frames": frames,
         "diff_events": len(py),

@@ -75,7 +75,8 @@ class PendulumParams:
             and self.gravity_m_s2 >= 0
         ):
             raise ValueError(
-                f"PendulumParams.gravity_m_s2 must be a finite number >= 0, got {self.gravity_m_s2!r}"
+                "PendulumParams.gravity_m_s2 must be a finite number >= 0, got "
+                f"{self.gravity_m_s2!r}"
             )
 
     @property
@@ -89,7 +90,11 @@ class PendulumParams:
         return (float(self.mass_kg), float(self.arm_m), float(self.gravity_m_s2))
 
     def as_dict(self) -> dict[str, float]:
-        return dict(zip(("mass_kg", "arm_m", "gravity_m_s2", "torque_limit_nm"), astuple(self)))
+        return dict(
+            zip(
+                ("mass_kg", "arm_m", "gravity_m_s2", "torque_limit_nm"), astuple(self), strict=False
+            )
+        )
 
 
 @njit(cache=True)

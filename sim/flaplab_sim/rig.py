@@ -23,10 +23,12 @@ Equations (derived with sympy from the report's method; sim/tools/derive_rig.py 
     M(q) q'' + C(q, q') q' + G(q) = tau                                       (B.1)
 
     M = J^T Ad^T I Ad J summed over both bodies (B.6-B.14):
-      M11 = J1x + J_rotor + m2 d^2 + J2x cos^2 q2 + J2y sin^2 q2,   M12 = M21 = 0,   M22 = J2z + J_q2
+      M11 = J1x + J_rotor + m2 d^2 + J2x cos^2 q2 + J2y sin^2 q2,
+      M12 = M21 = 0,   M22 = J2z + J_q2
     C from the Christoffel symbols of M (B.15-B.16), with h = dM11/dq2 = (J2y - J2x) sin 2q2:
       C11 = h q2'/2,  C12 = h q1'/2,  C21 = -h q1'/2,  C22 = 0
-    V = g (m1 c1 + m2 d)(1 - cos q1) (zero at rest hanging),  G = dV/dq = (g (m1 c1 + m2 d) sin q1, 0)
+    V = g (m1 c1 + m2 d)(1 - cos q1) (zero at rest hanging),
+    G = dV/dq = (g (m1 c1 + m2 d) sin q1, 0)
     tau1 = k_t sat(u) - k_drag |cos q2| q1' |q1'| - b1 q1' - f_c tanh(q1' / v_c)
     tau2 = servo(q2_cmd, q2, q2')  - b2 q2'
 
@@ -227,7 +229,8 @@ class RigParams:
 
     @property
     def drag_torque_coefficient_nm_s2(self) -> float:
-        """k_drag of tau_drag = -k_drag |cos q2| q1'|q1'| (eq. 3.1 integrated with the lever arm)."""
+        """k_drag of tau_drag = -k_drag |cos q2| q1'|q1'| (eq. 3.1 integrated with the lever
+        arm)."""
         r0 = self.wing_root_radius_m
         r1 = r0 + self.wing_span_m
         return (

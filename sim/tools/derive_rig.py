@@ -9,7 +9,8 @@ C from the Christoffel symbols (B.15-B.16); G = dV/dq (B.17-B.20).
 Conventions (Stramigioli's, as the report): twist T = (omega, v), Ad_H = [[R, 0], [p~ R, R]] for
 H = [[R, p], [0, 1]] mapping psi_i coordinates to psi_j; 6x6 inertia at a frame origin
 I = [[J_o, m p_c~], [-m p_c~, m 1]] for a body with mass m, centre of mass p_c and rotational
-inertia J_o about the frame origin. z0 points along gravity (down), so V = -m g (0 0 1 0) H_i^0 P_g^i
+inertia J_o about the frame origin. z0 points along gravity (down), so V = -m g (0 0 1 0) H_i^0
+P_g^i
 and q1 = 0 (wing hanging) is the stable equilibrium.
 """
 

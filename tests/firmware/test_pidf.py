@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 from fwlib import RATE_HZ, core_lib
 
+from flaplab_sim.rig import RigParams, RigPlant, matched_gains
+
 Q16 = 65536.0
 STOCK = dict(kp=859.4367, ki=74484.51, kd=2.203684, fc=30.0, ilim=150.0, kg=0.0, ulim=115.0)
 
@@ -41,7 +43,7 @@ class ReferencePidf:
 
 def reference(ref, meas, **gains):
     pid = ReferencePidf(**gains)
-    out = [pid.step(r, y) for r, y in zip(ref, meas)]
+    out = [pid.step(r, y) for r, y in zip(ref, meas, strict=False)]
     return np.array([u for u, _ in out]), np.array([s for _, s in out], bool)
 
 
@@ -60,7 +62,6 @@ def run_fixed(ref, meas, kp, ki, kd, fc, ilim, kg, ulim, rate=RATE_HZ):
 def closed_loop(ref, gains):
     """The reference controller closing the loop on the rig plant (flaplab_sim.rig, q2 held at 0):
     the measurement a real step response produces, to replay through both implementations."""
-    from flaplab_sim.rig import RigPlant
 
     plant, pid = RigPlant(), ReferencePidf(**gains)
     meas = np.zeros(len(ref))
@@ -97,7 +98,6 @@ def test_pidf_matches_the_reference_difference_equations(name):
 
 
 def test_a_step_response_in_closed_loop_agrees_on_the_real_measurement():
-    from flaplab_sim.rig import RigParams, matched_gains
 
     g = matched_gains()
     ref = np.where(np.arange(6500) > 100, 0.1, 0.0)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from fwlib import RATE_HZ, SilDevice
 
 from flaplab import protocol as P
+from flaplab_sim.rig import matched_gains
 
 
 def load(dev: SilDevice, episode_id: int, freq=2.0, uhp=1, rp=1):
@@ -103,7 +104,6 @@ def test_the_sil_default_gravity_gain_is_the_one_given_at_create():
 
 
 def test_the_firmware_default_gains_are_the_placeholder_rigs_matched_gains():
-    from flaplab_sim.rig import matched_gains
 
     with SilDevice() as dev:
         dev.run(1)

@@ -1,4 +1,5 @@
-"""Trajectory validation on arrival (SPEC §6.2 "LOAD_TRAJECTORY validation" and §6.5): each rule with its NACK code, the
+"""Trajectory validation on arrival (SPEC §6.2 "LOAD_TRAJECTORY validation" and §6.5): each rule
+with its NACK code, the
 order of the rules, and the whole-period peak bound against float64 (the host's computation)."""
 
 from __future__ import annotations
@@ -80,7 +81,7 @@ def test_the_first_failing_rule_in_rule_8_order_is_the_answer():
         dict(freq=1.0),
     ]
     kw = dict(bad)
-    for want, fix in zip(order, fixes):
+    for want, fix in zip(order, fixes, strict=False):
         assert validate(**kw)[0] == want
         kw.update(fix)
     kw["q1"] = {0: 2.0, 1: 1.5}

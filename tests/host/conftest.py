@@ -14,7 +14,8 @@ EXPERIMENT = BASE.replace(
     episodes={episodes},
     checkpoint_every={checkpoint_every},
     optimiser_config=dataclasses.replace(
-        BASE.optimiser_config, critic_layers=(32, 32), batch_size=32, buffer_size=200, warmup_episodes={warmup}
+        BASE.optimiser_config, critic_layers=(32, 32), batch_size=32, buffer_size=200,
+        warmup_episodes={warmup}
     ),
 )
 """

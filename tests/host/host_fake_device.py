@@ -19,8 +19,9 @@ import math
 import numpy as np
 
 from flaplab import protocol as P
-from flaplab.action import Trajectory
+from flaplab.action import Trajectory, peak_bound_rad
 from flaplab.link import LinkTimeout, NackError
+from flaplab.protocol import calib as C
 
 K_COUNTS_PER_RAD = 40.0
 F32 = lambda x: float(np.float32(x))  # noqa: E731
@@ -186,7 +187,6 @@ class FakeLink:
         traj = Trajectory(
             msg.frequency_hz, np.array(msg.q1_coeffs_rad), np.array(msg.q2_coeffs_rad)
         )
-        from flaplab.action import peak_bound_rad
 
         b = peak_bound_rad(traj.q1_coeffs_rad)
         if b > self.cfg["q1_limit_rad"]:
@@ -342,7 +342,6 @@ class FakeCalibLink(FakeLink):
         return super().wait_for(*types, timeout_s=max(0.0, end - self.t), where=where)
 
     def _calib_read(self, msg):
-        from flaplab.protocol import calib as C
 
         parts = C.to_chunks(self.blob)
         if not 0 <= msg.chunk < len(parts):
@@ -350,7 +349,6 @@ class FakeCalibLink(FakeLink):
         return P.CalibData(re_seq=0, chunk=msg.chunk, chunks=len(parts), data=parts[msg.chunk])
 
     def _calib_write(self, msg):
-        from flaplab.protocol import calib as C
 
         if msg.chunk == 0:
             self.upload = []

@@ -7,6 +7,8 @@ from host_fake_device import FakeCalibLink
 from host_helpers import flaplab_cmd, subprocess_env
 
 from flaplab.calibration import export_table, import_table, run_calibration
+from flaplab.cli import main
+from flaplab.commands import flash
 from flaplab.errors import FlaplabError
 from flaplab.protocol import calib as C
 
@@ -84,8 +86,6 @@ def test_calibrate_on_the_sil_is_one_clear_line_saying_it_cannot():
 
 
 def test_flash_without_platformio_says_how_to_get_it_in_one_line(monkeypatch, capsys):
-    from flaplab.cli import main
-    from flaplab.commands import flash
 
     monkeypatch.setattr(flash, "find_pio", lambda: None)
     assert main(["flash"]) == 2

@@ -22,7 +22,8 @@ def spaces():
     yield "energy_sil", load_experiment("energy_sil").action, 10_000, 1.0
     yield "energy_sil_edge", load_experiment("energy_sil").action, 5_000, 0.55
     # wider than any experiment, so every rule decides some actions: coefficient bound (q2 up to
-    # 95 deg > its 90 deg limit), frequency range (0.05-5.5 Hz vs the device's 0.1-5), q1 and q2 peaks
+    # 95 deg > its 90 deg limit), frequency range (0.05-5.5 Hz vs the device's 0.1-5), q1 and q2
+    # peaks
     yield (
         "wide",
         ActionSpace(

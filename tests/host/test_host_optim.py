@@ -1,6 +1,7 @@
 """The host's optimisers against the ask/tell contract of flaplab.optim.base."""
 
 import math
+import pickle
 
 import numpy as np
 import pytest
@@ -58,7 +59,6 @@ def test_asks_are_inside_the_box_and_deterministic_for_a_seed(name, config):
     "name, config, split", [("random", None, 7), ("ac", small_ac(), 5), ("ac", small_ac(), 23)]
 )
 def test_state_dict_round_trip_continues_exactly(name, config, split):
-    import pickle
 
     whole = make(name, config, seed=1)
     ref = drive(whole, 40)

@@ -53,7 +53,10 @@ def test_exact_integral_agrees_with_quadrature_at_a_free_frequency():
         for _ in range(4):
             t = traj(rng.uniform(-1, 1, 11), f=rng.uniform(0.05, 0.4))
             t0, t1 = sw.window_s
-            g = lambda x: (sw.square(x) - t.evaluate([x])[0, 0]) ** 2
+
+            def g(x, sw=sw, t=t):
+                return (sw.square(x) - t.evaluate([x])[0, 0]) ** 2
+
             pts = list(np.arange(t0, t1, sw.period_s / 2)[1:])
             num = quad(g, t0, t1, points=pts, limit=400, epsabs=1e-12)[0]
             assert sw.error_energy(t) == pytest.approx(num, rel=1e-9)

@@ -1,6 +1,8 @@
-"""Run directories and the run loop: every episode on disk as it ends, exact resume, clear errors."""
+"""Run directories and the run loop: every episode on disk as it ends, exact resume, clear
+errors."""
 
 import json
+import shutil
 import subprocess
 
 import numpy as np
@@ -8,9 +10,9 @@ import pytest
 from host_helpers import flaplab_cmd, subprocess_env, train_and_kill, tree_digest
 
 from flaplab.errors import FlaplabError
-from flaplab.experiments import load_experiment
+from flaplab.experiments import Experiment, load_experiment
 from flaplab.runs import RunDir
-from flaplab.train import resume_run, start_run
+from flaplab.train import build_optimiser, resume_run, start_run
 
 
 def episodes_of(path):
@@ -55,10 +57,6 @@ def test_a_run_records_every_episode_with_its_fields_and_the_versions(reference,
 def cut_run(ref_dir, n, dest):
     """dest = ref_dir as a kill after n episodes would have left it: n lines, the checkpoint of
     the last multiple of checkpoint_every <= n, state not completed."""
-    import shutil
-
-    from flaplab.experiments import Experiment
-    from flaplab.train import build_optimiser
 
     shutil.copytree(ref_dir, dest)
     run, _ = RunDir.open(dest)
@@ -107,7 +105,7 @@ def test_a_cut_off_last_line_is_dropped_with_a_message_and_that_episode_runs_aga
 def test_plotting_a_run_with_a_cut_off_line_reads_it_and_changes_nothing(
     reference, tmp_path, capsys
 ):
-    from flaplab.plots import plot_run
+    from flaplab.plots import plot_run  # noqa: PLC0415 (heavy; loaded only when used)
 
     exp_file, ref = reference
     d = tmp_path / "cutplot"
@@ -231,8 +229,8 @@ def test_cli_errors_are_one_line(tmp_path):
 
 
 def test_plot_hands_chapter_4_runs_to_the_rl_plotting(tmp_path, monkeypatch):
-    import flaplab.rl.plots as rl_plots
-    from flaplab.plots import plot_run
+    import flaplab.rl.plots as rl_plots  # noqa: PLC0415 (heavy; loaded only when used)
+    from flaplab.plots import plot_run  # noqa: PLC0415 (heavy; loaded only when used)
 
     (tmp_path / "config.json").write_text(json.dumps({"kind": "rl"}))
     calls = []

@@ -1,14 +1,20 @@
-"""flaplab.session against a small fake device: session setup, episodes, retries, NACKs and faults."""
+"""flaplab.session against a small fake device: session setup, episodes, retries, NACKs and
+faults."""
 
+import dataclasses
+import json
 import math
 
 import numpy as np
 import pytest
 from host_fake_device import K_COUNTS_PER_RAD, FakeLink
 
+from flaplab import protocol as P
 from flaplab.action import ActionSpace, AxisSpec, Trajectory
 from flaplab.experiments import ControllerSettings, EpisodeTiming, load_experiment
+from flaplab.rewards import AMPS_PER_COUNT
 from flaplab.session import EpisodeFaulted, OutOfBoundsNack, RigError, RigSession
+from flaplab.train import resume_run, start_run
 
 EXP = load_experiment("energy_sil").replace(
     controller=ControllerSettings(blend_s=0.25, telemetry_decimation=650)
@@ -155,11 +161,8 @@ def test_an_experiment_the_device_cannot_run_is_refused_at_setup(action, message
 def test_the_run_loop_never_sends_an_out_of_bounds_action_and_records_both_kinds(
     monkeypatch, tmp_path
 ):
-    import json
 
-    from flaplab.optim.random_search import RandomSearchConfig
-    from flaplab.rewards import AMPS_PER_COUNT
-    from flaplab.train import start_run
+    from flaplab.optim.random_search import RandomSearchConfig  # noqa: PLC0415 (heavy; loaded only when used)
 
     links = []
 
@@ -206,7 +209,9 @@ BASE = load_experiment("energy_sil")
 EXPERIMENT = BASE.replace(
     name="sil_kill",
     # smaller than table 5.2's limits, so that most actions run on the SIL
-    action=ActionSpace(q1=AxisSpec(3, 40.0, 0.0, 180.0), q2=AxisSpec(2, 20.0, 20.0, 90.0), frequency_hz=1.0),
+    action=ActionSpace(
+        q1=AxisSpec(3, 40.0, 0.0, 180.0), q2=AxisSpec(2, 20.0, 20.0, 90.0), frequency_hz=1.0
+    ),
     episodes=60,
     checkpoint_every=7,
 ).with_optimiser("random")  # the run loop and the rig are under test here, not the optimiser
@@ -214,9 +219,8 @@ EXPERIMENT = BASE.replace(
 
 
 def test_a_sil_run_killed_mid_run_resumes_with_every_episode_exactly_once(tmp_path):
-    import json
 
-    from host_helpers import train_and_kill
+    from host_helpers import train_and_kill  # noqa: PLC0415 (heavy; loaded only when used)
 
     exp_file = tmp_path / "sil_kill.py"
     exp_file.write_text(SIL_KILL)
@@ -224,7 +228,6 @@ def test_a_sil_run_killed_mid_run_resumes_with_every_episode_exactly_once(tmp_pa
     killed_at = train_and_kill(d, exp_file, "--rig", "sil", after_episodes=20)
     jsonl = d / "episodes.jsonl"
     assert 20 <= killed_at < 60
-    from flaplab.train import resume_run
 
     resume_run(d, progress=False, log=lambda m: None)
     eps = [json.loads(l) for l in jsonl.read_text().splitlines()]
@@ -244,9 +247,6 @@ def test_a_sil_run_killed_mid_run_resumes_with_every_episode_exactly_once(tmp_pa
 
 
 def test_over_a_link_that_drops_and_corrupts_bytes_every_episode_runs_exactly_once():
-    import dataclasses
-
-    from flaplab import protocol as P
 
     # At 0.4 % bad bytes a 158-byte LOAD frame is lost about half the time, and three lost in a
     # row (the link retries every watchdog/3) would trip the device's 500 ms watchdog: the safe

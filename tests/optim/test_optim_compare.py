@@ -20,10 +20,11 @@ from flaplab.compare import (
     noise_free_sil_options,
     run_in_segments,
 )
+from flaplab.errors import FlaplabError
 from flaplab.experiments import load_experiment
 from flaplab.optim import REGISTRY
 from flaplab.runs import RunDir
-from flaplab.train import ShapeEvaluator
+from flaplab.train import ShapeEvaluator, start_run
 
 SMALL_SQUARE = """
 import dataclasses
@@ -35,7 +36,11 @@ EXPERIMENT = BASE.replace(
     episodes=40,
     checkpoint_every=7,
     optimiser_config=dataclasses.replace(
-        BASE.optimiser_config, critic_layers=(16, 16), batch_size=16, buffer_size=100, warmup_episodes=10
+        BASE.optimiser_config,
+        critic_layers=(16, 16),
+        batch_size=16,
+        buffer_size=100,
+        warmup_episodes=10,
     ),
 )
 """
@@ -94,7 +99,9 @@ def test_compare_stores_runs_judges_recommendations_noise_free_and_reuses_finish
             assert run.config["budget"] == budget and run.config["experiment"]["optimiser"] == name
             result = json.loads((out / f"{name}-s{seed}.eval.json").read_text())
             assert result["grid"] == grid_for(budget)
-            for z, value in zip(result["recommendation"], result["noise_free_reward"]):
+            for z, value in zip(
+                result["recommendation"], result["noise_free_reward"], strict=False
+            ):
                 assert value == pytest.approx(
                     ev(np.asarray(z)).reward, rel=1e-12
                 )  # re-evaluated, not recalled
@@ -163,7 +170,6 @@ def test_a_comparison_stopped_between_budgets_continues_exactly(small_square, tm
 def test_a_run_made_elsewhere_is_replayed_for_the_recommendations_it_did_not_stop_at(
     small_square, tmp_path
 ):
-    from flaplab.train import start_run
 
     exp = experiment_for(load_experiment(str(small_square)), "cmaes", on_sil=False)
     start_run(exp, episodes=30, seed=4, run_dir=tmp_path / "plain", progress=False)
@@ -174,7 +180,6 @@ def test_a_run_made_elsewhere_is_replayed_for_the_recommendations_it_did_not_sto
 
 
 def test_a_run_directory_of_another_run_is_refused(small_square, tmp_path):
-    from flaplab.errors import FlaplabError
 
     exp = experiment_for(load_experiment(str(small_square)), "random", on_sil=False)
     run_in_segments(exp, None, 12, 0, tmp_path / "r", [12], lambda m: None)

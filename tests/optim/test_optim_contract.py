@@ -124,7 +124,7 @@ def test_telling_another_in_box_action_than_the_asked_one_is_learnt_from(
 
 @pytest.mark.parametrize("name,config,before,after", CASES)
 def test_an_optimiser_does_not_touch_the_global_random_generators(name, config, before, after):
-    import torch
+    import torch  # noqa: PLC0415 (heavy; loaded only when used)
 
     np.random.seed(7)
     torch.manual_seed(7)

@@ -120,7 +120,9 @@ def test_retries_of_an_unanswered_command_come_often_enough_to_feed_the_watchdog
     with pytest.raises(LinkTimeout):
         link.request(P.Ping(token=1))
     assert len(sent) == 4
-    assert max(b - a for a, b in zip(sent, sent[1:])) < 0.15  # each try waits <= watchdog / 3
+    assert (
+        max(b - a for a, b in zip(sent, sent[1:], strict=False)) < 0.15
+    )  # each try waits <= watchdog / 3
 
 
 def test_waiting_for_an_episode_keeps_the_device_watchdog_fed_on_the_port_clock():
@@ -131,7 +133,7 @@ def test_waiting_for_an_episode_keeps_the_device_watchdog_fed_on_the_port_clock(
     start = dev.now
     result = link.wait_for(P.EpisodeResult, timeout_s=20.0)
     assert result.episode_id == 3 and dev.now - start >= 8.0
-    gaps = [b - a for a, b in zip(dev.rx_times, dev.rx_times[1:]) if a >= start]
+    gaps = [b - a for a, b in zip(dev.rx_times, dev.rx_times[1:], strict=False) if a >= start]
     assert max(gaps) < 0.3  # never watchdog_ms without a frame
     assert link.counters.keepalives >= 8.0 / 0.1 - 2
     telemetry = [m for m in link.drain() if isinstance(m, P.Telemetry)]

@@ -4,6 +4,7 @@ gives back exactly the bytes on the wire."""
 
 from __future__ import annotations
 
+import json
 import math
 import struct
 import subprocess
@@ -19,8 +20,8 @@ ROOT = repo_root()
 
 def f32_bits(x) -> str:
     if isinstance(x, str):
-        return "0x%08x" % int(x, 16)
-    return "0x%08x" % struct.unpack("<I", struct.pack("<f", x))[0]
+        return f"0x{int(x, 16):08x}"
+    return "0x{:08x}".format(struct.unpack("<I", struct.pack("<f", x))[0])
 
 
 def field_text(spec_field, value) -> str:
@@ -110,7 +111,7 @@ def python_events(vector) -> list[dict]:
 
 def compare(got: list[dict], want: list[dict]):
     assert [e["status"] for e in got] == [e["status"] for e in want]
-    for g, w in zip(got, want):
+    for g, w in zip(got, want, strict=False):
         for k in ("version", "type", "seq", "payload", "check", "message"):
             assert g.get(k) == w.get(k), k
         if "fields" in w:
@@ -154,7 +155,6 @@ def cpp_results(vector_driver, vectors):
 
 
 def vector_ids(vectors_json=None):
-    import json
 
     data = json.loads((ROOT / "protocol/vectors/vectors.json").read_text())
     return [v["name"] for v in data["vectors"]]
@@ -171,7 +171,7 @@ def test_the_cpp_codec_passes_the_vector(vectors, cpp_results, index):
     v = vectors["vectors"][index]
     got = cpp_results[index]
     assert [e["status"] for e in got] == [e["status"] for e in v["events"]], [e["raw"] for e in got]
-    for g, w in zip(got, v["events"]):
+    for g, w in zip(got, v["events"], strict=False):
         for k in ("version", "type", "seq", "payload", "check", "message"):
             assert g.get(k) == w.get(k), (k, g["raw"])
         if "fields" in w:
@@ -201,7 +201,7 @@ def test_the_cpp_encoder_builds_every_valid_vector_from_its_fields(vector_driver
     )
     out = r.stdout.splitlines()
     assert len(out) == len(expected)
-    for got, (name, stream) in zip(out, expected):
+    for got, (name, stream) in zip(out, expected, strict=False):
         assert not got.startswith("ERROR") and got in stream, name
 
 

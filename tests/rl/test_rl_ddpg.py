@@ -1,6 +1,7 @@
 """DDPG at table 4.1: separate learning rates, the noise in N·m, seeding, the config."""
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -41,8 +42,12 @@ def test_each_network_is_stepped_by_its_own_rate():
     actor0 = [p.detach().clone() for p in model.actor.parameters()]
     critic0 = [p.detach().clone() for p in model.critic.parameters()]
     model.train(gradient_steps=1, batch_size=64)
-    da = max((p - q).abs().max().item() for p, q in zip(model.actor.parameters(), actor0))
-    dc = max((p - q).abs().max().item() for p, q in zip(model.critic.parameters(), critic0))
+    da = max(
+        (p - q).abs().max().item() for p, q in zip(model.actor.parameters(), actor0, strict=False)
+    )
+    dc = max(
+        (p - q).abs().max().item() for p, q in zip(model.critic.parameters(), critic0, strict=False)
+    )
     assert da == pytest.approx(1e-4, rel=1e-2)
     assert dc == pytest.approx(1e-3, rel=1e-2)
 
@@ -156,9 +161,8 @@ def test_a_run_is_named_by_its_punishment_and_seed():
 
 
 def test_the_config_round_trips_through_json():
-    import json
 
-    from flaplab.rl.run import config_from_json, config_to_json
+    from flaplab.rl.run import config_from_json, config_to_json  # noqa: PLC0415 (heavy; loaded only when used)
 
     config = DDPGConfig(seed=7, env=FlapPendulumConfig(punishment="step"))
     assert config_from_json(json.loads(json.dumps(config_to_json(config)))) == config

@@ -51,7 +51,7 @@ def test_same_seed_gives_the_same_first_1000_steps():
     a = run(FlapPendulumEnv(punishment="step"), actions, seed=11)
     b = run(FlapPendulumEnv(punishment="step"), actions, seed=11)
     assert sum(t for *_, t in a) >= 2  # several episodes inside the 1000 steps
-    for (oa, ra, ta, ua), (ob, rb, tb, ub) in zip(a, b):
+    for (oa, ra, ta, ua), (ob, rb, tb, ub) in zip(a, b, strict=False):
         assert np.array_equal(oa, ob) and ra == rb and ta == tb and ua == ub
 
 
@@ -139,7 +139,7 @@ def test_spinning_over_the_top_costs_ten_per_step_beyond_half_a_rotation():
     assert any(beyond) and flags == beyond
     # full torque spins it one way: no flap, so out of bounds is all there is (the end punishment
     # is -(0.1 - min q) = -0.1 at the last step: -0.1 was never reached)
-    for r, out in zip(rewards[:-1], beyond[:-1]):
+    for r, out in zip(rewards[:-1], beyond[:-1], strict=False):
         assert r == (-10.0 if out else 0.0)
     assert rewards[-1] == pytest.approx(-10.0 - 0.1)
 

@@ -28,7 +28,7 @@ def reference(params, q0, qd0, torques, period_s):
     for tau in torques:
         tau = min(max(tau, -params.torque_limit_nm), params.torque_limit_nm)
         sol = solve_ivp(
-            lambda t, s: [s[1], (tau - m * g * l * math.sin(s[0])) / (m * l * l)],
+            lambda t, s, tau=tau: [s[1], (tau - m * g * l * math.sin(s[0])) / (m * l * l)],
             (0.0, period_s),
             y,
             method="DOP853",

@@ -1,4 +1,5 @@
-"""The chapter 4 reward on hand-built trajectories: flaps, their ratio, punishments, out of bounds."""
+"""The chapter 4 reward on hand-built trajectories: flaps, their ratio, punishments, out of
+bounds."""
 
 import math
 
@@ -127,7 +128,7 @@ def test_an_out_of_bounds_swing_costs_ten_for_every_step_beyond_half_a_rotation(
     beyond = np.abs(ends) > math.pi
     assert beyond.sum() > 0
     assert [s.out_of_bounds for s in steps] == list(beyond)
-    for s, out in zip(steps[:-1], beyond[:-1]):
+    for s, out in zip(steps[:-1], beyond[:-1], strict=False):
         assert s.total == (-10.0 if out else 0.0)
     assert scorer.summary()["out_of_bounds_steps"] == beyond.sum()
 
@@ -201,7 +202,8 @@ def test_flap_detection_does_not_depend_on_how_the_trajectory_is_chunked():
     rng = np.random.default_rng(0)
     cuts = np.sort(rng.choice(np.arange(1, len(q)), 40, replace=False))
     parts = [
-        tracker.feed(q[a:b], qd[a:b], tau[a:b], DT) for a, b in zip([0, *cuts], [*cuts, len(q)])
+        tracker.feed(q[a:b], qd[a:b], tau[a:b], DT)
+        for a, b in zip([0, *cuts], [*cuts, len(q)], strict=False)
     ]
     assert sum(p.reward for p in parts) == pytest.approx(whole.reward, rel=1e-12)
     assert sum(p.counted for p in parts) == whole.counted == 2

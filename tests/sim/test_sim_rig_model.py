@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import importlib.util
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -84,7 +85,6 @@ def test_mass_matrix_is_the_reports_jacobian_adjoint_inertia_product():
 
 def test_closed_forms_match_the_sympy_derivation():
     sp = pytest.importorskip("sympy")  # dev tool; sympy is not a runtime dependency
-    import importlib.util
 
     path = Path(__file__).resolve().parents[2] / "sim" / "tools" / "derive_rig.py"
     spec = importlib.util.spec_from_file_location("derive_rig", path)
@@ -109,7 +109,7 @@ def test_closed_forms_match_the_sympy_derivation():
     subs = {syms[k]: v for k, v in values.items() if k in syms}
     args = [syms[n] for n in ("q1", "q2", "q1d", "q2d")]
     fM, fC, fG, fV = (sp.lambdify(args, X.subs(subs), "numpy") for X in (M, C, G, V))
-    for (q1, q2), (q1d, q2d) in zip(RANDOM_Q[:40], RANDOM_QD[:40]):
+    for (q1, q2), (q1d, q2d) in zip(RANDOM_Q[:40], RANDOM_QD[:40], strict=False):
         np.testing.assert_allclose(
             m_of(q2), np.array(fM(q1, q2, q1d, q2d), float), rtol=1e-12, atol=1e-15
         )
@@ -146,7 +146,7 @@ def test_mass_matrix_is_symmetric_positive_definite_over_random_q(params):
 
 def test_mdot_minus_2c_is_skew_symmetric():
     eps = 1e-6
-    for (q1, q2), (q1d, q2d) in zip(RANDOM_Q, RANDOM_QD):
+    for (_q1, q2), (q1d, q2d) in zip(RANDOM_Q, RANDOM_QD, strict=True):
         mdot = (m_of(q2 + eps * q2d) - m_of(q2 - eps * q2d)) / (2 * eps)  # dM/dt = dM/dq2 q2'
         n = mdot - 2 * c_of(q2, q1d, q2d)
         assert np.max(np.abs(n + n.T)) < 1e-9 * max(1.0, np.max(np.abs(mdot)))
@@ -154,7 +154,7 @@ def test_mdot_minus_2c_is_skew_symmetric():
 
 def test_gravity_is_the_gradient_of_the_potential():
     eps = 1e-6
-    for q1, q2 in RANDOM_Q[:50]:
+    for q1, _q2 in RANDOM_Q[:50]:
         g1, g2 = rig.gravity_vector(q1, p)
         dv = (rig.potential_energy(q1 + eps, p) - rig.potential_energy(q1 - eps, p)) / (2 * eps)
         assert g1 == pytest.approx(dv, rel=1e-7, abs=1e-12)
@@ -197,9 +197,9 @@ def test_plant_steps_agree_with_solve_ivp_over_3_s():
     plant = rig.RigPlant(P, q1_rad=0.2)
     y = np.array(plant.state)
     worst = 0.0
-    for uk, qk in zip(u, q2c):
+    for uk, qk in zip(u, q2c, strict=False):
         sol = solve_ivp(
-            lambda t, x: rig.rhs(x[0], x[1], x[2], x[3], uk, qk, p),
+            lambda t, x, uk=uk, qk=qk: rig.rhs(x[0], x[1], x[2], x[3], uk, qk, p),
             (0.0, segment_s),
             y,
             method="DOP853",
@@ -242,7 +242,7 @@ def test_drag_torque_is_the_integral_of_r_dF_opposing_q1_velocity():
     for q2 in (0.0, 0.5, -1.2, math.pi / 2):
         area_per_r = P.wing_chord_m * abs(math.cos(q2))
         expect, _ = quad(
-            lambda r: (
+            lambda r, area_per_r=area_per_r: (
                 r * 0.5 * P.air_density_kg_m3 * P.drag_coefficient * area_per_r * (r * q1d) ** 2
             ),
             P.wing_root_radius_m,

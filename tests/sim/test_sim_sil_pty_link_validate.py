@@ -15,6 +15,7 @@ from sim_plain_client import PlainClient, matched_config, trajectory
 
 import flaplab_sim  # noqa: F401  (registers sil://)
 from flaplab import protocol as P
+from flaplab.link import Link
 from flaplab.validator import validate_trajectory
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -56,7 +57,6 @@ def test_flaplab_sil_serves_a_whole_episode_to_a_plain_pyserial_client_on_a_pty(
 
 
 def _link(url):
-    from flaplab.link import Link
 
     return Link.open(url)
 

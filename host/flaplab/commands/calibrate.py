@@ -4,6 +4,16 @@ from __future__ import annotations
 
 import argparse
 
+from ..calibration import (
+    export_table,
+    import_table,
+    read_blob_file,
+    run_calibration,
+    write_blob_file,
+)
+from ..errors import FlaplabError
+from ..link import Link
+
 HELP = (
     "run, export or import a board's calibration table (survives firmware uploads only if exported)"
 )
@@ -24,16 +34,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..calibration import (
-        export_table,
-        import_table,
-        read_blob_file,
-        run_calibration,
-        write_blob_file,
-    )
-    from ..errors import FlaplabError
-    from ..link import Link
-
     if args.action in ("export", "import") and not args.file:
         raise FlaplabError(f"calibrate {args.action} needs a FILE")
     if args.action == "import":
@@ -41,12 +41,14 @@ def run(args: argparse.Namespace) -> int:
     with Link.open(args.port) as link:
         if args.action == "run":
             print(
-                f"calibrating on {args.port}: the motor steps once round (about 30 s); keep the wing free",
+                f"calibrating on {args.port}: the motor steps once round (about 30 s); keep the "
+                "wing free",
                 flush=True,
             )
             done = run_calibration(link, timeout_s=args.timeout)
             print(
-                f"calibrated {done.steps} steps on {args.port}; worst step deviation {done.detail_value:.4g} rad"
+                f"calibrated {done.steps} steps on {args.port}; worst step deviation "
+                f"{done.detail_value:.4g} rad"
             )
             print(
                 f"save it (uploads erase it): flaplab calibrate {args.port} export mechaduino.flcb"

@@ -7,8 +7,13 @@ import argparse
 import time
 
 from ..errors import FlaplabError
+from ..experiments import load_experiment
+from ..paths import repo_root
 
-HELP = "compare optimisers over seeds on one experiment (median + IQR curves, a table at 100/300/1k/3k/report budgets)"
+HELP = (
+    "compare optimisers over seeds on one experiment "
+    "(median + IQR curves, a table at 100/300/1k/3k/report budgets)"
+)
 
 
 def _episodes_map(text: str | None) -> dict[str, int]:
@@ -66,16 +71,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..compare import CompareSpec, compare, format_table
-    from ..experiments import load_experiment
-    from ..optim import REGISTRY
-    from ..paths import repo_root
+    from ..compare import CompareSpec, compare, format_table  # noqa: PLC0415 (heavy; loaded only when used)
+    from ..optim import REGISTRY  # noqa: PLC0415 (heavy; loaded only when used)
 
     names = tuple(n.strip() for n in args.optimisers.split(",") if n.strip())
     unknown = [n for n in names if n not in REGISTRY]
     if unknown or not names:
         raise FlaplabError(
-            f"--optimisers: unknown {', '.join(unknown) or '(none given)'} (known: {', '.join(REGISTRY)})"
+            f"--optimisers: unknown {', '.join(unknown) or '(none given)'} (known: "
+            f"{', '.join(REGISTRY)})"
         )
     if args.seeds < 1:
         raise FlaplabError("--seeds must be >= 1")

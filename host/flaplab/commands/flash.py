@@ -8,6 +8,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+from ..errors import FlaplabError
+from ..paths import repo_root
+
 HELP = "build and upload the Mechaduino firmware with PlatformIO (pio run -t upload)"
 
 INSTALL_HINT = (
@@ -38,8 +41,6 @@ def find_pio() -> str | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..errors import FlaplabError
-    from ..paths import repo_root
 
     pio = find_pio()
     if pio is None:

@@ -5,6 +5,10 @@ from __future__ import annotations
 import argparse
 import math
 
+from .. import protocol as P
+from ..link import Link
+from ..session import fault_names
+
 HELP = "show a device's HELLO (versions, limits), its controller config and its status"
 
 
@@ -24,8 +28,6 @@ def _fmt(name: str, value) -> str:
     if name.endswith("_rad") and "_per_" not in name and isinstance(value, float):
         return f"{value:.6g} ({math.degrees(value):.4g} deg)"
     if name in ("faults", "fault_bits"):
-        from ..session import fault_names
-
         return f"0x{value:08X} ({', '.join(fault_names(value)) or 'none'})"
     if isinstance(value, float):
         return f"{value:.6g}"
@@ -33,8 +35,6 @@ def _fmt(name: str, value) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .. import protocol as P
-    from ..link import Link
 
     with Link.open(args.port) as link:
         status = link.request(P.GetStatus())

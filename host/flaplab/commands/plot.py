@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import argparse
 
-HELP = "plot a run: reward per episode (raw and 30-episode filtered), best/last trajectory, mean amplitude"
+HELP = (
+    "plot a run: reward per episode (raw and 30-episode filtered), "
+    "best/last trajectory, mean amplitude"
+)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -13,7 +16,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..plots import plot_run
+    from ..plots import plot_run  # noqa: PLC0415 (heavy; loaded only when used)
 
     for path in plot_run(args.run, args.out):
         print(path)

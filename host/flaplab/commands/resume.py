@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ..train import resume_run
+
 HELP = "continue a stopped or killed run (or extend a finished one with --episodes)"
 
 
@@ -28,7 +30,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..train import resume_run
 
     try:
         path = resume_run(
@@ -41,7 +42,8 @@ def run(args: argparse.Namespace) -> int:
         )
     except KeyboardInterrupt:
         print(
-            f"flaplab resume: interrupted; every finished episode is recorded: flaplab resume {args.run}",
+            "flaplab resume: interrupted; every finished episode is recorded: flaplab resume "
+            f"{args.run}",
             file=sys.stderr,
         )
         return 130

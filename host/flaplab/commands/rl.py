@@ -13,6 +13,8 @@ import dataclasses
 import datetime as _dt
 from pathlib import Path
 
+from ..paths import repo_root
+
 HELP = (
     "chapter 4: train DDPG on the pendulum with the ratio reward (rl train --punishment end|step)"
 )
@@ -52,11 +54,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..paths import repo_root
-    from ..rl.ddpg import DDPGConfig
-    from ..rl.env import FlapPendulumConfig
-    from ..rl.plots import plot_run
-    from ..rl.train import train
+    from ..rl.ddpg import DDPGConfig  # noqa: PLC0415 (heavy; loaded only when used)
+    from ..rl.env import FlapPendulumConfig  # noqa: PLC0415 (heavy; loaded only when used)
+    from ..rl.plots import plot_run  # noqa: PLC0415 (heavy; loaded only when used)
+    from ..rl.train import train  # noqa: PLC0415 (heavy; loaded only when used)
 
     config = DDPGConfig(
         env=FlapPendulumConfig(punishment=args.punishment),

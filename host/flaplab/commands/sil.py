@@ -18,6 +18,8 @@ import argparse
 import os
 import sys
 
+from flaplab_sim.sil.pty import PtyServer
+
 from ..errors import FlaplabError
 
 HELP = "serve the SIL emulator on a pseudo-terminal and print its path"
@@ -102,7 +104,6 @@ def url_of(args: argparse.Namespace) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from flaplab_sim.sil.pty import PtyServer
 
     speed = 0.0 if args.free else args.speed
     if not speed >= 0:

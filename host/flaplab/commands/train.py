@@ -1,10 +1,14 @@
-"""flaplab train EXPERIMENT: run an experiment of flaplab/experiment_files/ (or a .py file) into a run
-directory."""
+"""flaplab train EXPERIMENT: run an experiment of flaplab/experiment_files/ (or a .py file) into
+a run directory."""
 
 from __future__ import annotations
 
 import argparse
 import sys
+
+from ..errors import FlaplabError
+from ..experiments import list_experiments, load_experiment
+from ..train import default_run_dir, start_run
 
 HELP = "run an experiment (square wave: no rig; energy/ratio: --rig sil or a board's PORT)"
 
@@ -15,9 +19,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         nargs="?",
         help="an experiment name (see --list) or the path of an experiment .py file",
     )
-    p.add_argument(
-        "--list", action="store_true", help="list the shipped experiments and exit"
-    )
+    p.add_argument("--list", action="store_true", help="list the shipped experiments and exit")
     p.add_argument(
         "--rig",
         help="'sil' for the SIL emulator, or a serial port / pyserial URL of a board "
@@ -41,13 +43,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..errors import FlaplabError
-    from ..experiments import load_experiment
-    from ..train import default_run_dir, start_run
 
     if args.list:
-        from ..experiments import list_experiments
-
         for name in list_experiments():
             e = load_experiment(name)
             print(f"{name:28s} {e.rig:6s} {e.episodes:6d} episodes  {e.source}")
@@ -69,7 +66,8 @@ def run(args: argparse.Namespace) -> int:
         )
     except KeyboardInterrupt:
         print(
-            f"flaplab train: interrupted; every finished episode is recorded: flaplab resume {run_dir}",
+            "flaplab train: interrupted; every finished episode is recorded: flaplab resume "
+            f"{run_dir}",
             file=sys.stderr,
         )
         return 130

@@ -77,7 +77,7 @@ class _Critic(nn.Module):
         super().__init__()
         sizes = [dim, *layers]
         mods: list[nn.Module] = []
-        for a, b in zip(sizes[:-1], sizes[1:]):
+        for a, b in zip(sizes[:-1], sizes[1:], strict=False):
             lin = nn.Linear(a, b, dtype=torch.float32)
             bound = 1.0 / np.sqrt(a)
             with torch.no_grad():

@@ -72,7 +72,8 @@ _WARPS = ("none", "power", "copula")
 class BOConfig(OptimiserConfig):
     """Settings of Bayesian optimisation on z in [-1, 1]^dim (see the module docstring).
 
-    n_init            Sobol points before the first model; None: min(2*dim, max(dim + 1, budget // 5))
+    n_init            Sobol points before the first model; None: min(2*dim, max(dim + 1, budget //
+                      5))
     trust_region      TuRBO-style local box (True) or plain BO over the whole box (False)
     max_train_points  cap on the GP's training set
     fit_maxiter       cap on L-BFGS iterations of the hyperparameter fit (one attempt, no retries)
@@ -127,7 +128,8 @@ class BOConfig(OptimiserConfig):
             raise FlaplabError(f"outcome_warp must be one of {_WARPS}, got {self.outcome_warp!r}")
         if not (0.0 < self.tr_length_min <= self.tr_length_init <= self.tr_length_max):
             raise FlaplabError(
-                "trust-region lengths must satisfy 0 < tr_length_min <= tr_length_init <= tr_length_max"
+                "trust-region lengths must satisfy 0 < tr_length_min <= tr_length_init <= "
+                "tr_length_max"
             )
         if not (0.0 < self.noise_floor < 1.0):
             raise FlaplabError(f"noise_floor must be in (0, 1), got {self.noise_floor!r}")
@@ -146,7 +148,7 @@ class BayesOpt(Optimiser):
         self.n_init = int(config.n_init or min(2 * self.dim, max(self.dim + 1, self.budget // 5)))
         self.n_init = max(2, self.n_init)
         self.failure_tol = int(config.tr_failure_tol or max(4, math.ceil(self.dim / 2)))
-        from torch.quasirandom import SobolEngine
+        from torch.quasirandom import SobolEngine  # noqa: PLC0415 (heavy; loaded only when used)
 
         sobol = SobolEngine(self.dim, scramble=True, seed=self._seed_for(0, "sobol"))
         self._init_u = sobol.draw(self.n_init, dtype=torch.float64).numpy()
@@ -180,7 +182,7 @@ class BayesOpt(Optimiser):
         if self.config.outcome_warp == "none":
             return y.copy()
         if self.config.outcome_warp == "power":
-            from scipy.stats import yeojohnson
+            from scipy.stats import yeojohnson  # noqa: PLC0415 (heavy; loaded only when used)
 
             scale = np.std(y)
             if not scale > 0.0:
@@ -189,7 +191,7 @@ class BayesOpt(Optimiser):
                 warnings.simplefilter("ignore")
                 out, _ = yeojohnson((y - np.mean(y)) / scale)
             return out if np.all(np.isfinite(out)) else y.copy()
-        from scipy.stats import norm, rankdata
+        from scipy.stats import norm, rankdata  # noqa: PLC0415 (heavy; loaded only when used)
 
         ranks = rankdata(y, method="average")
         return norm.ppf((ranks - 0.5) / len(y))
@@ -199,14 +201,14 @@ class BayesOpt(Optimiser):
         n = len(self._Y)
         if self._cache is not None and self._cache[0] == n:
             return self._cache[1]
-        from botorch.fit import fit_gpytorch_mll
-        from botorch.models import SingleTaskGP
-        from botorch.models.transforms.outcome import Standardize
-        from botorch.models.utils.gpytorch_modules import get_covar_module_with_dim_scaled_prior
-        from gpytorch.constraints import GreaterThan
-        from gpytorch.likelihoods import GaussianLikelihood
-        from gpytorch.mlls import ExactMarginalLogLikelihood
-        from gpytorch.priors import LogNormalPrior
+        from botorch.fit import fit_gpytorch_mll  # noqa: PLC0415 (heavy; loaded only when used)
+        from botorch.models import SingleTaskGP  # noqa: PLC0415 (heavy; loaded only when used)
+        from botorch.models.transforms.outcome import Standardize  # noqa: PLC0415 (heavy; loaded only when used)
+        from botorch.models.utils.gpytorch_modules import get_covar_module_with_dim_scaled_prior  # noqa: PLC0415 (heavy; loaded only when used)
+        from gpytorch.constraints import GreaterThan  # noqa: PLC0415 (heavy; loaded only when used)
+        from gpytorch.likelihoods import GaussianLikelihood  # noqa: PLC0415 (heavy; loaded only when used)
+        from gpytorch.mlls import ExactMarginalLogLikelihood  # noqa: PLC0415 (heavy; loaded only when used)
+        from gpytorch.priors import LogNormalPrior  # noqa: PLC0415 (heavy; loaded only when used)
 
         idx = self._train_indices()
         X = torch.tensor(self._U[idx], dtype=torch.float64)
@@ -304,9 +306,9 @@ class BayesOpt(Optimiser):
         return fitted
 
     def _next_model_point(self, n: int) -> np.ndarray:
-        from botorch.acquisition.logei import qLogNoisyExpectedImprovement
-        from botorch.optim import optimize_acqf
-        from botorch.sampling import SobolQMCNormalSampler
+        from botorch.acquisition.logei import qLogNoisyExpectedImprovement  # noqa: PLC0415 (heavy; loaded only when used)
+        from botorch.optim import optimize_acqf  # noqa: PLC0415 (heavy; loaded only when used)
+        from botorch.sampling import SobolQMCNormalSampler  # noqa: PLC0415 (heavy; loaded only when used)
 
         fitted = self._prepare_model_step(n)
         bounds = self._bounds(fitted)
@@ -422,7 +424,8 @@ class BayesOpt(Optimiser):
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if state.get("kind") != "bo" or int(state.get("dim", -1)) != self.dim:
             raise ValueError(
-                f"not a BO state for dim {self.dim} (kind={state.get('kind')!r}, dim={state.get('dim')!r})"
+                f"not a BO state for dim {self.dim} (kind={state.get('kind')!r}, "
+                f"dim={state.get('dim')!r})"
             )
         if int(state["n_init"]) != self.n_init:
             raise ValueError(f"BO state has n_init {state['n_init']}, this optimiser {self.n_init}")

@@ -345,7 +345,8 @@ class CMAES(Optimiser):
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if state.get("kind") != "cmaes" or int(state.get("dim", -1)) != self.dim:
             raise ValueError(
-                f"not a CMA-ES state for dim {self.dim} (kind={state.get('kind')!r}, dim={state.get('dim')!r})"
+                f"not a CMA-ES state for dim {self.dim} (kind={state.get('kind')!r}, "
+                f"dim={state.get('dim')!r})"
             )
         internal = pickle.loads(state["internal"])
         self.__dict__.update(internal)

@@ -13,7 +13,8 @@ Built at import from protocol/messages.toml (found through flaplab.paths.repo_ro
     for ev in dec.feed(received_bytes):            ev.status: FrameStatus; ev.frame: Frame
         if ev.status is P.FrameStatus.FRAME_READY:
             msg = P.decode_message(ev.frame, sender="device")   # MessageError(code) if invalid
-    dec.counters                                   frames, cobs_errors, length_errors, crc_errors, overflows
+    dec.counters                                   frames, cobs_errors, length_errors, crc_errors,
+                                                   overflows
 
 Errors (all FlaplabError): ProtocolError > EncodeError (bad field value), FrameError (.status),
 MessageError (.code: NackCode BAD_VERSION / UNKNOWN_TYPE / BAD_LENGTH, .frame).

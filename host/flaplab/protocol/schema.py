@@ -23,6 +23,7 @@ from functools import cached_property
 from pathlib import Path
 
 from ..errors import FlaplabError
+from ..paths import repo_root
 
 SCALAR_BYTES = {"u8": 1, "i8": 1, "u16": 2, "i16": 2, "u32": 4, "i32": 4, "i64": 8, "f32": 4}
 HEADER_BYTES = 4  # u8 version, u8 type, u16 seq
@@ -113,7 +114,6 @@ class Schema:
 
 
 def default_path() -> Path:
-    from ..paths import repo_root
 
     return repo_root() / "protocol" / "messages.toml"
 

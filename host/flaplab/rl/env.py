@@ -118,10 +118,12 @@ class FlapPendulumEnv(gym.Env[np.ndarray, np.ndarray]):
           A flap *counts* if its amplitude, measured from the equilibrium on both sides,
           ``min(max q, -min q)``, is at least 0.1 rad. In the step where a counting flap
           completes, the reward includes its ratio
-              H / max(E, 1e-3 J),   H = integral of sign(q')|q'|^3 dt,  E = integral of max(0, q' tau) dt
+              H / max(E, 1e-3 J),   H = integral of sign(q')|q'|^3 dt,  E = integral of max(0, q'
+                                    tau) dt
           over that flap (the floor keeps a flap with no input energy finite). Otherwise 0.
         * Out of bounds: -10 for every step that ends with ``|q| > pi``.
-        * Guiding punishment, ``punishment`` = ``"end"`` or ``"step"``, thresholds +0.1 and -0.1 rad:
+        * Guiding punishment, ``punishment`` = ``"end"`` or ``"step"``, thresholds +0.1 and -0.1
+        rad:
           ``end`` — at the last step of an episode in which no flap counted,
           ``-(max(0, 0.1 - max q) + max(0, 0.1 + min q))`` (max/min over the episode);
           ``step`` — at every step, ``-0.01 * (distance of the current q to each threshold the

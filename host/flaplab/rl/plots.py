@@ -44,10 +44,10 @@ def plot_run(run_dir: Path | str, out_dir: Path | str | None = None) -> list[Pat
     if not episodes:
         raise FlaplabError(f"{run_dir} has no finished episode to plot yet")
 
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 (heavy; loaded only when used)
 
     matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415 (heavy; loaded only when used)
 
     reward = np.array([e["reward"] for e in episodes], dtype=float)
     index = np.arange(len(reward))
@@ -55,7 +55,10 @@ def plot_run(run_dir: Path | str, out_dir: Path | str | None = None) -> list[Pat
     flapped = np.array([e.get("flaps", 0) > 0 for e in episodes])
     punishment = meta.get("config", {}).get("env", {}).get("punishment", "?")
     steps = episodes[-1].get("step", "?")
-    title = f"{meta.get('name', run_dir.name)} — punishment '{punishment}', {len(reward)} episodes, {steps} steps"
+    title = (
+        f"{meta.get('name', run_dir.name)} — punishment '{punishment}', "
+        f"{len(reward)} episodes, {steps} steps"
+    )
 
     out_dir = Path(out_dir) if out_dir is not None else run_dir / "plots"
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -235,7 +235,8 @@ class FlapTracker:
 
 @dataclass(frozen=True)
 class StepReward:
-    """The reward of one control step and its parts: total = flap_reward + out_of_bounds + guiding."""
+    """The reward of one control step and its parts: total = flap_reward + out_of_bounds +
+    guiding."""
 
     total: float
     flap_reward: float

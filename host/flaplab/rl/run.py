@@ -39,11 +39,11 @@ def versions() -> dict[str, Any]:
     """Versions of everything that decides the numbers of a run: the host's record
     (`flaplab.runs.software_versions`: flaplab, python, numpy, git commit and dirty flag, ...)
     plus the libraries of chapter 4."""
-    import gymnasium
-    import numba
-    import scipy
-    import stable_baselines3
-    import torch
+    import gymnasium  # noqa: PLC0415 (heavy; loaded only when used)
+    import numba  # noqa: PLC0415 (heavy; loaded only when used)
+    import scipy  # noqa: PLC0415 (heavy; loaded only when used)
+    import stable_baselines3  # noqa: PLC0415 (heavy; loaded only when used)
+    import torch  # noqa: PLC0415 (heavy; loaded only when used)
 
     out = software_versions()
     out.update(
@@ -107,7 +107,8 @@ class RunWriter:
 
 
 def read_config(run_dir: Path) -> dict[str, Any]:
-    """config.json of a chapter 4 run; a clear error if it is missing, corrupt or not "kind": "rl"."""
+    """config.json of a chapter 4 run; a clear error if it is missing, corrupt or not "kind":
+    "rl"."""
     path = Path(run_dir) / CONFIG
     try:
         meta = json.loads(path.read_text(encoding="utf-8"))
@@ -151,7 +152,8 @@ def read_episodes(run_dir: Path) -> tuple[list[dict[str, Any]], str | None]:
             or not isinstance(record.get("reward"), (int, float))
         ):
             raise FlaplabError(
-                f"{path}:{number} is not episode {len(episodes)} with a numeric reward: {line[:80]!r}"
+                f"{path}:{number} is not episode {len(episodes)} with a numeric reward: "
+                f"{line[:80]!r}"
             )
         episodes.append(record)
     return episodes, warning

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
+from tqdm import tqdm
 
 from ..runs import atomic_write_json
 from .ddpg import DDPGConfig, make_agent
@@ -57,8 +58,6 @@ class _Recorder(BaseCallback):
         self.best = -np.inf
         self.bar = None
         if progress:
-            from tqdm import tqdm
-
             self.bar = tqdm(
                 total=config.total_steps,
                 unit="step",
@@ -68,7 +67,7 @@ class _Recorder(BaseCallback):
             )
 
     def _on_step(self) -> bool:
-        for info, done in zip(self.locals["infos"], self.locals["dones"]):
+        for info, done in zip(self.locals["infos"], self.locals["dones"], strict=False):
             if done and "flap_episode" in info:
                 ep = info["flap_episode"]
                 record = {k: ep[k] for k in EPISODE_FIELDS}
@@ -95,7 +94,8 @@ class _Recorder(BaseCallback):
 
 
 def train(config: DDPGConfig, run_dir: Path, *, progress: bool = False) -> TrainResult:
-    """Train DDPG for ``config.total_steps`` steps and store the run in ``run_dir`` (new or empty)."""
+    """Train DDPG for ``config.total_steps`` steps and store the run in ``run_dir`` (new or
+    empty)."""
     run = RunWriter(run_dir, config)
     env = FlapPendulumEnv(config.env)
     agent = make_agent(config, env)
