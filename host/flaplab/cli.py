@@ -48,7 +48,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "identify": (
         "flaplab.commands.identify",
-        "fit the rig model to a rig's telemetry (identify PORT --out rig.toml) or check one (--validate rig.toml)",
+        "fit the rig model to a rig's telemetry (identify PORT --out rig.toml) or check one "
+        "(--validate rig.toml)",
     ),
     "rl": (
         "flaplab.commands.rl",

@@ -36,6 +36,11 @@ from urllib.parse import quote
 
 import numpy as np
 
+from flaplab_sim import identify as sid
+from flaplab_sim.identify import Record
+from flaplab_sim.rig import RigParams
+from flaplab_sim.rigfile import RigFileError, dump_rig, load_rig
+
 from .action import ActionSpace, AxisSpec, Trajectory, peak_bound_rad
 from .errors import FlaplabError
 from .experiments import (
@@ -46,6 +51,7 @@ from .experiments import (
     Experiment,
 )
 from .rewards import Energy, Punishment
+from .session import RigSession
 
 #: The validation's effort low-pass (Hz), see the module docstring.
 EFFORT_CUTOFF_HZ = 10.0
@@ -83,7 +89,7 @@ class ExcitationOptions:
     def experiment(self, controller: ControllerSettings | None = None) -> Experiment:
         """The session's experiment: the action space the excitation lives in (position limits of
         the report's experiments), the device's controller with the raised telemetry rate."""
-        from .optim.random_search import RandomSearchConfig
+        from .optim.random_search import RandomSearchConfig  # noqa: PLC0415 (heavy; loaded only when used)
 
         ctl = controller or ControllerSettings()
         ctl = dataclasses.replace(ctl, telemetry_decimation=self.telemetry_decimation)
@@ -142,7 +148,6 @@ class ExcitationOptions:
 
 
 def _open_session(url: str, experiment: Experiment, clear_faults: bool = False):
-    from .session import RigSession
 
     return RigSession.open(url, experiment, clear_faults=clear_faults)
 
@@ -158,7 +163,6 @@ def _run(session, experiment: Experiment, traj: Trajectory):
 
 
 def _records(episodes) -> list:
-    from flaplab_sim.identify import Record
 
     return [Record.from_telemetry(ep.telemetry, ep.loop_rate_hz) for ep in episodes]
 
@@ -215,9 +219,6 @@ def identify(
 ) -> Identified:
     """Run the excitation on the rig at `url`, fit, write rig.toml to `out` (see the module
     docstring). `base`: the RigParams holding the fixed values (default: flaplab_sim.rig's)."""
-    from flaplab_sim import identify as sid
-    from flaplab_sim.rig import RigParams
-    from flaplab_sim.rigfile import dump_rig
 
     if episodes < 1:
         raise FlaplabError("--episodes must be >= 1")
@@ -312,7 +313,6 @@ def validate(
     clear_faults: bool = False,
 ) -> Validation:
     """Held-out multisines on the rig and on its twin; the effort the twin predicts vs measured."""
-    from flaplab_sim.rigfile import RigFileError, load_rig
 
     try:
         load_rig(rig_toml)
@@ -359,7 +359,7 @@ def validate(
 
 
 def _lowpass(u: np.ndarray, fs_hz: float) -> np.ndarray:
-    from scipy.signal import butter, sosfiltfilt
+    from scipy.signal import butter, sosfiltfilt  # noqa: PLC0415 (heavy; loaded only when used)
 
     if fs_hz <= 2.5 * EFFORT_CUTOFF_HZ or len(u) < 32:
         return u
@@ -379,13 +379,13 @@ def _aligned(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> tuple[np.nda
 
 
 def _plot(pairs, path: Path, nrmse: float) -> None:
-    import matplotlib
+    import matplotlib  # noqa: PLC0415 (heavy; loaded only when used)
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # noqa: PLC0415 (heavy; loaded only when used)
 
     fig, axes = plt.subplots(len(pairs), 1, figsize=(10, 2.6 * len(pairs)), squeeze=False)
-    for ax, (m, p) in zip(axes[:, 0], pairs):
+    for ax, (m, p) in zip(axes[:, 0], pairs, strict=False):
         t = np.asarray(m.telemetry["sample_index"], dtype=np.float64) / m.loop_rate_hz
         um, up = _aligned(m.telemetry, p.telemetry)
         t = t[: len(um)]

@@ -226,7 +226,7 @@ def regressor(
 ) -> tuple[np.ndarray, np.ndarray, slice]:
     """(Y, k_t u, kept) of (*) for one episode: Y has one column per THETA_NAMES entry; q2 is
     reconstructed with `servo`'s model (default: base)."""
-    from scipy.signal import savgol_filter
+    from scipy.signal import savgol_filter  # noqa: PLC0415 (heavy; loaded only when used)
 
     t = rec.t_s
     dt = float(np.median(np.diff(t)))
@@ -288,7 +288,7 @@ class Fit:
                 "value_counts": float(v / kt),
                 "std_counts": float(s / kt),
             }
-            for name, v, s in zip(THETA_NAMES, self.theta, self.theta_std)
+            for name, v, s in zip(THETA_NAMES, self.theta, self.theta_std, strict=False)
         }
 
 

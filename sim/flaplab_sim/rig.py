@@ -134,7 +134,8 @@ AS5047_COUNTS_PER_REV = 16384
 
 #: RigParams fields that may be negative: a servo centre of mass beyond the q1 axis (a counterweight
 #: on the arm) lowers the gravity torque; q1_added_inertia_kg_m2 is the identified correction of the
-#: q1 inertia to the homogeneous-plate model (a real wing is no plate). Both 0-free in the placeholder.
+#: q1 inertia to the homogeneous-plate model (a real wing is no plate). Both 0-free in the
+#: placeholder.
 SIGNED_FIELDS = ("servo_cog_radius_m", "q1_added_inertia_kg_m2")
 
 
@@ -405,7 +406,8 @@ def drag_torque(q2, q1d, p):
 
 @_jit
 def coulomb_friction_torque(q1d, p):
-    """The q1 dry friction (N m, opposing q1'): f_c tanh(q1' / v_c), v_c = COULOMB_SMOOTHING_RAD_S."""
+    """The q1 dry friction (N m, opposing q1'): f_c tanh(q1' / v_c),
+    v_c = COULOMB_SMOOTHING_RAD_S."""
     return p[P_FC] * math.tanh(q1d * (1.0 / COULOMB_SMOOTHING_RAD_S))
 
 

@@ -32,12 +32,22 @@ def test_identification_recovers_the_inertia_and_gravity_of_a_perturbed_noisy_ri
     doc = __import__("tomllib").loads(out.read_text())
     est = doc["identification"]["estimates"]
     theta = np.array([est[n]["value"] for n in THETA_NAMES])
-    err = dict(zip(THETA_NAMES, relative_errors(theta, fitted.torque_constant_nm_per_count, truth)))
+    err = dict(
+        zip(
+            THETA_NAMES,
+            relative_errors(theta, fitted.torque_constant_nm_per_count, truth),
+            strict=False,
+        )
+    )
     # the inertia and gravity terms: well inside 5 % (sensor noise and 14-bit quantisation on)
     for name in ("q1_inertia_kg_m2", "wing_pitch_inertia_kg_m2", "gravity_torque_nm"):
         assert err[name] < 0.02, (name, err[name])
     # the dissipation terms are small beside them: each within a few of its standard deviations
-    for name in ("drag_torque_coefficient_nm_s2", "q1_damping_nm_s_per_rad", "q1_coulomb_friction_nm"):
+    for name in (
+        "drag_torque_coefficient_nm_s2",
+        "q1_damping_nm_s_per_rad",
+        "q1_coulomb_friction_nm",
+    ):
         std = est[name]["std"]
         assert std > 0
         t = err[name] * est[name]["value"]  # |error| in N m units, roughly

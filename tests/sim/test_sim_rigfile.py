@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import tomllib
+from urllib.parse import quote
+
 import pytest
 import serial
 
 import flaplab_sim  # noqa: F401  (registers sil://)
 from flaplab_sim.identify import perturbed_rig
 from flaplab_sim.rig import RigParams
-from flaplab_sim.rigfile import RigFileError, dump_rig, dumps_rig, load_rig
+from flaplab_sim.rigfile import RigFileError, dump_rig, dumps_rig, load_rig, params_from_dict
 
 
 @pytest.mark.parametrize("params", [RigParams(), perturbed_rig(1), perturbed_rig(2)])
@@ -43,7 +46,10 @@ GOOD = dumps_rig(RigParams())
         ("", "no [params] table"),
         ("[params\nx = 1\n", "not valid TOML"),
         (_with(GOOD, "wing_mass_kg", None), "lacks wing_mass_kg"),
-        (GOOD.replace("[params]", "[params]\nwing_colour = 1.0"), "unknown parameter(s) wing_colour"),
+        (
+            GOOD.replace("[params]", "[params]\nwing_colour = 1.0"),
+            "unknown parameter(s) wing_colour",
+        ),
         (_with(GOOD, "wing_mass_kg", '"heavy"'), "wing_mass_kg must be a number"),
         (_with(GOOD, "wing_mass_kg", "-0.1"), "wing_mass_kg must be >= 0"),
         (_with(GOOD, "drag_coefficient", "-1.0"), "drag_coefficient must be >= 0"),
@@ -68,8 +74,6 @@ def test_the_sensor_fields_may_be_left_out():
     text = GOOD
     for key in ("encoder_quantise", "encoder_counts_per_rev", "encoder_noise_rad"):
         text = _with(text, key, None)
-    from flaplab_sim.rigfile import params_from_dict
-    import tomllib
 
     assert params_from_dict(tomllib.loads(text)["params"]) == RigParams()
 
@@ -78,7 +82,6 @@ def test_sil_with_a_rig_file_simulates_that_rig_and_without_one_the_placeholder(
     truth = perturbed_rig(3)
     path = tmp_path / "my rig.toml"
     dump_rig(truth, path)
-    from urllib.parse import quote
 
     port = serial.serial_for_url(f"sil://?seed=1&noise=1&rig={quote(str(path))}")
     try:
@@ -93,7 +96,9 @@ def test_sil_with_a_rig_file_simulates_that_rig_and_without_one_the_placeholder(
         port.close()
 
 
-@pytest.mark.parametrize("query, message", [("rig=", "needs the path"), ("rig=/no/such.toml", "does not exist")])
+@pytest.mark.parametrize(
+    "query, message", [("rig=", "needs the path"), ("rig=/no/such.toml", "does not exist")]
+)
 def test_sil_with_a_bad_rig_file_fails_to_open_with_the_reason(query, message):
     with pytest.raises(serial.SerialException, match=message):
         serial.serial_for_url(f"sil://?{query}")

@@ -12,8 +12,13 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
-HELP = "identify the rig model from telemetry (--out rig.toml) or validate one (--validate rig.toml)"
+from ..identify import identify, validate
+
+HELP = (
+    "identify the rig model from telemetry (--out rig.toml) or validate one (--validate rig.toml)"
+)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -39,9 +44,6 @@ def _say(msg: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    from ..identify import identify, validate
 
     if args.out is not None:
         result = identify(
@@ -55,7 +57,8 @@ def run(args: argparse.Namespace) -> int:
         f = result.fit
         print(
             f"identified {args.port} from {result.episodes} episodes "
-            f"({result.rig_device_s:.1f} s on the rig, {result.rig_wall_s:.1f} s wall) -> {args.out}"
+            f"({result.rig_device_s:.1f} s on the rig, {result.rig_wall_s:.1f} s wall) -> "
+            f"{args.out}"
         )
         for name, e in f.table().items():
             fixed = " (fixed)" if e["std"] == 0 else ""
@@ -79,7 +82,8 @@ def run(args: argparse.Namespace) -> int:
     for k, e in enumerate(v.per_episode_nrmse):
         print(f"  episode {k}: NRMSE {100 * e:.2f} % of the effort's RMS")
     print(
-        f"  all: NRMSE {100 * v.effort_nrmse:.2f} % (below 10 Hz; {100 * v.effort_nrmse_raw:.1f} % raw) "
+        f"  all: NRMSE {100 * v.effort_nrmse:.2f} % (below 10 Hz; {100 * v.effort_nrmse_raw:.1f} "
+        "% raw) "
         f"of the effort RMS {v.effort_rms_counts:.3g} counts; plot: {v.plot}"
     )
     if args.json:

@@ -17,7 +17,9 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from urllib.parse import quote
 
+from flaplab_sim.rigfile import RigFileError, load_rig
 from flaplab_sim.sil.pty import PtyServer
 
 from ..errors import FlaplabError
@@ -88,8 +90,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def url_of(args: argparse.Namespace) -> str:
     opts = [f"seed={args.seed}", f"noise={args.noise}"]
     if args.rig is not None:
-        from urllib.parse import quote
-
         opts.append("rig=" + quote(os.path.abspath(args.rig), safe="/"))
     for name in ("drop", "corrupt", "delay"):
         if getattr(args, name):
@@ -110,8 +110,6 @@ def run(args: argparse.Namespace) -> int:
         raise FlaplabError(f"--speed must be >= 0, got {args.speed}")
     url = url_of(args)
     if args.rig is not None:
-        from flaplab_sim.rigfile import RigFileError, load_rig
-
         try:
             load_rig(args.rig)  # a clear error before any pty exists
         except RigFileError as exc:
