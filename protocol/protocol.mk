@@ -1,7 +1,8 @@
 # protocol rules for the top-level Makefile (see its header for the shared variables).
 #
-#   make protocol-gen      regenerate protocol_schema.h, SPEC.md's tables and vectors.json from messages.toml
-#   make protocol-test     generated header current + native codec unit test + Cortex-M0+ build
+#   make protocol-gen      regenerate protocol_schema.h, config_fields.h, the host's generated
+#                          modules (device_config.py), SPEC.md's tables and vectors.json from messages.toml
+#   make protocol-test     generated files current + native codec unit test + Cortex-M0+ build
 #   make protocol-tools    the native vector driver and the sanitizer fuzz harness (pytest uses them)
 #   make protocol-fuzz     the long fuzz run (part of `make fuzz`) -> build/fuzz.json
 #
@@ -27,11 +28,13 @@ FUZZ_TARGETS += protocol-fuzz
 
 protocol-gen:
 	$(PY) protocol/gen_cpp.py
+	$(PY) protocol/gen_py.py
 	$(PY) protocol/gen_spec.py
 	$(PY) protocol/vectors/make_vectors.py
 
 protocol-check-gen:
 	@$(PY) protocol/gen_cpp.py --check
+	@$(PY) protocol/gen_py.py --check
 
 # $(1): output, $(2): compiler + flags, $(3): sources
 define proto_link

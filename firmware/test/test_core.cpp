@@ -220,31 +220,12 @@ pr::LoadTrajectory traj(uint32_t id, float f = 5.0f, uint8_t uhp = 1, uint8_t rp
   return m;
 }
 
-pr::SetConfig set_config_from(const Config& c) {
-  pr::SetConfig m;
-  m.kp_counts_per_rad = c.kp_counts_per_rad;
-  m.ki_counts_per_rad_s = c.ki_counts_per_rad_s;
-  m.kd_counts_s_per_rad = c.kd_counts_s_per_rad;
-  m.d_cutoff_hz = c.d_cutoff_hz;
-  m.integral_limit_counts = c.integral_limit_counts;
-  m.gravity_gain_counts = c.gravity_gain_counts;
-  m.effort_limit_counts = c.effort_limit_counts;
-  m.q1_limit_rad = c.q1_limit_rad;
-  m.q2_limit_rad = c.q2_limit_rad;
-  m.tracking_limit_rad = c.tracking_limit_rad;
-  m.q2_rate_limit_rad_s = c.q2_rate_limit_rad_s;
-  m.blend_s = c.blend_s;
-  m.watchdog_ms = c.watchdog_ms;
-  m.telemetry_decimation = c.telemetry_decimation;
-  return m;
-}
-
 // Shorter episodes for the tests: blend 0.1 s = 650 ticks.
 void short_blend(Rig& r, uint16_t decimation = 65) {
   Config c = r.core.default_config();
   c.blend_s = 0.1f;
   c.telemetry_decimation = decimation;
-  CHECK(is_ack(r.request(set_config_from(c))));
+  CHECK(is_ack(r.request(config_to_set_config(c))));
 }
 
 size_t count_state(const std::vector<uint8_t>& log, uint8_t s) {
@@ -677,20 +658,20 @@ TEST(set_config_is_busy_while_moving_and_all_or_nothing) {
   short_blend(r);
   Config c = r.core.default_config();
   c.blend_s = 0.1f;
-  pr::SetConfig bad = set_config_from(c);
+  pr::SetConfig bad = config_to_set_config(c);
   bad.kp_counts_per_rad = 100.0f;
   bad.tracking_limit_rad = -1.0f;  // field 9
   const Received rep = r.request(bad);
   CHECK_EQ(nack_code(rep), nack::BAD_VALUE);
   CHECK_EQ(as<pr::Nack>(rep).detail_index, 9);
   CHECK(r.ctl().config().kp_counts_per_rad > 800.0f);  // nothing applied
-  pr::SetConfig nan = set_config_from(c);
+  pr::SetConfig nan = config_to_set_config(c);
   nan.d_cutoff_hz = NAN;
   CHECK_EQ(as<pr::Nack>(r.request(nan)).detail_index, 3);
   CHECK(is_ack(r.request(traj(1))));
   CHECK(is_ack(r.request(pr::Start{})));
   r.run(10);
-  CHECK_EQ(nack_code(r.request(set_config_from(c))), nack::BUSY);
+  CHECK_EQ(nack_code(r.request(config_to_set_config(c))), nack::BUSY);
   CHECK_EQ(nack_code(r.request(pr::Start{})), nack::BUSY);
   const pr::Config got = as<pr::Config>(r.request(pr::GetConfig{}));
   CHECK(got.blend_s == 0.1f);
@@ -707,7 +688,7 @@ TEST(a_new_config_restarts_the_pidf_so_no_integral_of_the_old_gains_remains) {
   c.ki_counts_per_rad_s = 0.0f;
   c.kd_counts_s_per_rad = 0.0f;
   c.gravity_gain_counts = 0.0f;
-  CHECK(is_ack(r.request(set_config_from(c))));
+  CHECK(is_ack(r.request(config_to_set_config(c))));
   r.run(10);
   CHECK_EQ(r.board.u_q8, 0);
 }

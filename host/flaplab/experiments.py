@@ -43,6 +43,7 @@ from typing import Any
 from .action import ActionSpace, AxisSpec
 from .errors import FlaplabError
 from .optim import REGISTRY, OptimiserConfig
+from .protocol.device_config import ControllerFields
 from .rewards import Energy, Punishment, Ratio, SquareWave
 
 RIG_KINDS = ("shape", "sil", "board")
@@ -50,24 +51,12 @@ REWARDS = {SquareWave.kind: SquareWave, Energy.kind: Energy, Ratio.kind: Ratio}
 
 
 @dataclass(frozen=True)
-class ControllerSettings:
-    """The controller and safety settings the session sends with SET_CONFIG (units in names).
-    None keeps the device's value (GET_CONFIG); the position limits q1_limit_rad/q2_limit_rad
-    are not here: they come from the action space's position limits, so the firmware checks
-    exactly what the host checks."""
-
-    kp_counts_per_rad: float | None = None
-    ki_counts_per_rad_s: float | None = None
-    kd_counts_s_per_rad: float | None = None
-    d_cutoff_hz: float | None = None
-    integral_limit_counts: float | None = None
-    gravity_gain_counts: float | None = None
-    effort_limit_counts: float | None = None
-    tracking_limit_rad: float | None = None
-    q2_rate_limit_rad_s: float | None = None
-    blend_s: float | None = None
-    watchdog_ms: int | None = None
-    telemetry_decimation: int | None = None
+class ControllerSettings(ControllerFields):
+    """The controller and safety settings the session sends with SET_CONFIG: the fields of
+    ControllerFields (generated from protocol/messages.toml [[config]]: unit, range, default per
+    field). None keeps the device's value (GET_CONFIG); the position limits q1_limit_rad and
+    q2_limit_rad are not here: they come from the action space's position limits, so the
+    firmware checks exactly what the host checks."""
 
     def overrides(self) -> dict[str, float | int]:
         return {k: v for k, v in dataclasses.asdict(self).items() if v is not None}

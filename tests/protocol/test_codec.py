@@ -12,7 +12,7 @@ import pytest
 
 from flaplab import protocol as P
 from flaplab.paths import repo_root
-from flaplab.protocol.schema import parse_schema
+from flaplab.protocol.schema import SchemaError, parse_schema
 
 ROOT = repo_root()
 HEADER = ROOT / "firmware/lib/flaplab_core/src/protocol/protocol_schema.h"
@@ -157,3 +157,33 @@ def test_the_generated_part_of_spec_md_is_current_with_messages_toml():
         text=True,
     )
     assert r.returncode == 0, r.stderr
+
+
+def test_the_config_ranges_and_defaults_are_not_in_the_hash_but_its_fields_are():
+    text = (ROOT / "protocol/messages.toml").read_text()
+    base = parse_schema(text).hash
+    wider = text.replace('range = "[0, 20000]"', 'range = "[0, 30000]"')
+    assert wider != text and parse_schema(wider).hash == base
+    retyped = text.replace(
+        'name = "watchdog_ms"\ntype = "u16"', 'name = "watchdog_ms"\ntype = "u32"'
+    )
+    assert retyped != text and parse_schema(retyped).hash != base
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "says"),
+    [
+        ('range = "[0, 20000]"', 'range = "0..20000"', "is not like"),
+        ('range = "[0, 20000]"', 'range = "[0, kp_max]"', "not a number or a HELLO f32 field"),
+        ('range = "[0, 20000]"', 'ranges = "[0, 20000]"', "unknown keys"),
+        ("default = 3015.9307603", 'default = "high"', "numeric default"),
+        ("default = 500", "default = 500.5", "integer default"),
+        ('per = "tick" }', 'per = "minute" }', "fixed.per"),
+        ('then = "config"   #', 'then = "settings"   #', "then must be 'config'"),
+    ],
+)
+def test_a_malformed_config_declaration_is_refused_naming_the_problem(old, new, says):
+    text = (ROOT / "protocol/messages.toml").read_text()
+    assert old in text
+    with pytest.raises(SchemaError, match=says):
+        parse_schema(text.replace(old, new, 1))

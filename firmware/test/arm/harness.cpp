@@ -69,21 +69,8 @@ __attribute__((noinline, used)) void bench_setup(float freq_hz) {
   g_core.boot();
   // The harness sends no keepalive: the longest watchdog, so the episode runs to its end.
   const Config d = g_core.default_config();
-  protocol::SetConfig c;
-  c.kp_counts_per_rad = d.kp_counts_per_rad;
-  c.ki_counts_per_rad_s = d.ki_counts_per_rad_s;
-  c.kd_counts_s_per_rad = d.kd_counts_s_per_rad;
-  c.d_cutoff_hz = d.d_cutoff_hz;
-  c.integral_limit_counts = d.integral_limit_counts;
-  c.gravity_gain_counts = d.gravity_gain_counts;
-  c.effort_limit_counts = d.effort_limit_counts;
-  c.q1_limit_rad = d.q1_limit_rad;
-  c.q2_limit_rad = d.q2_limit_rad;
-  c.tracking_limit_rad = d.tracking_limit_rad;
-  c.q2_rate_limit_rad_s = d.q2_rate_limit_rad_s;
-  c.blend_s = d.blend_s;
+  protocol::SetConfig c = config_to_set_config(d);
   c.watchdog_ms = 10000;  // the longest allowed: 65,000 ticks, longer than the episode
-  c.telemetry_decimation = d.telemetry_decimation;
   send(c, 100);
   protocol::LoadTrajectory m;
   m.episode_id = 1;

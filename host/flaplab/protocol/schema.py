@@ -10,7 +10,9 @@ schema hash). Everything here is data; the codec is in flaplab.protocol.codec.
 Schema hash: CRC-32/ISO-HDLC of the canonical text (`canonical_text`), UTF-8. The canonical text
 lists, one item per line and in file order, the protocol section, the constants, every enum
 member and every message with its id, sender, reply and fields (name:type[:enum][:max_len]).
-Comments, docs and formatting do not change it; any change on the wire does.
+Comments, docs and formatting do not change it; any change on the wire does. The device config's
+units, ranges and defaults ([[config]]) are not on the wire and not in the hash: a message that
+takes its fields from the config (`then = "config"`) hashes exactly as if it listed them.
 """
 
 from __future__ import annotations
@@ -101,6 +103,45 @@ class Enum:
 
 
 @dataclass(frozen=True)
+class Bound:
+    """One end of a config range: `number`, or the HELLO field `ref` times `factor`."""
+
+    number: float | None
+    ref: str | None
+    factor: float
+    open: bool  # the bound itself is outside the range
+
+    def text(self) -> str:
+        if self.ref is None:
+            return f"{self.number:g}"
+        return self.ref if self.factor == 1.0 else f"{self.ref} * {self.factor:g}"
+
+
+@dataclass(frozen=True)
+class ConfigField:
+    """A device config field ([[config]] in messages.toml; see the comment there)."""
+
+    index: int  # wire order = the BAD_VALUE detail_index
+    name: str
+    type: str  # a scalar type
+    unit: str
+    default: float | int
+    range: str  # as written, "" = any value of the type
+    lo: Bound | None
+    hi: Bound | None
+    rate_product_max: float | None
+    fixed_field: str | None  # the ControlFx member of its fixed-point form
+    fixed_scale: int | None
+    fixed_per: str | None  # None, "tick" (value / rate) or "rate" (value * rate)
+    host: str | None  # "action": set from the action space
+    doc: str
+
+    @property
+    def is_float(self) -> bool:
+        return self.type == "f32"
+
+
+@dataclass(frozen=True)
 class Schema:
     version: int
     max_payload: int
@@ -111,6 +152,7 @@ class Schema:
     hash: int = 0
     messages_by_name: dict[str, Message] = field(default_factory=dict)
     messages_by_id: dict[int, Message] = field(default_factory=dict)
+    config: tuple[ConfigField, ...] = ()
 
 
 def default_path() -> Path:
@@ -132,6 +174,91 @@ def _parse_field(msg: str, raw: dict) -> Field:
     if scalar not in SCALAR_BYTES or count < 1:
         raise SchemaError(f"message {msg}: field {name} has unknown type {typ!r}")
     return Field(name, typ, scalar, count, raw.get("enum"), raw.get("doc", ""))
+
+
+_RANGE_TEXT = re.compile(r"^([\[(])\s*([^,]+?)\s*,\s*([^,]+?)\s*([\])])$")
+_BOUND_REF = re.compile(r"^([a-z_][a-z0-9_]*)(?:\s*\*\s*(\S+))?$")
+_CONFIG_KEYS = {"name", "type", "unit", "default", "range", "rate_product_max", "fixed", "host"}
+_CONFIG_KEYS |= {"doc"}
+
+
+def _parse_bound(where: str, text: str, is_open: bool, refs: set[str]) -> Bound:
+    try:
+        return Bound(float(text), None, 1.0, is_open)
+    except ValueError:
+        pass
+    m = _BOUND_REF.match(text)
+    if not m or m.group(1) not in refs:
+        raise SchemaError(f"{where}: range bound {text!r} is not a number or a HELLO f32 field")
+    try:
+        factor = float(m.group(2)) if m.group(2) else 1.0
+    except ValueError:
+        raise SchemaError(f"{where}: range bound {text!r} has a bad factor") from None
+    return Bound(None, m.group(1), factor, is_open)
+
+
+def _parse_config(origin: str, raws: list, refs: set[str]) -> tuple[ConfigField, ...]:
+    """The [[config]] tables, checked; refs: the HELLO f32 fields a bound may name."""
+    out = []
+    for i, raw in enumerate(raws):
+        name = raw.get("name")
+        where = f"{origin}: config field {name!r}"
+        if not isinstance(name, str) or not _NAME.match(name):
+            raise SchemaError(f"{origin}: config field #{i} needs a name")
+        unknown = set(raw) - _CONFIG_KEYS
+        if unknown:
+            raise SchemaError(f"{where}: unknown keys {sorted(unknown)}")
+        typ = raw.get("type")
+        if typ not in SCALAR_BYTES or typ == "i64":
+            raise SchemaError(f"{where}: type must be a scalar of at most 32 bits, got {typ!r}")
+        default = raw.get("default")
+        if isinstance(default, bool) or not isinstance(default, (int, float)):
+            raise SchemaError(f"{where}: needs a numeric default")
+        if typ != "f32" and not isinstance(default, int):
+            raise SchemaError(f"{where}: an integer field needs an integer default")
+        text = raw.get("range", "")
+        lo = hi = None
+        if text:
+            m = _RANGE_TEXT.match(text)
+            if not m:
+                raise SchemaError(f"{where}: range {text!r} is not like '[0, 10]' or '(0, x]'")
+            lo = _parse_bound(where, m.group(2), m.group(1) == "(", refs)
+            hi = _parse_bound(where, m.group(3), m.group(4) == ")", refs)
+        rpm = raw.get("rate_product_max")
+        if rpm is not None and (isinstance(rpm, bool) or not isinstance(rpm, (int, float))):
+            raise SchemaError(f"{where}: rate_product_max must be a number")
+        fixed = raw.get("fixed")
+        f_field = f_scale = f_per = None
+        if fixed is not None:
+            f_field, f_scale, f_per = fixed.get("field"), fixed.get("scale"), fixed.get("per")
+            if not isinstance(f_field, str) or not isinstance(f_scale, int) or f_scale < 1:
+                raise SchemaError(f"{where}: fixed needs a field name and an integer scale")
+            if f_per not in (None, "tick", "rate"):
+                raise SchemaError(f"{where}: fixed.per must be 'tick' or 'rate'")
+        host = raw.get("host")
+        if host not in (None, "action"):
+            raise SchemaError(f"{where}: host must be 'action' when given")
+        out.append(
+            ConfigField(
+                i,
+                name,
+                typ,
+                str(raw.get("unit", "")),
+                default,
+                text,
+                lo,
+                hi,
+                None if rpm is None else float(rpm),
+                f_field,
+                f_scale,
+                f_per,
+                host,
+                str(raw.get("doc", "")),
+            )
+        )
+    if len({c.name for c in out}) != len(out):
+        raise SchemaError(f"{origin}: config field names must be unique")
+    return tuple(out)
 
 
 def canonical_text(schema: Schema) -> str:
@@ -185,6 +312,10 @@ def parse_schema(text: str, origin: str = "messages.toml") -> Schema:
         if len({v for _, v in items}) != len(items):
             raise SchemaError(f"{origin}: enum {ename} has duplicate values")
         enums[ename] = Enum(ename, items)
+    hello = next((m for m in data.get("message", []) if m.get("name") == "HELLO"), {})
+    refs = {f.get("name") for f in hello.get("fields", []) if f.get("type") == "f32"}
+    config = _parse_config(origin, data.get("config", []), refs)
+    config_wire = tuple(Field(c.name, c.type, c.type, 1, None, c.doc) for c in config)
     messages = []
     for raw in data.get("message", []):
         name, mid, sender = raw.get("name"), raw.get("id"), raw.get("dir")
@@ -195,6 +326,11 @@ def parse_schema(text: str, origin: str = "messages.toml") -> Schema:
         if sender not in ("device", "host"):
             raise SchemaError(f"{origin}: message {name} dir must be 'device' or 'host'")
         fields = tuple(_parse_field(name, f) for f in raw.get("fields", []))
+        then = raw.get("then")
+        if then == "config":
+            fields += config_wire
+        elif then is not None:
+            raise SchemaError(f"{origin}: message {name}: then must be 'config'")
         for i, f in enumerate(fields):
             if f.is_bytes and i != len(fields) - 1:
                 raise SchemaError(f"{origin}: message {name}: bytes field {f.name} must be last")
@@ -222,7 +358,16 @@ def parse_schema(text: str, origin: str = "messages.toml") -> Schema:
                 f"{origin}: message {m.name} reply {m.reply!r} is not a device message"
             )
     schema = Schema(
-        version, max_payload, dict(proto), constants, enums, tuple(messages), 0, by_name, by_id
+        version,
+        max_payload,
+        dict(proto),
+        constants,
+        enums,
+        tuple(messages),
+        0,
+        by_name,
+        by_id,
+        config,
     )
     object.__setattr__(schema, "hash", schema_hash(schema))
     return schema

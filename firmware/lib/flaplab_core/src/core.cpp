@@ -14,45 +14,6 @@ constexpr uint8_t kAckDuplicate = 0x01;
 constexpr uint8_t kHelloCalibrationValid = 0x01;
 
 float q16(int32_t v) { return static_cast<float>(v) * kQ16ToUnit; }
-
-Config from_wire(const pr::SetConfig& m) {
-  Config c;
-  c.kp_counts_per_rad = m.kp_counts_per_rad;
-  c.ki_counts_per_rad_s = m.ki_counts_per_rad_s;
-  c.kd_counts_s_per_rad = m.kd_counts_s_per_rad;
-  c.d_cutoff_hz = m.d_cutoff_hz;
-  c.integral_limit_counts = m.integral_limit_counts;
-  c.gravity_gain_counts = m.gravity_gain_counts;
-  c.effort_limit_counts = m.effort_limit_counts;
-  c.q1_limit_rad = m.q1_limit_rad;
-  c.q2_limit_rad = m.q2_limit_rad;
-  c.tracking_limit_rad = m.tracking_limit_rad;
-  c.q2_rate_limit_rad_s = m.q2_rate_limit_rad_s;
-  c.blend_s = m.blend_s;
-  c.watchdog_ms = m.watchdog_ms;
-  c.telemetry_decimation = m.telemetry_decimation;
-  return c;
-}
-
-pr::Config config_to_wire(const Config& c, uint16_t re_seq) {
-  pr::Config m;
-  m.re_seq = re_seq;
-  m.kp_counts_per_rad = c.kp_counts_per_rad;
-  m.ki_counts_per_rad_s = c.ki_counts_per_rad_s;
-  m.kd_counts_s_per_rad = c.kd_counts_s_per_rad;
-  m.d_cutoff_hz = c.d_cutoff_hz;
-  m.integral_limit_counts = c.integral_limit_counts;
-  m.gravity_gain_counts = c.gravity_gain_counts;
-  m.effort_limit_counts = c.effort_limit_counts;
-  m.q1_limit_rad = c.q1_limit_rad;
-  m.q2_limit_rad = c.q2_limit_rad;
-  m.tracking_limit_rad = c.tracking_limit_rad;
-  m.q2_rate_limit_rad_s = c.q2_rate_limit_rad_s;
-  m.blend_s = c.blend_s;
-  m.watchdog_ms = c.watchdog_ms;
-  m.telemetry_decimation = c.telemetry_decimation;
-  return m;
-}
 }  // namespace
 
 Core::Core(Board& board, const DeviceInfo& info)
@@ -290,7 +251,7 @@ void Core::on_ping(const pr::Ping& m) {
 }
 
 void Core::on_set_config(const pr::SetConfig& m) {
-  const Config cfg = from_wire(m);
+  const Config cfg = config_from_wire(m);
   const int bad = config_invalid_field(cfg, info_.limits);
   if (bad >= 0) {
     reply_nack(nack::BAD_VALUE, static_cast<int16_t>(bad), config_field_value(cfg, bad));

@@ -673,27 +673,27 @@ inline void for_each_field(const Pong& m, F&& f) {
 }
 
 // CONFIG (0x05), sent by the device; 54 payload bytes.
-// Reply to GET_CONFIG; the fields after re_seq are exactly SET_CONFIG's.
+// Reply to GET_CONFIG: re_seq, then the device config (the [[config]] fields, as in SET_CONFIG).
 struct Config {
   static constexpr MsgType TYPE = MsgType::CONFIG;
   static constexpr Sender SENDER = Sender::DEVICE;
   static constexpr size_t FIXED_BYTES = 54;
   static constexpr size_t MAX_BYTES = 54;
   uint16_t re_seq = 0;
-  float kp_counts_per_rad = 0;
-  float ki_counts_per_rad_s = 0;
-  float kd_counts_s_per_rad = 0;
-  float d_cutoff_hz = 0;
-  float integral_limit_counts = 0;
-  float gravity_gain_counts = 0;
-  float effort_limit_counts = 0;
-  float q1_limit_rad = 0;
-  float q2_limit_rad = 0;
-  float tracking_limit_rad = 0;
-  float q2_rate_limit_rad_s = 0;
-  float blend_s = 0;
-  uint16_t watchdog_ms = 0;
-  uint16_t telemetry_decimation = 0;
+  float kp_counts_per_rad = 0;  // proportional gain
+  float ki_counts_per_rad_s = 0;  // integral gain
+  float kd_counts_s_per_rad = 0;  // derivative gain, on the measurement
+  float d_cutoff_hz = 0;  // derivative low-pass cutoff (ControlFx d_alpha_q16 = 1 - exp(-2 pi fc / rate), q16)
+  float integral_limit_counts = 0;  // anti-windup clamp of the integral term
+  float gravity_gain_counts = 0;  // gravity compensation gain * sin(q1); the board sets its default (SIL: plant-matched)
+  float effort_limit_counts = 0;  // q1 effort clamp (~1 A on the Mechaduino)
+  float q1_limit_rad = 0;  // q1 position limit (+-180 deg): POSITION_LIMIT fault, trajectory bound
+  float q2_limit_rad = 0;  // q2 position limit (+-90 deg): the command is clamped to it, trajectory bound
+  float tracking_limit_rad = 0;  // q1 tracking error limit: TRACKING_LIMIT fault
+  float q2_rate_limit_rad_s = 0;  // q2 command slew rate limit (at least 1 q16 step per tick)
+  float blend_s = 0;  // BLEND and rest-blend length (ControlFx blend_ticks = round(blend_s * rate), >= 1)
+  uint16_t watchdog_ms = 0;  // WATCHDOG fault after this long without a valid frame while moving
+  uint16_t telemetry_decimation = 0;  // one TELEMETRY per this many RECORD ticks (65: 100 Hz at 6.5 kHz); 0: off
 };
 inline bool pack(const Config& m, uint8_t* out, size_t cap, size_t& len) {
   if (cap < 54u) return false;
@@ -1266,25 +1266,26 @@ inline void for_each_field(const GetConfig& m, F&& f) {
 }
 
 // SET_CONFIG (0x13), sent by the host, answered by ACK; 52 payload bytes.
+// The whole device config (the [[config]] fields); BAD_VALUE names the first field out of its range.
 struct SetConfig {
   static constexpr MsgType TYPE = MsgType::SET_CONFIG;
   static constexpr Sender SENDER = Sender::HOST;
   static constexpr size_t FIXED_BYTES = 52;
   static constexpr size_t MAX_BYTES = 52;
-  float kp_counts_per_rad = 0;
-  float ki_counts_per_rad_s = 0;
-  float kd_counts_s_per_rad = 0;
-  float d_cutoff_hz = 0;
-  float integral_limit_counts = 0;
-  float gravity_gain_counts = 0;
-  float effort_limit_counts = 0;
-  float q1_limit_rad = 0;
-  float q2_limit_rad = 0;
-  float tracking_limit_rad = 0;
-  float q2_rate_limit_rad_s = 0;
-  float blend_s = 0;
-  uint16_t watchdog_ms = 0;
-  uint16_t telemetry_decimation = 0;
+  float kp_counts_per_rad = 0;  // proportional gain
+  float ki_counts_per_rad_s = 0;  // integral gain
+  float kd_counts_s_per_rad = 0;  // derivative gain, on the measurement
+  float d_cutoff_hz = 0;  // derivative low-pass cutoff (ControlFx d_alpha_q16 = 1 - exp(-2 pi fc / rate), q16)
+  float integral_limit_counts = 0;  // anti-windup clamp of the integral term
+  float gravity_gain_counts = 0;  // gravity compensation gain * sin(q1); the board sets its default (SIL: plant-matched)
+  float effort_limit_counts = 0;  // q1 effort clamp (~1 A on the Mechaduino)
+  float q1_limit_rad = 0;  // q1 position limit (+-180 deg): POSITION_LIMIT fault, trajectory bound
+  float q2_limit_rad = 0;  // q2 position limit (+-90 deg): the command is clamped to it, trajectory bound
+  float tracking_limit_rad = 0;  // q1 tracking error limit: TRACKING_LIMIT fault
+  float q2_rate_limit_rad_s = 0;  // q2 command slew rate limit (at least 1 q16 step per tick)
+  float blend_s = 0;  // BLEND and rest-blend length (ControlFx blend_ticks = round(blend_s * rate), >= 1)
+  uint16_t watchdog_ms = 0;  // WATCHDOG fault after this long without a valid frame while moving
+  uint16_t telemetry_decimation = 0;  // one TELEMETRY per this many RECORD ticks (65: 100 Hz at 6.5 kHz); 0: off
 };
 inline bool pack(const SetConfig& m, uint8_t* out, size_t cap, size_t& len) {
   if (cap < 52u) return false;
