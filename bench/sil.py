@@ -13,19 +13,36 @@ peer_scipy_realtime_factor: the report's way in the same run: one episode of the
 scipy's ODE integrator (solve_ivp RK45, rtol 1e-6) and the continuous PIDF + gravity
 compensation inside the right-hand side, built on the same rig model (flaplab_sim.peer).
 
-Also written: sil_realtime_factor_cpu (the same run per CPU second of this process: what one
-dedicated core gives when others load the machine), the idle lockstep tick cost (no host
-traffic), the machine's load average at the start and end (wall-clock figures are noisy when
-the machine is shared). Only this script's keys
-in bench.json are updated (read, merge, write to a temp file, rename).
+sil_floor_realtime_factor: what the SIL could reach with a free host: the firmware core's tick
+alone (the same host frames at the same ticks, the recorded measurements replayed by a trivial
+cfunc instead of the plant) plus the plant step alone (the same inputs through the compiled model
+in a numba loop), each in a tight native loop, real time over the sum of their CPU times.
+sil_native_realtime_factor: the C++ lockstep (core + the plant's cfunc) on the same episodes,
+without the link. sil_cpu_over_floor: how much the link-driven run costs over the floor.
+
+sil_batch_realtime_factor: --batch-rigs independent SIL devices (one seed each) through the same
+episodes, stepped together segment by segment, rigs x simulated seconds per CPU second of one
+core; sil_batch_realtime_factor_2_cores: the same rigs split over two threads (sil_run releases
+the GIL), the sum of each thread's rate per its own CPU second (what two dedicated cores give).
+
+Also written: sil_realtime_factor_cpu (the link-driven run per CPU second of this process: what
+one dedicated core gives when others load the machine), sil_over_peer_scipy (the SIL's wall
+factor over the peer's), the idle lockstep tick cost (no host traffic), the machine's load
+average at the start and end (wall-clock figures are noisy when the machine is shared). Every
+figure is the best of --repeats runs. Only this script's keys in bench.json are updated (read,
+merge, write to a temp file, rename).
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
+import math
 import os
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,12 +50,13 @@ os.environ.setdefault("FLAPLAB_ROOT", str(ROOT))
 os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / "build" / "numba-cache"))
 
 import numpy as np  # noqa: E402
+from numba import cfunc  # noqa: E402
 
 import flaplab_sim  # noqa: E402,F401  (registers sil://)
 from flaplab import protocol as P  # noqa: E402
 from flaplab.link import Link  # noqa: E402
 from flaplab_sim import peer, rig  # noqa: E402
-from flaplab_sim.sil.native import SilDevice  # noqa: E402
+from flaplab_sim.sil.native import SilDevice, TickRecord  # noqa: E402
 
 
 def trajectories(n: int, seed: int, frequency_hz: float):
@@ -124,6 +142,213 @@ def bench_peer(frequency_hz: float, seed: int) -> peer.PeerEpisode:
     return peer.run_episode_scipy(t.q1_coeffs_rad, t.q2_coeffs_rad, frequency_hz, gains=gains)
 
 
+# ---- the floor and batches: the same episodes driven natively (no link, no Python per frame) --
+_REPLAY = None
+
+
+def replay_cfunc():
+    """A sil_plant_step_fn that replays recorded measurements (ctx: [next index, values...]): the
+    firmware core sees exactly the measurements of a real run while no plant is computed."""
+    global _REPLAY
+    if _REPLAY is None:
+
+        @cfunc(rig._PLANT_SIG, nopython=True)
+        def replay(ctx_ptr, u_counts, q2_cmd_rad, dt_s, q1_meas_ptr):
+            i = int(ctx_ptr[0])
+            q1_meas_ptr[0] = ctx_ptr[1 + i]
+            ctx_ptr[0] = i + 1
+
+        _REPLAY = replay
+    return _REPLAY
+
+
+@dataclass
+class Schedule:
+    """Host bytes to hand to the device at given ticks, and the run's length in ticks."""
+
+    sends: list  # [(tick, bytes)]
+    total_ticks: int
+
+
+def record_schedule(config: dict, trajs: list, seed: int, chunk: int = 650):
+    """Drive one SIL device natively through the episodes (SET_CONFIG, two LOAD_TRAJECTORY,
+    START, then one LOAD per EPISODE_RESULT, as bench_sil does through the link) and record when
+    each host frame went in, the per-tick inputs the core gave the plant and the measurements it
+    saw, and every byte the device sent."""
+    seq = iter(range(1, 1 << 16))
+    values = dict(config, watchdog_ms=10000)
+    sends = [
+        (0, P.encode(P.SetConfig(**values), next(seq))),
+        (650, P.encode(trajs[0], next(seq)) + P.encode(trajs[1], next(seq))),
+        (1300, P.encode(P.Start(), next(seq))),
+    ]
+    plant = rig.RigPlant(rig.RigParams().with_sensor(1.0), seed=seed)
+    dev = SilDevice(plant)
+    dec = P.FrameDecoder()
+    trace = (TickRecord * chunk)()
+    u, q2, seen, tx = [], [], [], bytearray()
+    pending = list(sends)
+    nxt, done = 2, 0
+    while done < len(trajs):
+        while pending and pending[0][0] <= dev.ticks:
+            dev.rx(pending.pop(0)[1])
+        ran = dev.run(chunk, 0, trace)
+        rec = np.ctypeslib.as_array(trace)[:ran]
+        u.append(rec["u_counts"].copy())
+        q2.append(rec["q2_cmd_rad"].copy())
+        seen.append(rec["q1_meas_rad"].copy())
+        data = dev.tx()
+        tx += data
+        for ev in dec.feed(data):
+            if ev.status is not P.FrameStatus.FRAME_READY:
+                continue
+            msg = P.decode_message(ev.frame, sender="device")
+            if isinstance(msg, P.EpisodeResult) and msg.re_seq == P.RE_SEQ_UNSOLICITED:
+                if msg.status != P.ResultStatus.COMPLETE:
+                    raise SystemExit(f"bench/sil.py: native episode {msg.episode_id} incomplete")
+                done += 1
+                if nxt < len(trajs):
+                    t = dev.ticks
+                    sends.append((t, P.encode(trajs[nxt], next(seq))))
+                    pending.append(sends[-1])
+                    nxt += 1
+    total = dev.ticks
+    seen.append(np.array([plant.q1_meas_rad]))  # the plant's output after the last tick
+    dev.close()
+    meas = np.concatenate(seen)
+    return (
+        Schedule(sends, total),
+        np.concatenate(u),
+        np.concatenate(q2),
+        meas,
+        bytes(tx),
+        plant,
+    )
+
+
+def drive(dev: SilDevice, sched: Schedule) -> tuple[float, bytes]:
+    """Hand `sched`'s bytes to dev at their ticks and run it to the end; (CPU s in sil_run, tx)."""
+    cpu = 0.0
+    out = bytearray()
+    for k, (_tick, data) in enumerate(sched.sends):
+        dev.rx(data)
+        until = sched.sends[k + 1][0] if k + 1 < len(sched.sends) else sched.total_ticks
+        while dev.ticks < until:
+            t0 = time.process_time()
+            dev.run(min(until - dev.ticks, 65000))
+            cpu += time.process_time() - t0
+            out += dev.tx()
+    return cpu, bytes(out)
+
+
+def bench_floor(config: dict, trajs: list, seed: int, repeats: int) -> dict:
+    """The floor: the firmware core alone (the same host frames at the same ticks, the recorded
+    measurements replayed) and the plant step alone (the same inputs, the compiled model in a
+    numba loop), each in a tight native loop; best CPU time of `repeats`."""
+    sched, u, q2, meas, tx_ref, _ = record_schedule(config, trajs, seed)
+    ticks = sched.total_ticks
+    dt = 1.0 / 6500.0
+    # the core alone
+    core_s = math.inf
+    replay = replay_cfunc()
+    for _ in range(repeats):
+        ctx = (ctypes.c_double * (ticks + 1))()
+        np.ctypeslib.as_array(ctx)[1:] = meas[1 : ticks + 1]
+        dev = SilDevice(
+            rig.RigPlant(rig.RigParams().with_sensor(1.0), seed=seed),
+            step_fn_address=replay.address,
+            step_ctx=ctx,
+        )
+        cpu, tx = drive(dev, sched)
+        dev.close()
+        if tx != tx_ref:
+            raise SystemExit("bench/sil.py: the replayed core did not send what the real run sent")
+        core_s = min(core_s, cpu)
+    # the plant alone
+    plant_s = math.inf
+    out = np.empty(ticks)
+    for _ in range(repeats):
+        plant = rig.RigPlant(rig.RigParams().with_sensor(1.0), seed=seed)
+        t0 = time.process_time()
+        rig.run_open_loop(plant.ctx, u, q2, dt, out)
+        plant_s = min(plant_s, time.process_time() - t0)
+    if not np.array_equal(out, meas[1 : ticks + 1]):
+        raise SystemExit("bench/sil.py: the plant alone did not reproduce the SIL's measurements")
+    # the whole native lockstep (core + plant through its cfunc), no link
+    native_s = math.inf
+    for _ in range(repeats):
+        dev = SilDevice(rig.RigPlant(rig.RigParams().with_sensor(1.0), seed=seed))
+        cpu, tx = drive(dev, sched)
+        dev.close()
+        native_s = min(native_s, cpu)
+    sim_s = ticks * dt
+    return {
+        "ticks": ticks,
+        "core_ns_per_tick": core_s / ticks * 1e9,
+        "plant_ns_per_step": plant_s / ticks * 1e9,
+        "native_ns_per_tick": native_s / ticks * 1e9,
+        "floor_realtime_factor": sim_s / (core_s + plant_s),
+        "native_realtime_factor": sim_s / native_s,
+        "schedule": sched,
+    }
+
+
+def bench_batch(sched: Schedule, rigs: int, threads: int, seed: int) -> dict:
+    """`rigs` independent SIL devices (seeds seed..seed+rigs-1) through the same episodes,
+    stepped together segment by segment, split over `threads` threads (sil_run releases the GIL)."""
+    devs = [
+        SilDevice(rig.RigPlant(rig.RigParams().with_sensor(1.0), seed=seed + k))
+        for k in range(rigs)
+    ]
+    groups = [devs[k::threads] for k in range(threads)]
+
+    def run_group(group):
+        t0 = time.thread_time()
+        for k, (_tick, data) in enumerate(sched.sends):
+            until = sched.sends[k + 1][0] if k + 1 < len(sched.sends) else sched.total_ticks
+            for d in group:
+                d.rx(data)
+            for d in group:
+                while d.ticks < until:
+                    d.run(min(until - d.ticks, 65000))
+                    d.tx()
+        return time.thread_time() - t0
+
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    if threads == 1:
+        thread_cpu = [run_group(groups[0])]
+    else:
+        with ThreadPoolExecutor(threads) as pool:
+            thread_cpu = list(pool.map(run_group, groups))
+    wall = time.perf_counter() - wall0
+    cpu = time.process_time() - cpu0
+    for d in devs:
+        d.close()
+    sim_s = rigs * sched.total_ticks / 6500.0
+    return {
+        "rigs": rigs,
+        "threads": threads,
+        "sim_s": sim_s,
+        "wall_s": wall,
+        "cpu_s": cpu,
+        "realtime_factor_wall": sim_s / wall,
+        # per core: each thread's simulated seconds over its own CPU time, summed over threads
+        "realtime_factor_cpu": sum(
+            len(g) * sched.total_ticks / 6500.0 / c for g, c in zip(groups, thread_cpu, strict=True)
+        ),
+    }
+
+
+def link_config(seed: int) -> dict:
+    """The SET_CONFIG values bench_sil sends (the device's defaults with the matched gains)."""
+    link = Link.open(f"sil://?seed={seed}&noise=1")
+    cfg = link.request(P.GetConfig())
+    link.close()
+    values = {k: getattr(cfg, k) for k in P.SetConfig.__dataclass_fields__}
+    values.update(rig.matched_gains())
+    return values
+
+
 def main(argv=None) -> int:
     from benchjson import merge_json  # bench/ helper (this script's directory is on sys.path)  # noqa: PLC0415 (heavy; loaded only when used)
 
@@ -131,25 +356,63 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, default=40)
     ap.add_argument("--frequency-hz", type=float, default=1.0)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--repeats", type=int, default=5, help="runs of each figure; the best counts")
+    ap.add_argument("--batch-rigs", type=int, default=8)
     ap.add_argument("--out", type=Path, default=ROOT / "build" / "bench.json")
     args = ap.parse_args(argv)
     load0 = os.getloadavg()[0]
     bench_sil(2, args.frequency_hz, args.seed)  # warm-up: library, numba cache, imports
-    sil = bench_sil(args.episodes, args.frequency_hz, args.seed)
+    runs = [bench_sil(args.episodes, args.frequency_hz, args.seed) for _ in range(args.repeats)]
+    sil = min(runs, key=lambda r: r["cpu_s"])
+    best_wall = min(r["wall_s"] for r in runs)
     ns_tick = bench_idle_ticks(10.0)
+    config = link_config(args.seed)
+    trajs = list(trajectories(args.episodes, args.seed, args.frequency_hz))
+    floor = bench_floor(config, trajs, args.seed, args.repeats)
+    sched = floor.pop("schedule")
+    batch1 = max(
+        (bench_batch(sched, args.batch_rigs, 1, args.seed) for _ in range(args.repeats)),
+        key=lambda b: b["realtime_factor_cpu"],
+    )
+    batch2 = max(
+        (bench_batch(sched, args.batch_rigs, 2, args.seed) for _ in range(args.repeats)),
+        key=lambda b: b["realtime_factor_cpu"],
+    )
     pe = bench_peer(args.frequency_hz, args.seed)
     load1 = os.getloadavg()[0]
+    sil_cpu = sil["sim_s"] / sil["cpu_s"]
+    sil_wall = sil["sim_s"] / best_wall
     out = {
-        "sil_realtime_factor": round(sil["sim_s"] / sil["wall_s"], 1),
+        # through the link, as an experiment drives a board: best wall time of the repeats
+        "sil_realtime_factor": round(sil_wall, 1),
+        # the same run per second of this process's CPU time (best of the repeats): what one
+        # dedicated core gives when the machine is shared (the wall figure above is then lower)
+        "sil_realtime_factor_cpu": round(sil_cpu, 1),
+        # the core's tick alone + the plant step alone, each in a tight native loop, CPU time
+        "sil_floor_realtime_factor": round(floor["floor_realtime_factor"], 1),
+        # the C++ lockstep (core + plant cfunc) on the same episodes without the link, CPU time
+        "sil_native_realtime_factor": round(floor["native_realtime_factor"], 1),
+        "sil_cpu_over_floor": round(floor["floor_realtime_factor"] / sil_cpu, 3),
+        # rigs x simulated seconds per CPU second of one core (one thread steps all rigs)
+        "sil_batch_realtime_factor": round(batch1["realtime_factor_cpu"], 1),
+        # the same rigs split over two threads: the sum of each thread's rate per own CPU second
+        "sil_batch_realtime_factor_2_cores": round(batch2["realtime_factor_cpu"], 1),
         "peer_scipy_realtime_factor": round(pe.realtime_factor, 2),
+        "sil_over_peer_scipy": round(sil_wall / pe.realtime_factor, 2),
         "sil_idle_ns_per_tick": round(ns_tick, 1),
-        # the same run per second of this process's CPU time: what one dedicated core gives
-        # when the machine is shared (the wall figure above is then lower)
-        "sil_realtime_factor_cpu": round(sil["sim_s"] / sil["cpu_s"], 1),
         "sil_bench_detail": {
             **{k: (round(v, 3) if isinstance(v, float) else v) for k, v in sil.items()},
+            "repeats": args.repeats,
+            "best_wall_s": round(best_wall, 3),
             "frequency_hz": args.frequency_hz,
             "telemetry_hz": 100,
+            "core_ns_per_tick": round(floor["core_ns_per_tick"], 1),
+            "plant_ns_per_step": round(floor["plant_ns_per_step"], 1),
+            "native_ns_per_tick": round(floor["native_ns_per_tick"], 1),
+            "link_ns_per_tick": round(sil["cpu_s"] / floor["ticks"] * 1e9, 1),
+            "batch_rigs": args.batch_rigs,
+            "batch_1_thread_wall_realtime_factor": round(batch1["realtime_factor_wall"], 1),
+            "batch_2_threads_wall_realtime_factor": round(batch2["realtime_factor_wall"], 1),
             "peer_episode_s": pe.episode_s,
             "peer_wall_s": round(pe.wall_s, 3),
             "peer_rhs_evaluations": pe.rhs_evaluations,
@@ -161,23 +424,34 @@ def main(argv=None) -> int:
         print(f"bench/sil.py: {sil['incomplete']} episodes did not complete", file=sys.stderr)
         return 1
     merge_json(args.out, out)
+    d = out["sil_bench_detail"]
     print(
-        f"sil_realtime_factor {out['sil_realtime_factor']}  ({sil['episodes']} episodes, "
-        f"{sil['sim_s']:.1f} s simulated in {sil['wall_s']:.2f} s, {sil['telemetry']} telemetry "
-        "frames)"
+        f"sil_realtime_factor {out['sil_realtime_factor']} wall, {out['sil_realtime_factor_cpu']} "
+        f"per CPU second  ({sil['episodes']} episodes through the link, {sil['sim_s']:.1f} s "
+        f"simulated, {sil['telemetry']} telemetry frames; best of {args.repeats})"
+    )
+    print(
+        f"sil_floor_realtime_factor {out['sil_floor_realtime_factor']}  (core tick "
+        f"{d['core_ns_per_tick']} ns + plant step {d['plant_ns_per_step']} ns; the link-driven "
+        f"run costs {d['link_ns_per_tick']} ns per tick, {out['sil_cpu_over_floor']}x the floor)"
+    )
+    print(
+        f"sil_native_realtime_factor {out['sil_native_realtime_factor']}  (C++ lockstep, "
+        f"{d['native_ns_per_tick']} ns per tick, no link)"
+    )
+    print(
+        f"sil_batch_realtime_factor {out['sil_batch_realtime_factor']} on one core, "
+        f"{out['sil_batch_realtime_factor_2_cores']} on two  ({args.batch_rigs} rigs; wall "
+        f"{d['batch_1_thread_wall_realtime_factor']} / {d['batch_2_threads_wall_realtime_factor']})"
     )
     print(
         f"peer_scipy_realtime_factor {out['peer_scipy_realtime_factor']}  "
-        f"({pe.episode_s:.1f} s in {pe.wall_s:.2f} s, {pe.rhs_evaluations} rhs evaluations)"
-    )
-    print(
-        f"sil_realtime_factor_cpu {out['sil_realtime_factor_cpu']}  (per CPU second of this "
-        "process)"
+        f"({pe.episode_s:.1f} s in {pe.wall_s:.2f} s, {pe.rhs_evaluations} rhs evaluations; "
+        f"the SIL is {out['sil_over_peer_scipy']}x faster)"
     )
     print(
         f"sil_idle_ns_per_tick {out['sil_idle_ns_per_tick']}  (load average {load0:.2f} -> "
-        f"{load1:.2f} "
-        f"on {os.cpu_count()} cores)"
+        f"{load1:.2f} on {os.cpu_count()} cores)"
     )
     return 0
 

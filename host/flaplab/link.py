@@ -301,11 +301,19 @@ class Link:
         """The first queued unsolicited message of `types` (any, if none given) accepted by
         `where`; reads (with keepalive) up to timeout_s for it, else LinkTimeout."""
         deadline = self.clock() + timeout_s
+        queue = self._queue
+        seen = 0  # messages already looked at: only what arrived since is looked at again
+        dropped = self.counters.unsolicited_overflow
         while True:
-            for i, m in enumerate(self._queue):
+            # an overflow drops the oldest (self._frame), shifting what was already looked at
+            seen = max(0, seen - (self.counters.unsolicited_overflow - dropped))
+            dropped = self.counters.unsolicited_overflow
+            for i in range(seen, len(queue)):
+                m = queue[i]
                 if (not types or isinstance(m, types)) and (where is None or where(m)):
-                    del self._queue[i]
+                    del queue[i]
                     return m
+            seen = len(queue)
             now = self.clock()
             if now >= deadline:
                 names = ", ".join(t.NAME for t in types) or "any message"

@@ -126,6 +126,12 @@ from numba import carray, cfunc, njit, types
 # and reciprocal division are allowed; results are deterministic for a build on a machine.
 _FASTMATH = {"contract", "arcp"}
 _jit = njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
+# The per-step path (the model terms, RK4, the sensor and its RNG) is inlined by numba into
+# `plant_step`, so the step is one function the optimiser sees whole: no call, status check or
+# tuple through memory between its parts (a third faster than calls). `plant_step` itself is not
+# inlined: the SIL's cfunc, `RigPlant.step` and the loops below all call that one compiled step,
+# so they agree bit for bit (inlined into different callers, FMA contraction could differ).
+_jit_inline = njit(cache=True, error_model="numpy", fastmath=_FASTMATH, inline="always")
 
 STANDARD_GRAVITY_M_S2 = 9.80665
 COUNT_AMPS = 0.0086  # one Mechaduino VREF count, A (MECHADUINO.md)
@@ -339,24 +345,24 @@ CTX_LEN = N_PARAMS + 11
 # ------------------------------------------------------------------------------------------------
 # model terms. Each is written once on precomputed sines/cosines (the `_..._sc` functions, what
 # `rhs` calls: three trigonometric calls per evaluation) and exposed on angles for everyone else.
-@_jit
+@_jit_inline
 def _mass_matrix_sc(s2, p):
     m11 = p[P_M11_BASE] + p[P_J2X] + (p[P_J2Y] - p[P_J2X]) * s2 * s2
     return m11, 0.0, 0.0, p[P_M22]
 
 
-@_jit
+@_jit_inline
 def _coriolis_matrix_sc(s2, c2, q1d, q2d, p):
     h = (p[P_J2Y] - p[P_J2X]) * 2.0 * s2 * c2  # dM11/dq2 = (J2y - J2x) sin 2q2
     return 0.5 * h * q2d, 0.5 * h * q1d, -0.5 * h * q1d, 0.0
 
 
-@_jit
+@_jit_inline
 def _gravity_vector_sc(s1, p):
     return p[P_MGR] * s1, 0.0
 
 
-@_jit
+@_jit_inline
 def _drag_torque_sc(c2, q1d, p):
     return -p[P_KDRAG] * abs(c2) * q1d * abs(q1d)
 
@@ -404,14 +410,14 @@ def drag_torque(q2, q1d, p):
     return _drag_torque_sc(math.cos(q2), q1d, p)
 
 
-@_jit
+@_jit_inline
 def coulomb_friction_torque(q1d, p):
     """The q1 dry friction (N m, opposing q1'): f_c tanh(q1' / v_c),
     v_c = COULOMB_SMOOTHING_RAD_S."""
     return p[P_FC] * math.tanh(q1d * (1.0 / COULOMB_SMOOTHING_RAD_S))
 
 
-@_jit
+@_jit_inline
 def motor_torque(u_counts, p):
     """q1 motor torque (N m) for effort u: torque constant x effort, saturated at the driver."""
     u = u_counts
@@ -423,7 +429,7 @@ def motor_torque(u_counts, p):
     return p[P_KT] * u
 
 
-@_jit
+@_jit_inline
 def servo_torque(q2_cmd, q2, q2d, p):
     """The q2 hobby servo (N m): PD position loop, torque within the motor's torque-speed line."""
     tau = p[P_SERVO_KP] * (q2_cmd - q2) - p[P_SERVO_KD] * q2d
@@ -442,7 +448,7 @@ def servo_torque(q2_cmd, q2, q2d, p):
     return tau
 
 
-@_jit
+@_jit_inline
 def _accelerations_sc(s1, s2, c2, q1d, q2d, tau1, tau2, p):
     m11, m12, m21, m22 = _mass_matrix_sc(s2, p)
     c11, c12, c21, c22 = _coriolis_matrix_sc(s2, c2, q1d, q2d, p)
@@ -462,7 +468,7 @@ def accelerations(q1, q2, q1d, q2d, tau1, tau2, p):
     return _accelerations_sc(math.sin(q1), math.sin(q2), math.cos(q2), q1d, q2d, tau1, tau2, p)
 
 
-@_jit
+@_jit_inline
 def _rhs_sc(s1, s2, c2, q2, q1d, q2d, u_counts, q2_cmd, p):
     tau1 = motor_torque(u_counts, p)
     tau2 = servo_torque(q2_cmd, q2, q2d, p)
@@ -479,7 +485,7 @@ def rhs(q1, q2, q1d, q2d, u_counts, q2_cmd, p):
 _SMALL_ANGLE_RAD = 0.02
 
 
-@_jit
+@_jit_inline
 def _sincos_shift(x, s, c, d):
     """(sin(x + d), cos(x + d)) from s = sin x, c = cos x by the angle-addition formulas, with
     sin d and cos d from their Taylor series when |d| < 0.02 rad (truncation below 1e-18), else
@@ -493,7 +499,7 @@ def _sincos_shift(x, s, c, d):
     return s * cd + c * sd, c * cd - s * sd
 
 
-@_jit
+@_jit_inline
 def rk4_step(q1, q2, q1d, q2d, u_counts, q2_cmd, dt, p):
     """One classical RK4 step of length dt (s), inputs held. Returns the new (q1, q2, q1', q2')."""
     s1 = math.sin(q1)
@@ -531,7 +537,7 @@ _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
 _MIX2 = np.uint64(0x94D049BB133111EB)
 
 
-@_jit
+@_jit_inline
 def _splitmix64(state):
     """(new_state, output) of splitmix64."""
     s = state + _GOLDEN
@@ -541,7 +547,7 @@ def _splitmix64(state):
     return s, z ^ (z >> np.uint64(31))
 
 
-@_jit
+@_jit_inline
 def _normal(ctx):
     """One standard normal draw from the context's RNG (Box-Muller; the pair's second value is
     kept in the context for the next draw)."""
@@ -562,7 +568,7 @@ def _normal(ctx):
     return r * math.cos(t)
 
 
-@_jit
+@_jit_inline
 def measure_q1(ctx):
     """The encoder reading of the context's current q1 (rad), with its noise and quantisation."""
     q = ctx[X_Q1]

@@ -153,6 +153,18 @@ def test_wait_for_filters_and_leaves_other_messages_queued_in_order():
         link.wait_for(P.EpisodeResult, timeout_s=0.5)
 
 
+def test_wait_for_finds_its_message_while_older_ones_overflow_the_queue():
+    dev = FakeDevice(episode_samples=50)
+    link = link_to(dev, LinkOptions(max_queued=4))
+    link.request(trajectory(1))
+    link.request(P.Start())
+    result = link.wait_for(P.EpisodeResult, timeout_s=5.0)
+    assert result.episode_id == 1
+    assert link.counters.unsolicited_overflow > 0
+    rest = [m.sample_index for m in link.drain()]
+    assert rest == sorted(rest) and len(rest) == 3
+
+
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_garbage_dropped_and_flipped_bytes_never_deliver_a_wrong_message(seed):
     dev = FakeDevice(episode_samples=200, telemetry_period_s=0.005)

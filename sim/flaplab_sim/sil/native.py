@@ -124,15 +124,31 @@ class SilDevice:
     moves only in `run`. Close it (or use it as a context manager) to free the native device.
     """
 
-    def __init__(self, plant: rig.RigPlant, gravity_gain_counts: float | None = None) -> None:
+    def __init__(
+        self,
+        plant: rig.RigPlant,
+        gravity_gain_counts: float | None = None,
+        *,
+        step_fn_address: int | None = None,
+        step_ctx: ctypes.Array | None = None,
+    ) -> None:
+        """`plant` is the rig the device drives. Benchmarks that time the firmware core alone pass
+        `step_fn_address` (a sil_plant_step_fn, e.g. a replay of recorded measurements) and its
+        context `step_ctx` instead of the rig model's step; `plant` then gives only the first
+        measurement and the default gravity gain."""
         self.lib = load_library()
         self.plant = plant
         gain = (
             plant.params.gravity_gain_counts if gravity_gain_counts is None else gravity_gain_counts
         )
         self.gravity_gain_counts = float(gain)
-        self._fn_addr = ctypes.c_void_p(rig.plant_step_cfunc.address)
-        self._ctx = plant.ctx_pointer
+        if step_fn_address is None:
+            self._fn_addr = ctypes.c_void_p(rig.plant_step_cfunc.address)
+            self._ctx = plant.ctx_pointer
+        else:
+            self._fn_addr = ctypes.c_void_p(step_fn_address)
+            self._ctx = ctypes.cast(step_ctx, ctypes.POINTER(ctypes.c_double))
+            self._ctx_keep = step_ctx
         self._dev = self.lib.sil_create(
             self._fn_addr, self._ctx, plant.q1_meas_rad, ctypes.c_float(self.gravity_gain_counts)
         )
@@ -192,25 +208,33 @@ class SilDevice:
         return int(self._pending(self.handle))
 
     def tx(self) -> bytes:
-        """All device -> host bytes waiting (b"" if none)."""
-        h = self.handle
-        n = self._pending(h)
-        if n == 0:
-            return b""
-        if n > len(self._buf):
-            self._buf = ctypes.create_string_buffer(max(n, 2 * len(self._buf)))
-        got = self._tx(h, self._buf, n)
-        return self._buf[:got]
+        """All device -> host bytes waiting (b"" if none). One native call when they fit the
+        buffer (the common case), so the per-frame host path stays short."""
+        h = self._dev
+        if not h:
+            raise SimError("the SIL device is closed")
+        buf = self._buf
+        got = self._tx(h, buf, len(buf))
+        if got < len(buf):
+            return buf[:got] if got else b""
+        out = bytearray(buf.raw)
+        while got == len(buf):
+            got = self._tx(h, buf, len(buf))
+            out += buf[:got]
+        return bytes(out)
 
     def run(self, max_ticks: int, tx_threshold: int = 0, trace: ctypes.Array | None = None) -> int:
         """Run up to max_ticks ticks, stopping after a tick that leaves >= tx_threshold bytes
         pending (0: never early). Returns the ticks run."""
         if max_ticks <= 0:
             return 0
+        h = self._dev
+        if not h:
+            raise SimError("the SIL device is closed")
         if trace is None:
-            ran = int(self._run(self.handle, max_ticks, tx_threshold, None, 0))
+            ran = self._run(h, max_ticks, tx_threshold, None, 0)
         else:
-            ran = int(self._run(self.handle, max_ticks, tx_threshold, trace, len(trace)))
+            ran = self._run(h, max_ticks, tx_threshold, trace, len(trace))
         self._ticks += ran
         return ran
 
