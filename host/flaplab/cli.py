@@ -55,6 +55,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "flaplab.commands.rl",
         "chapter 4: train DDPG on the pendulum (rl train --punishment end|step)",
     ),
+    "sweep": (
+        "flaplab.commands.sweep",
+        "a grid of experiments x optimisers x seeds as Ray tasks (sweep EXPERIMENT... --optimisers "
+        "ac,cmaes --seeds 5 --set FIELD=V1,V2 [--address ADDR])",
+    ),
     "compare": (
         "flaplab.commands.compare",
         "optimisers over seeds on one experiment (compare EXPERIMENT --optimisers "

@@ -24,3 +24,11 @@ def repo_root() -> Path:
 def build_dir() -> Path:
     """The build output directory (native libraries, benchmarks, fuzz results)."""
     return repo_root() / "build"
+
+
+def runs_dir() -> Path:
+    """Where runs go by default: runs/ of the checkout, or ./runs for an installed flaplab."""
+    try:
+        return repo_root() / "runs"
+    except FlaplabError:
+        return Path.cwd() / "runs"

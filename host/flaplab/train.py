@@ -287,23 +287,7 @@ def resume_run(
     if state is not None:
         optimiser.load_state_dict(state)
     for rec in run.episodes[covered:]:
-        z_rec = np.asarray(rec["action"], dtype=np.float64)
-        z_ask = optimiser.ask()
-        if z_ask.shape != z_rec.shape or not np.allclose(z_ask, z_rec, rtol=0.0, atol=REPLAY_ATOL):
-            diff = float(np.max(np.abs(z_ask - z_rec))) if z_ask.shape == z_rec.shape else math.inf
-            msg = (
-                f"replaying episode {rec['episode']}: the optimiser asks a different action than "
-                "the run "
-                f"recorded (max |dz| = {diff:.3g}); different software versions or thread counts?"
-            )
-            if not force:
-                raise FlaplabError(
-                    msg
-                    + " Nothing was changed; `resume --force` continues from the recorded actions"
-                    + " anyway"
-                )
-            say(f"warning: {msg}; continuing (--force)")
-        optimiser.tell(z_rec, float(rec["reward"]))
+        replay_episode(optimiser, rec, force=force, say=say)
     if partial:
         say(
             f"{run.path / 'episodes.jsonl'}: the last line was cut off when the run stopped "
@@ -334,6 +318,34 @@ def resume_run(
     finally:
         evaluator.close()
     return run.path
+
+
+def replay_episode(
+    optimiser: Optimiser,
+    rec: dict[str, Any],
+    force: bool = False,
+    say: Callable[[str], None] = print,
+) -> None:
+    """Replay one recorded episode through the optimiser: ask, check that it asks the recorded
+    action (within REPLAY_ATOL), tell the recorded reward. A different ask is FlaplabError
+    (nothing is changed), or with `force` a warning and the recorded action is told anyway.
+    The one replay of resume and of flaplab.compare."""
+    z_rec = np.asarray(rec["action"], dtype=np.float64)
+    z_ask = optimiser.ask()
+    if z_ask.shape != z_rec.shape or not np.allclose(z_ask, z_rec, rtol=0.0, atol=REPLAY_ATOL):
+        diff = float(np.max(np.abs(z_ask - z_rec))) if z_ask.shape == z_rec.shape else math.inf
+        msg = (
+            f"replaying episode {rec['episode']}: the optimiser asks a different action than the "
+            f"run recorded (max |dz| = {diff:.3g}); different software versions or thread counts?"
+        )
+        if not force:
+            raise FlaplabError(
+                msg
+                + " Nothing was changed; `resume --force` continues from the recorded actions"
+                + " anyway"
+            )
+        say(f"warning: {msg}; continuing (--force)")
+    optimiser.tell(z_rec, float(rec["reward"]))
 
 
 def _stderr(msg: str) -> None:

@@ -62,7 +62,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--jobs",
         type=int,
         default=1,
-        help="processes for independent runs (SIL/shape only; default 1)",
+        help="CPUs for independent runs: 1 runs them one after another in this process, more "
+        "run them as Ray tasks on an embedded instance (default 1; a board's runs always go one "
+        "at a time)",
+    )
+    p.add_argument(
+        "--address",
+        help="run the trials on this Ray cluster (auto, HOST:PORT) instead of this machine",
     )
     p.add_argument(
         "--budgets", metavar="B,...", help="extra budgets to evaluate recommendations at"
@@ -106,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
         default_episodes=args.episodes,
         rig=args.rig,
         jobs=args.jobs,
+        address=args.address,
         extra_budgets=extra,
     )
     summary = compare(spec, progress=not args.no_progress)
