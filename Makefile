@@ -4,6 +4,7 @@
 #                     system toolchains (arm-none-eabi) when they are missing and we may install them
 #   make test         lint, native C++ tests, cross-compile checks, then the whole pytest suite
 #   make lint         ruff (lint + format check) on every Python file
+#   make test-quick   the inner loop: pytest without the tests marked slow (make test runs all)
 #   make demo         a short energy-minimisation run on the SIL emulator, with progress and plots
 #   make fuzz         the long protocol fuzz run -> build/fuzz.json
 #   make bench        firmware tick cost and SIL speed -> build/bench.json
@@ -31,7 +32,7 @@ FIRMWARE_TARGETS :=
 FUZZ_TARGETS :=
 BENCH_TARGETS :=
 
-.PHONY: help setup setup-system lint test native-test pytest fuzz bench bench-optim demo firmware flash clean
+.PHONY: help setup setup-system lint test test-quick native-test pytest fuzz bench bench-optim demo firmware flash clean
 
 help:
 	@sed -n '/^[^#]/q;p' Makefile | sed 's/^# \{0,1\}//'
@@ -64,6 +65,9 @@ lint: setup
 	$(VENV)/bin/ruff format --check .
 
 test: lint native-test pytest
+
+test-quick: setup
+	$(PY) -m pytest -q -n $(JOBS) -m "not slow" tests
 
 fuzz: setup $(FUZZ_TARGETS)
 

@@ -54,6 +54,7 @@ CASES = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("what,folders,site,names,walk,forbidden", CASES, ids=[c[0] for c in CASES])
 def test_each_package_imports_with_only_its_own_dependencies(
     what, folders, site, names, walk, forbidden
@@ -67,6 +68,7 @@ def test_each_package_imports_with_only_its_own_dependencies(
     assert int(proc.stdout) >= len(names)
 
 
+@pytest.mark.slow
 def test_sil_urls_open_once_the_link_module_is_imported():
     paths = [str(ROOT / "host"), str(ROOT / "sim"), SITE]
     code = (

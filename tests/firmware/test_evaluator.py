@@ -29,6 +29,7 @@ def random_axis(rng: np.random.Generator, harmonics: int, limit: float) -> np.nd
     return c
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", range(8))
 def test_the_evaluator_matches_double_precision_within_1e_3_rad(seed):
     lib = core_lib()

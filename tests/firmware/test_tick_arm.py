@@ -7,6 +7,7 @@ from __future__ import annotations
 import importlib.util
 import subprocess
 
+import pytest
 from fwlib import ROOT
 
 
@@ -18,6 +19,7 @@ def load_bench():
     return mod
 
 
+@pytest.mark.slow
 def test_no_float_division_or_heap_routine_runs_in_any_tick_of_an_episode():
     bench = load_bench()
     r = bench.measure(5.0)

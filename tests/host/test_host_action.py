@@ -105,6 +105,7 @@ def test_peak_bound_matches_hand_computed_cases(coeffs, expected):
     assert peak_bound_rad(coeffs) == pytest.approx(expected, rel=1e-12)
 
 
+@pytest.mark.slow
 def test_peak_bound_is_never_below_the_true_peak():
     rng = np.random.default_rng(7)
     theta = np.linspace(0, 2 * np.pi, 40_001)

@@ -64,6 +64,7 @@ def run_cli(*args, env=None):
     )
 
 
+@pytest.mark.slow
 def test_info_prints_hello_config_and_status_of_the_sil():
     res = run_cli("info", "sil://?seed=1")
     assert res.returncode == 0, res.stderr
@@ -79,6 +80,7 @@ def test_info_prints_hello_config_and_status_of_the_sil():
         assert text in res.stdout
 
 
+@pytest.mark.slow
 def test_calibrate_on_the_sil_is_one_clear_line_saying_it_cannot():
     res = run_cli("calibrate", "sil://", "run")
     assert res.returncode == 2 and res.stderr.count("\n") == 1

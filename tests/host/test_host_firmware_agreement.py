@@ -37,6 +37,7 @@ def spaces():
     yield "ratio_2", load_experiment("ratio_2").action, 2_000, 1.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name, space, n, scale", list(spaces()), ids=[s[0] for s in spaces()])
 def test_host_and_firmware_agree_on_random_actions(name, space, n, scale):
     rng = np.random.default_rng(20240611)

@@ -26,6 +26,7 @@ def identified(tmp_path_factory):
     return d, truth, rig, out
 
 
+@pytest.mark.slow
 def test_identification_recovers_the_inertia_and_gravity_of_a_perturbed_noisy_rig(identified):
     d, truth, _, out = identified
     fitted = load_rig(out)
@@ -58,6 +59,7 @@ def test_identification_recovers_the_inertia_and_gravity_of_a_perturbed_noisy_ri
     assert (d / "rig.episodes.npz").is_file()
 
 
+@pytest.mark.slow
 def test_identification_is_deterministic_for_a_seed(identified, tmp_path):
     _, _, rig, out = identified
     again = tmp_path / "again.toml"
@@ -65,6 +67,7 @@ def test_identification_is_deterministic_for_a_seed(identified, tmp_path):
     assert load_rig(again) == load_rig(out)
 
 
+@pytest.mark.slow
 def test_the_twin_predicts_the_held_out_effort_of_the_rig(identified, capsys):
     d, _, _, out = identified
     rig = twin_url(d / "truth.toml", seed=9, noise=1.0)

@@ -46,6 +46,7 @@ def test_registry_names_the_host_optimisers_with_their_typed_configs():
         assert cfg_cls.name == name and callable(opt_cls)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name, config", [("random", None), ("ac", small_ac())])
 def test_asks_are_inside_the_box_and_deterministic_for_a_seed(name, config):
     a = drive(make(name, config, seed=4), 30)
@@ -128,6 +129,7 @@ def test_actor_output_is_tanh_bounded_and_moves_up_the_critic():
     assert objective(opt.recommend()) > start
 
 
+@pytest.mark.slow
 def test_actor_critic_on_the_square_wave_improves_on_its_own_random_warm_up():
     # the report's table 5.1 settings (networks, rates, batch, buffer, noise), shortened: 60 random
     # episodes, then 120 of the actor-critic

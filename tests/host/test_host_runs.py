@@ -27,6 +27,7 @@ def reference(small_square, tmp_path):
     return exp_file, episodes_of(run)
 
 
+@pytest.mark.slow
 def test_a_run_records_every_episode_with_its_fields_and_the_versions(reference, tmp_path):
     _, eps = reference
     assert [e["episode"] for e in eps] == list(range(120))
@@ -74,6 +75,7 @@ def cut_run(ref_dir, n, dest):
     return lines
 
 
+@pytest.mark.slow
 def test_stopping_anywhere_and_resuming_gives_exactly_the_uninterrupted_run(reference, tmp_path):
     _, ref = reference
     for stop in (1, 9, 40, 77):  # before/at/after checkpoints, in and after the warm-up
@@ -102,6 +104,7 @@ def test_a_cut_off_last_line_is_dropped_with_a_message_and_that_episode_runs_aga
     assert [e["action"] for e in got] == [e["action"] for e in ref]
 
 
+@pytest.mark.slow
 def test_plotting_a_run_with_a_cut_off_line_reads_it_and_changes_nothing(
     reference, tmp_path, capsys
 ):
@@ -120,6 +123,7 @@ def test_plotting_a_run_with_a_cut_off_line_reads_it_and_changes_nothing(
     assert tree_digest(d) == before
 
 
+@pytest.mark.slow
 def test_resuming_a_complete_run_changes_nothing_and_extending_it_continues(reference, tmp_path):
     exp_file, _ = reference
     d = tmp_path / "ext"
@@ -193,6 +197,7 @@ def test_a_new_run_refuses_a_directory_that_holds_something(small_square, tmp_pa
     assert (tmp_path / "full" / "x").read_text() == "keep me"
 
 
+@pytest.mark.slow
 def test_sigkill_mid_run_then_resume_finds_every_episode_exactly_once(small_square, tmp_path):
     exp_file = small_square(name="kill_me", episodes=160, checkpoint_every=9, warmup=40)
     d = tmp_path / "killed"
@@ -207,6 +212,7 @@ def test_sigkill_mid_run_then_resume_finds_every_episode_exactly_once(small_squa
     assert [e["action"] for e in got] == [e["action"] for e in episodes_of(ref)]
 
 
+@pytest.mark.slow
 def test_cli_errors_are_one_line(tmp_path):
     res = subprocess.run(
         flaplab_cmd("resume", tmp_path / "nothing-here"),

@@ -218,6 +218,7 @@ EXPERIMENT = BASE.replace(
 """
 
 
+@pytest.mark.slow
 def test_a_sil_run_killed_mid_run_resumes_with_every_episode_exactly_once(tmp_path):
 
     from host_helpers import train_and_kill  # noqa: PLC0415 (heavy; loaded only when used)

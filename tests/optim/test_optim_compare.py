@@ -60,6 +60,7 @@ def _digest(paths) -> str:
     return h.hexdigest()
 
 
+@pytest.mark.slow
 def test_compare_stores_runs_judges_recommendations_noise_free_and_reuses_finished_runs(
     small_square, tmp_path, capsys
 ):
@@ -214,6 +215,7 @@ def test_only_the_fixed_frequency_square_wave_has_an_exact_optimum():
     assert exact_optimum(load_experiment("ratio_2")) is None
 
 
+@pytest.mark.slow
 def test_on_the_sil_runs_are_noisy_and_recommendations_are_judged_without_noise(tmp_path):
     out = tmp_path / "ratio"
     argv = [

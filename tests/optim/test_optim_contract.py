@@ -44,6 +44,7 @@ def test_the_registry_names_both_optimisers_with_their_config_classes():
     assert CMAESConfig.name == "cmaes" and BOConfig.name == "bo"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name,config,before,after", CASES)
 def test_every_ask_and_every_recommendation_lies_in_the_box(name, config, before, after):
     # the optimum sits outside the box in most coordinates: the search presses against the bounds
@@ -56,6 +57,7 @@ def test_every_ask_and_every_recommendation_lies_in_the_box(name, config, before
         assert np.all(np.isfinite(z)) and np.all(np.abs(z) <= 1.0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name,config,before,after", CASES)
 def test_the_same_seed_gives_the_same_asks_and_another_seed_other_asks(name, config, before, after):
     f = noisy(sphere(np.full(DIM, 0.3)), 0.01)
@@ -66,6 +68,7 @@ def test_the_same_seed_gives_the_same_asks_and_another_seed_other_asks(name, con
     assert not np.allclose(a, c)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name,config,before,after", CASES)
 def test_a_state_dict_restored_mid_run_asks_exactly_what_the_uninterrupted_run_asks(
     name, config, before, after

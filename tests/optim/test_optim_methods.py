@@ -123,6 +123,7 @@ def test_bo_recommends_the_observed_point_with_the_best_posterior_mean():
     assert np.allclose(observed[fitted["best"]], rec)
 
 
+@pytest.mark.slow
 def test_bo_caps_its_training_set_at_the_points_nearest_the_trust_region_centre():
     cfg = dataclasses.replace(FAST_BO, max_train_points=6)
     opt = BayesOpt(cfg, dim=3, seed=7, budget=30)
@@ -153,6 +154,7 @@ def test_bo_trust_region_shrinks_after_failures_and_restarts_below_its_minimum()
     assert opt._tr["length"] == min(2 * lengths[-1], cfg.tr_length_max)
 
 
+@pytest.mark.slow
 def test_bo_finds_a_sphere_optimum_faster_than_random_search():
     centre = np.array([0.4, -0.3, 0.2])
     f = sphere(centre)
@@ -173,6 +175,7 @@ def square():
     return exp, ShapeEvaluator(exp), exp.reward.optimum_reward(exp.action.q1.harmonics)
 
 
+@pytest.mark.slow
 def test_cmaes_reaches_the_square_waves_exact_optimum(square):
     exp, ev, optimum = square
     opt = CMAES(CMAESConfig(), dim=exp.action.dim, seed=0, budget=1200)
@@ -180,6 +183,7 @@ def test_cmaes_reaches_the_square_waves_exact_optimum(square):
     assert ev(opt.recommend()).reward >= optimum / 0.999  # within 0.1 % of the optimal error
 
 
+@pytest.mark.slow
 def test_bo_closes_most_of_the_square_wave_gap_in_a_few_dozen_episodes(square):
     exp, ev, optimum = square
     rng = np.random.default_rng(0)

@@ -7,6 +7,8 @@ from __future__ import annotations
 import json
 import sys
 
+import pytest
+
 from flaplab import protocol as P
 from flaplab.paths import repo_root
 
@@ -17,6 +19,7 @@ import fuzz_py  # noqa: E402
 import run as fuzz_run  # noqa: E402
 
 
+@pytest.mark.slow
 def test_a_short_fuzz_run_of_both_decoders_finds_nothing(fuzz_decoder, vector_driver, tmp_path):
     out = tmp_path / "fuzz.json"
     status = fuzz_run.main(

@@ -126,6 +126,7 @@ def first_actions(seed, steps):
     return np.concatenate(log.actions)
 
 
+@pytest.mark.slow
 def test_same_seed_gives_the_same_first_1000_actions_of_a_learning_agent():
     a = first_actions(21, 1000)
     b = first_actions(21, 1000)

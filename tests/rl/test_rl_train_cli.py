@@ -32,6 +32,7 @@ EPISODE_KEYS = {
 }
 
 
+@pytest.mark.slow
 def test_a_short_training_run_through_the_cli_stores_a_complete_run(tmp_path):
     run_dir = tmp_path / "run"
     env = {**os.environ, "FLAPLAB_ROOT": str(ROOT)}

@@ -83,6 +83,7 @@ def test_mass_matrix_is_the_reports_jacobian_adjoint_inertia_product():
         )
 
 
+@pytest.mark.slow
 def test_closed_forms_match_the_sympy_derivation():
     sp = pytest.importorskip("sympy")  # dev tool; sympy is not a runtime dependency
 
