@@ -28,6 +28,14 @@ URL options (all optional; sil:// alone is an ideal, fault-free rig):
     gravity_gain=C    the board's default gravity gain (default: the plant-matched m g r / k_t)
     rig=FILE          the plant's parameters from a rig.toml (flaplab_sim.rigfile; e.g. written
                       by `flaplab identify`); default: the placeholder rig of flaplab_sim.rig
+    board=core|image  what runs on the far end: the firmware core built for the PC (default), or
+                      the real Mechaduino image (build/firmware/firmware.elf) on the emulated
+                      SAMD21 (flaplab_sim.samd21): same plant, the board's own default config
+                      (gravity_gain= does not apply), its USB stack, timer and peripherals
+    usb_attach=S      board=image: the host is plugged in at board time S (before that the USB
+                      device is powered but never enumerated: "not configured at boot")
+    encoder_fault=F   board=image: the AS5047 answers with F = parity | error | weak | strong
+    coils=reversed    board=image: coils A and B swapped (the motor runs backwards)
 
 Fault draws use one numpy PCG64 stream per direction and fault kind, one draw per byte, so a run
 is the same for a seed whatever the chunking of reads and writes. `port.stats` counts what was
@@ -66,13 +74,32 @@ class SilOptions:
     q1: float = 0.0
     gravity_gain: float | None = None
     rig: str | None = None
+    board: str = "core"
+    usb_attach: float = 0.0
+    encoder_fault: str = "none"
+    coils: str = "normal"
 
     def __post_init__(self) -> None:
+        choices = {
+            "board": ("core", "image"),
+            "encoder_fault": ("none", "parity", "error", "weak", "strong"),
+            "coils": ("normal", "reversed"),
+        }
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(
+                    f"sil:// option {name}={getattr(self, name)!r}: one of {', '.join(allowed)}"
+                )
+        image_only = ("usb_attach", "encoder_fault", "coils")
+        if self.board != "image":
+            for name in image_only:
+                if getattr(self, name) != getattr(SilOptions, name):
+                    raise ValueError(f"sil:// option {name}= needs board=image")
         for name in ("drop", "corrupt", "delay"):
             v = getattr(self, name)
             if not (math.isfinite(v) and 0.0 <= v <= 1.0):
                 raise ValueError(f"sil:// option {name}={v!r}: a probability in [0, 1] is required")
-        for name in ("noise", "delay_ms", "silent_after", "reset_at"):
+        for name in ("noise", "delay_ms", "silent_after", "reset_at", "usb_attach"):
             v = getattr(self, name)
             if v is not None and not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"sil:// option {name}={v!r}: a finite number >= 0 is required")
@@ -96,9 +123,9 @@ class SilOptions:
                     f"unknown sil:// option {key!r} in {url!r} (known: {', '.join(types_)})"
                 )
             raw = vals[-1]
-            if key == "rig":
-                if not raw:
-                    raise ValueError("sil:// option rig= needs the path of a rig.toml")
+            if key == "rig" and not raw:
+                raise ValueError("sil:// option rig= needs the path of a rig.toml")
+            if key == "rig" or types_[key] in ("str", str):
                 values[key] = raw
                 continue
             try:
@@ -221,7 +248,20 @@ class SilPort(SerialBase):
         except RigFileError as exc:
             raise serial.SerialException(str(exc)) from None
         self.plant = rig.RigPlant(params.with_sensor(opts.noise), seed=opts.seed, q1_rad=opts.q1)
-        self.device = SilDevice(self.plant, opts.gravity_gain)
+        if opts.board == "image":
+            from ..samd21.board import BoardOptions, ImageDevice  # noqa: PLC0415 (unicorn: only here)
+
+            self.device = ImageDevice(
+                self.plant,
+                BoardOptions(
+                    usb_attach_s=opts.usb_attach,
+                    encoder_fault=opts.encoder_fault,
+                    reversed_coils=opts.coils == "reversed",
+                    seed=opts.seed,
+                ),
+            )
+        else:
+            self.device = SilDevice(self.plant, opts.gravity_gain)
         self.rate_hz = self.device.loop_rate_hz
         ss = np.random.SeedSequence([int(opts.seed) & 0xFFFFFFFF, 0x51F])
         to_dev_ss, to_host_ss = ss.spawn(2)

@@ -1,0 +1,386 @@
+"""The emulated SAMD21G18A core: a Cortex-M0+ in unicorn running the image, its memory map, the
+peripheral bus, exceptions (NVIC priorities, entry and return done here: unicorn has no NVIC),
+the cycle counter and the event queue that drives the peripherals' time.
+
+Memory: flash 256 KB at 0 (read/execute; stores go to NVMCTRL's page buffer), the NVM
+calibration and serial-number rows at 0x00800000 (read only, the values in `nvm_rows`), SRAM 32 KB
+at 0x20000000, the APBA/APBB/APBC peripheral bridges and the IOBUS port, and the Cortex-M0+
+system control space (SysTick, NVIC, SCB). Any other address stops the emulation with its name.
+
+Time is the cycle counter of `cycles.Cycles` (Cortex-M0+ timings, the flash wait states that
+NVMCTRL.CTRLB.RWS holds when the image starts). The CPU runs until the next scheduled event
+(`Machine.at(cycle, fn)`): a timer's overflow, a USB host transaction, the plant's step. Events
+run between basic blocks; interrupts are taken there, and at once when interrupts come back on.
+"""
+
+from __future__ import annotations
+
+import heapq
+import struct
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import capstone
+from elftools.elf.elffile import ELFFile
+from unicorn import (
+    UC_ARCH_ARM,
+    UC_HOOK_INTR,
+    UC_HOOK_MEM_INVALID,
+    UC_MODE_MCLASS,
+    UC_MODE_THUMB,
+    UC_PROT_EXEC,
+    UC_PROT_READ,
+    Uc,
+    UcError,
+)
+from unicorn import arm_const as A
+
+from ..errors import SimError
+from . import cycles as cyc
+from .regs import Peripheral, Unmodelled, name_of
+
+FLASH_BYTES = 0x40000
+RAM_BASE, RAM_BYTES = 0x20000000, 0x8000
+NVM_ROWS_BASE, NVM_ROWS_BYTES = 0x00800000, 0x10000
+APP_BASE = 0x2000  # the bootloader's 8 KB
+BRIDGES = [(0x40000000, 0x2000), (0x41000000, 0x8000), (0x42000000, 0x6000)]
+IOBUS_PORT = 0x60000000
+SCS_BASE = 0xE000E000
+EXC_RETURN_THREAD = 0xFFFFFFF9
+EXC_RETURN_HANDLER = 0xFFFFFFF1
+EXCP_EXCEPTION_EXIT = 8  # QEMU's exception number for a branch to EXC_RETURN in handler mode
+_FRAME_REGS = (A.UC_ARM_REG_R0, A.UC_ARM_REG_R1, A.UC_ARM_REG_R2, A.UC_ARM_REG_R3,
+               A.UC_ARM_REG_R12, A.UC_ARM_REG_LR, A.UC_ARM_REG_PC, A.UC_ARM_REG_XPSR)  # fmt: skip
+
+
+class EmulationError(SimError):
+    """The image did something the emulator stops on (an unmodelled access, a fault)."""
+
+
+@dataclass
+class Image:
+    """An ELF image: its loadable bytes by address and its symbols."""
+
+    path: Path
+    segments: list[tuple[int, bytes]]
+    symbols: dict[str, tuple[int, int]]  # name -> (address, size)
+    code_ranges: list[tuple[int, int]]  # Thumb code in flash ($t..$d mapping symbols)
+
+    @classmethod
+    def load(cls, path: Path) -> Image:
+        if not path.is_file():
+            raise SimError(f"no firmware image at {path} (run `make firmware-image`)")
+        with open(path, "rb") as f:
+            elf = ELFFile(f)
+            segs = []
+            for seg in elf.iter_segments():
+                if seg["p_type"] == "PT_LOAD" and seg["p_filesz"]:
+                    segs.append((seg["p_paddr"], seg.data()))
+            syms: dict[str, tuple[int, int]] = {}
+            maps: list[tuple[int, str]] = []
+            for s in elf.get_section_by_name(".symtab").iter_symbols():
+                if s.name in ("$t", "$d") or s.name.startswith(("$t.", "$d.")):
+                    maps.append((s["st_value"], s.name[1]))
+                elif s.name:
+                    syms.setdefault(s.name, (s["st_value"], s["st_size"]))
+            text = elf.get_section_by_name(".text")
+            t_lo, t_hi = text["sh_addr"], text["sh_addr"] + text["sh_size"]
+        maps.sort()
+        ranges = []
+        for i, (a, k) in enumerate(maps):
+            if k != "t" or not (t_lo <= a < t_hi):
+                continue
+            end = next((b for b, _ in maps[i + 1 :] if b > a), t_hi)
+            ranges.append((a, min(end, t_hi)))
+        return cls(path, segs, syms, ranges)
+
+    def sym(self, name: str) -> int:
+        return self.symbols[name][0]
+
+
+class Machine:
+    """The CPU, memory and bus. Peripherals attach with `attach(base, peripheral)`."""
+
+    def __init__(self, image: Image, flash_wait_states: int = 1) -> None:
+        self.image = image
+        uc = Uc(UC_ARCH_ARM, UC_MODE_THUMB | UC_MODE_MCLASS)
+        uc.ctl_set_cpu_model(A.UC_CPU_ARM_CORTEX_M0)
+        self.uc = uc
+        uc.mem_map(0, FLASH_BYTES, UC_PROT_READ | UC_PROT_EXEC)
+        uc.mem_map(RAM_BASE, RAM_BYTES)
+        uc.mem_map(NVM_ROWS_BASE, NVM_ROWS_BYTES, UC_PROT_READ)
+        self.flash_image = bytearray(b"\xff" * FLASH_BYTES)
+        for addr, data in image.segments:
+            if addr < FLASH_BYTES:
+                self.flash_image[addr : addr + len(data)] = data
+        uc.mem_write(0, bytes(self.flash_image))
+        self._slots: dict[int, Peripheral] = {}
+        self._fast_r: dict[tuple[int, int], Callable[[], int]] = {}
+        self._fast_w: dict[tuple[int, int], Callable[[int], None]] = {}
+        for base, size in BRIDGES + [(IOBUS_PORT, 0x400), (SCS_BASE, 0x1000)]:
+            uc.mmio_map(base, size, self._mmio_read, base, self._mmio_write, base)
+        uc.hook_add(UC_HOOK_INTR, self._on_intr)
+        uc.hook_add(UC_HOOK_MEM_INVALID, self._on_invalid)
+        self.cycles = cyc.Cycles(
+            uc, cyc.build_costs(bytes(self.flash_image), image.code_ranges, flash_wait_states),
+            flash_wait_states,
+        )  # fmt: skip
+        self._events: list[tuple[int, int, Callable[[], None]]] = []
+        self._seq = 0
+        self.flash_write: Callable[[int, int, int], None] | None = None  # NVMCTRL's page buffer
+        self._pending_error: BaseException | None = None
+        self._md = capstone.Cs(capstone.CS_ARCH_ARM, capstone.CS_MODE_THUMB | capstone.CS_MODE_MCLASS)
+        self.nvic = None  # set by scs.Scs
+        self.active: list[int] = []  # active exceptions, innermost last
+        self.irq_lines: dict[int, Callable[[], bool]] = {}  # IRQ n -> level of its line
+        self.exception_hooks: dict[int, tuple[Callable[[int], None], Callable[[int], None]]] = {}
+
+    # ---- bus ----
+    def attach(self, base: int, p: Peripheral) -> None:
+        for a in range(base, base + p.span, 0x400):
+            self._slots[a] = p
+
+    def peripheral_at(self, addr: int) -> Peripheral:
+        p = self._slots.get(addr & ~0x3FF)
+        if p is None:
+            raise Unmodelled(f"access to 0x{addr:08x} ({name_of(addr)}): peripheral not modelled")
+        return p
+
+    def _mmio_read(self, uc, offset, size, base):
+        addr = base + offset
+        f = self._fast_r.get((addr, size))
+        if f is not None:
+            try:
+                return f()
+            except BaseException as e:
+                self._fail(e)
+                return 0
+        try:
+            p = self._slots.get(addr & ~0x3FF)
+            if p is not None:
+                f = p.fast_reader(addr - p.base, size)
+                if f is not None:
+                    self._fast_r[(addr, size)] = f
+                    return f()
+            p = self._slots.get(addr & ~0x3FF)
+            if p is None:
+                raise Unmodelled(
+                    f"read of 0x{addr:08x} ({name_of(addr)}): peripheral not modelled"
+                )
+            return p.read(addr - p.base, size)
+        except BaseException as e:
+            self._fail(e)
+            return 0
+
+    def _mmio_write(self, uc, offset, size, value, base):
+        addr = base + offset
+        f = self._fast_w.get((addr, size))
+        if f is not None:
+            try:
+                f(value)
+            except BaseException as e:
+                self._fail(e)
+            return
+        try:
+            p = self._slots.get(addr & ~0x3FF)
+            if p is not None:
+                f = p.fast_writer(addr - p.base, size)
+                if f is not None:
+                    self._fast_w[(addr, size)] = f
+                    f(value)
+                    return
+            p = self._slots.get(addr & ~0x3FF)
+            if p is None:
+                raise Unmodelled(
+                    f"write of 0x{value:x} to 0x{addr:08x} ({name_of(addr)}): "
+                    "peripheral not modelled"
+                )
+            p.write(addr - p.base, size, value)
+        except BaseException as e:
+            self._fail(e)
+
+    def _fail(self, e: BaseException) -> None:
+        if self._pending_error is None:
+            self._pending_error = e
+        self.uc.emu_stop()
+
+    def _on_invalid(self, uc, access, address, size, value, _ud):
+        if address < FLASH_BYTES and self.flash_write is not None and access in (20, 23):
+            # UC_MEM_WRITE_PROT (23) / UNMAPPED? a store to flash: NVMCTRL's page buffer
+            self._flash_store = (address, size, value)
+            return False
+        kind = {19: "read", 20: "write", 21: "fetch", 22: "read", 23: "write", 24: "fetch"}.get(
+            access, f"access {access}"
+        )
+        pc = uc.reg_read(A.UC_ARM_REG_PC)
+        self._fail(
+            EmulationError(
+                f"invalid {kind} of {size} byte(s) at 0x{address:08x} ({name_of(address)}) "
+                f"at pc 0x{pc:08x} ({self.symbolize(pc)})"
+            )
+        )
+        return False
+
+    # ---- events ----
+    def at(self, cycle: int, fn: Callable[[], None]) -> None:
+        self._seq += 1
+        heapq.heappush(self._events, (int(cycle), self._seq, fn))
+
+    @property
+    def now(self) -> int:
+        return self.cycles.now
+
+    # ---- registers, memory ----
+    def reg(self, r: int) -> int:
+        return self.uc.reg_read(r)
+
+    def read_u32(self, addr: int) -> int:
+        return struct.unpack("<I", self.uc.mem_read(addr, 4))[0]
+
+    def symbolize(self, pc: int) -> str:
+        pc &= ~1
+        best = None
+        for name, (a, size) in self.image.symbols.items():
+            a &= ~1
+            if a <= pc < a + max(size, 1) and (best is None or a > best[1]):
+                best = (name, a)
+        return f"{best[0]}+0x{pc - best[1]:x}" if best else "?"
+
+    # ---- exceptions ----
+    def _execution_priority(self) -> int:
+        if not self.active:
+            return 256
+        return min(self.nvic.priority(e) for e in self.active)
+
+    def maybe_take_exception(self) -> bool:
+        """Enter the highest-priority pending exception if it may preempt now."""
+        if self.uc.reg_read(A.UC_ARM_REG_PRIMASK) & 1:
+            self.cycles.state.irq_pending = 1 if self.nvic.best_pending() is not None else 0
+            return False
+        best = self.nvic.best_pending()
+        if best is None:
+            self.cycles.state.irq_pending = 0
+            return False
+        exc, prio = best
+        if prio >= self._execution_priority():
+            self.cycles.state.irq_pending = 0
+            return False
+        self._enter(exc)
+        return True
+
+    def _enter(self, exc: int) -> None:
+        uc = self.uc
+        vals = list(uc.reg_read_batch(_FRAME_REGS))
+        sp = uc.reg_read(A.UC_ARM_REG_SP)
+        xpsr = vals[7]
+        align = sp & 4
+        sp = (sp - 32) & ~7 if align else sp - 32
+        if align:
+            xpsr |= 1 << 9
+        vals[7] = xpsr
+        vals[6] &= ~1
+        uc.mem_write(sp, struct.pack("<8I", *vals))
+        uc.reg_write(A.UC_ARM_REG_SP, sp)
+        uc.reg_write(A.UC_ARM_REG_LR, EXC_RETURN_HANDLER if self.active else EXC_RETURN_THREAD)
+        vtor = self.nvic.vtor
+        handler = self.read_u32(vtor + 4 * exc)
+        uc.reg_write(A.UC_ARM_REG_XPSR, (1 << 24) | exc)
+        uc.reg_write(A.UC_ARM_REG_PC, handler | 1)
+        self.nvic.activate(exc)
+        self.active.append(exc)
+        self.cycles.charge(cyc.EXCEPTION_ENTRY_CYCLES + 2 * self.cycles.ws)
+        self.cycles.state.prev_cond = 0
+        hook = self.exception_hooks.get(exc)
+        if hook:
+            hook[0](self.now)
+
+    def _return(self) -> None:
+        uc = self.uc
+        exc = self.active.pop()
+        self.nvic.deactivate(exc)
+        sp = uc.reg_read(A.UC_ARM_REG_SP)
+        vals = struct.unpack("<8I", uc.mem_read(sp, 32))
+        sp += 32
+        if vals[7] & (1 << 9):
+            sp += 4
+        regs = list(_FRAME_REGS[:6])
+        uc.reg_write_batch(list(zip(regs, vals[:6], strict=True)))
+        uc.reg_write(A.UC_ARM_REG_SP, sp)
+        uc.reg_write(A.UC_ARM_REG_XPSR, vals[7] & ~(1 << 9))
+        uc.reg_write(A.UC_ARM_REG_PC, vals[6] | 1)
+        self.cycles.charge(cyc.EXCEPTION_RETURN_CYCLES + self.cycles.ws)
+        self.cycles.state.prev_cond = 0
+        line = self.irq_lines.get(exc - 16)
+        if line is not None and line():
+            self.nvic.raise_irq(exc - 16)  # level-sensitive: still high, pending again
+        hook = self.exception_hooks.get(exc)
+        if hook:
+            hook[1](self.now)
+
+    def _on_intr(self, uc, intno, _ud):
+        try:
+            if intno == EXCP_EXCEPTION_EXIT and self.active:
+                self._return()
+                self.maybe_take_exception()  # tail-chaining
+                return
+            pc = uc.reg_read(A.UC_ARM_REG_PC)
+            raise EmulationError(
+                f"CPU exception {intno} at pc 0x{pc:08x} ({self.symbolize(pc)}): a fault in the "
+                "image (HardFault on a board)"
+            )
+        except BaseException as e:
+            self._fail(e)
+
+    # ---- running ----
+    def reset(self) -> None:
+        """The bootloader's hand-off: VTOR at the application, MSP and PC from its vectors."""
+        self.nvic.vtor = APP_BASE
+        self.uc.reg_write(A.UC_ARM_REG_SP, self.read_u32(APP_BASE))
+        self.uc.reg_write(A.UC_ARM_REG_PC, self.read_u32(APP_BASE + 4) | 1)
+
+    def run_until(self, cycle: int) -> None:
+        """Run the CPU and the events up to cycle `cycle`."""
+        uc = self.uc
+        st = self.cycles.state
+        ev = self._events
+        while True:
+            while ev and ev[0][0] <= st.cycles:
+                _, _, fn = heapq.heappop(ev)
+                fn()
+            if st.cycles >= cycle:
+                return
+            self.maybe_take_exception()
+            st.stop_at = min(cycle, ev[0][0]) if ev else cycle
+            st.stopped_by = 0
+            pc = uc.reg_read(A.UC_ARM_REG_PC)
+            self._flash_store = None
+            try:
+                uc.emu_start(pc | 1, 0xFFFFFFFF)
+            except UcError as e:
+                if self._flash_store is not None:
+                    self._do_flash_store()
+                    continue
+                if self._pending_error is not None:
+                    err, self._pending_error = self._pending_error, None
+                    raise err from None
+                pc = uc.reg_read(A.UC_ARM_REG_PC)
+                raise EmulationError(
+                    f"unicorn stopped: {e} at pc 0x{pc:08x} ({self.symbolize(pc)})"
+                ) from None
+            if self._pending_error is not None:
+                err, self._pending_error = self._pending_error, None
+                if isinstance(err, SimError):
+                    pc = uc.reg_read(A.UC_ARM_REG_PC)
+                    raise type(err)(f"{err} (pc near 0x{pc:08x}, {self.symbolize(pc)})") from None
+                raise err
+
+    def _do_flash_store(self) -> None:
+        addr, size, value = self._flash_store
+        self._flash_store = None
+        self.flash_write(addr, size, value)
+        pc = self.uc.reg_read(A.UC_ARM_REG_PC)
+        code = bytes(self.uc.mem_read(pc & ~1, 4))
+        insn = next(self._md.disasm(code, pc & ~1, 1))
+        self.uc.reg_write(A.UC_ARM_REG_PC, (pc + insn.size) | 1)
+        self.cycles.charge(2)
