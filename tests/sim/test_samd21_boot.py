@@ -4,6 +4,7 @@ access the emulator does not model stops it with the register's name."""
 
 from __future__ import annotations
 
+import argparse
 import struct
 
 import pytest
@@ -11,6 +12,7 @@ from samd21_image import image_path
 
 from flaplab import cli
 from flaplab import protocol as P
+from flaplab.commands import sil
 from flaplab.link import Link
 from flaplab_sim import rig
 from flaplab_sim.samd21 import regs
@@ -18,6 +20,7 @@ from flaplab_sim.samd21.analog import Adc
 from flaplab_sim.samd21.board import Board
 from flaplab_sim.samd21.cpu import Image, Machine
 from flaplab_sim.samd21.scs import Scs
+from flaplab_sim.sil.port import SilOptions
 
 
 @pytest.fixture(scope="module")
@@ -88,3 +91,12 @@ def test_register_names_come_from_the_device_headers():
     assert regs.name_of(0x42003418) == "TC5_COUNT16_CC0"
     assert regs.name_of(0x42001828) == "SERCOM4_SPI_DATA"
     assert regs.name_of(0x41004418) == "PORT_OUTSET0"
+
+
+def test_flaplab_sil_image_serves_the_image():
+    parser = argparse.ArgumentParser()
+    sil.add_arguments(parser)
+    url = sil.url_of(parser.parse_args(["--image", "--seed", "2"]))
+    assert "board=image" in url and "seed=2" in url
+    with pytest.raises(ValueError, match="needs board=image"):
+        SilOptions.from_url("sil://?encoder_fault=parity")

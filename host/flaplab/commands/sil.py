@@ -4,6 +4,7 @@
     flaplab sil --noise 1 --seed 3      # AS5047-like sensor noise, seeded
     flaplab sil --rig rig.toml          # the plant of an identified rig (flaplab identify)
     flaplab sil --free                  # free-running: as fast as the machine goes
+    flaplab sil --image                 # the real Mechaduino image on the emulated SAMD21
     flaplab sil --drop 0.001 --corrupt 0.001 --silent-after 30 --reset-at 60
 
 It prints the device path (e.g. /dev/pts/7) on the first line of stdout, then serves until
@@ -40,6 +41,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="FILE",
         default=None,
         help="the plant's parameters from a rig.toml (default: the placeholder rig)",
+    )
+    parser.add_argument(
+        "--image",
+        action="store_true",
+        help="run the real Mechaduino image (make firmware-image) on the emulated SAMD21 "
+        "instead of the core built for the PC (HELLO says BOARD; slower than real time)",
     )
     parser.add_argument("--drop", type=float, default=0.0, help="probability a byte is lost")
     parser.add_argument("--corrupt", type=float, default=0.0, help="probability a byte is altered")
@@ -89,6 +96,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def url_of(args: argparse.Namespace) -> str:
     opts = [f"seed={args.seed}", f"noise={args.noise}"]
+    if args.image:
+        opts.append("board=image")
     if args.rig is not None:
         opts.append("rig=" + quote(os.path.abspath(args.rig), safe="/"))
     for name in ("drop", "corrupt", "delay"):

@@ -7,11 +7,12 @@ Registers: NOP 0x0000, ERRFL 0x0001 (FRERR, INVCOMM, PARERR; cleared by reading 
 0x3FFC (MAGL bit 11: magnet too weak, MAGH bit 10: too strong, COF 9, LF 8, AGC 7..0),
 ANGLEUNC 0x3FFE and ANGLECOM 0x3FFF (14-bit angle).
 
-The register a read command names is sampled when the answer's frame starts (CSn falling), so an
-ANGLECOM answer is the angle of that moment. The angle is `angle_rad()` of the board (the shaft through the plant, plus the magnet's mounting
-offset), quantised to 14 bits. Faults for tests (`fault`): "parity" (answers with a wrong parity
-bit), "error" (EF set in every answer), "weak" / "strong" (DIAAGC reports the magnet too weak or
-too strong; a weak magnet also makes the angle noisy, `weak_noise_rad` rms).
+The register a read command names is sampled when the answer's frame starts (CSn falling), so
+an ANGLECOM answer is the angle of that moment: `angle_rad()` of the board (the shaft through the
+plant, plus the magnet's mounting offset), quantised to 14 bits. Faults for tests (`fault`):
+"parity" (answers with a wrong parity bit), "error" (EF set in every answer), "weak" / "strong"
+(DIAAGC reports the magnet too weak or too strong; a weak magnet also makes the angle noisy,
+`weak_noise_rad` rms).
 """
 
 from __future__ import annotations

@@ -130,7 +130,9 @@ class Machine:
         self._seq = 0
         self.flash_write: Callable[[int, int, int], None] | None = None  # NVMCTRL's page buffer
         self._pending_error: BaseException | None = None
-        self._md = capstone.Cs(capstone.CS_ARCH_ARM, capstone.CS_MODE_THUMB | capstone.CS_MODE_MCLASS)
+        self._md = capstone.Cs(
+            capstone.CS_ARCH_ARM, capstone.CS_MODE_THUMB | capstone.CS_MODE_MCLASS
+        )
         self.nvic = None  # set by scs.Scs
         self.active: list[int] = []  # active exceptions, innermost last
         self.irq_lines: dict[int, Callable[[], bool]] = {}  # IRQ n -> level of its line
@@ -165,9 +167,7 @@ class Machine:
                     return f()
             p = self._slots.get(addr & ~0x3FF)
             if p is None:
-                raise Unmodelled(
-                    f"read of 0x{addr:08x} ({name_of(addr)}): peripheral not modelled"
-                )
+                raise Unmodelled(f"read of 0x{addr:08x} ({name_of(addr)}): peripheral not modelled")
             return p.read(addr - p.base, size)
         except BaseException as e:
             self._fail(e)

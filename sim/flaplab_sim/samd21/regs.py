@@ -137,8 +137,7 @@ class Peripheral:
     def _unmodelled(self, off: int, size: int, what: str, missing: int | None = None) -> Unmodelled:
         addr = self.base + (off if missing is None else missing)
         return Unmodelled(
-            f"unmodelled {what} of {size} byte(s) at 0x{addr:08x} ({name_of(addr)}) in "
-            f"{self.name}"
+            f"unmodelled {what} of {size} byte(s) at 0x{addr:08x} ({name_of(addr)}) in {self.name}"
         )
 
     def fast_reader(self, off: int, size: int):

@@ -3,9 +3,9 @@
 A byte written to DATA is shifted out to the attached slave (if its chip select is low) and the
 slave's byte shifted in; RXC (and TXC) set 8 SCK periods later (SCK = 48 MHz / (2 (BAUD + 1)),
 so the core's polling loop takes as long as on the chip: the first poll before that charges
-the rest of the wait to the cycle counter and answers RXC, instead of running each iteration). DRE is set whenever DATA can take a
-byte. SWRST and ENABLE synchronise at once. Only the master mode with 8-bit characters is
-modelled; anything else stops the emulation.
+the rest of the wait to the cycle counter and answers RXC, instead of running each iteration).
+DRE is set whenever DATA can take a byte. SWRST and ENABLE synchronise at once. Only the master
+mode with 8-bit characters is modelled; anything else stops the emulation.
 """
 
 from __future__ import annotations
