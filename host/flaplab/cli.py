@@ -32,7 +32,15 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "plot": (
         "flaplab.commands.plot",
-        "plot a run's rewards, trajectories and amplitudes (plot DIR)",
+        "plot runs: one run's figures, or several / a sweep overlaid (plot RUN [RUN ...])",
+    ),
+    "summary": (
+        "flaplab.commands.summary",
+        "a table of what each run did, and a CSV (summary RUN...|SWEEP [--csv FILE])",
+    ),
+    "export": (
+        "flaplab.commands.export",
+        "a run's episodes as Parquet or CSV (export RUN [--out FILE] [--format parquet|csv])",
     ),
     "info": ("flaplab.commands.info", "show a device's HELLO, config and status (info PORT)"),
     "calibrate": (

@@ -177,6 +177,8 @@ def apply_overrides(config: dict[str, Any], overrides: dict[str, Any]) -> dict[s
 
 def _tag(overrides: dict[str, Any]) -> str:
     def clean(v: Any) -> str:
+        if isinstance(v, (tuple, list)):
+            return "x".join(clean(x) for x in v)
         s = str(v).replace(" ", "")
         return re.sub(r"[^A-Za-z0-9._=+-]", "_", s)
 
