@@ -192,6 +192,10 @@ def generate(schema: Schema) -> str:
     for k, v in schema.constants.items():
         w(f"constexpr uint32_t {k} = {v}u;" if v >= 0 else f"constexpr int32_t {k} = {v};")
     w("")
+    w("// Rules the device enforces (messages.toml [limits]; not on the wire).")
+    for k, v in schema.limits.items():
+        w(f"constexpr uint32_t {k} = {v}u;")
+    w("")
     w("// Which side sends a message.")
     w("enum class Sender : uint8_t { DEVICE = 0, HOST = 1 };")
     w("")
@@ -211,6 +215,13 @@ def generate(schema: Schema) -> str:
             w(f'    case {camel(e.name)}::{k}: return "{k}";')
         w("  }")
         w("  return nullptr;  // a value with no name")
+        w("}")
+    for sname, members in schema.state_sets.items():
+        w("")
+        w(f"// The {sname} states (messages.toml [state_sets]).")
+        cond = " || ".join(f"s == State::{m}" for m in members)
+        w(f"constexpr bool is_{sname}(State s) {{")
+        w(f"  return {cond};")
         w("}")
     if "fault_bit" in schema.enums:
         w("")
@@ -233,6 +244,9 @@ def generate(schema: Schema) -> str:
         w(f"  static constexpr Sender SENDER = Sender::{m.sender.upper()};")
         w(f"  static constexpr size_t FIXED_BYTES = {m.fixed_bytes};")
         w(f"  static constexpr size_t MAX_BYTES = {m.max_bytes};")
+        for f in m.fields:
+            if f.scale:
+                w(f"  static constexpr int32_t {f.name}_scale = {f.scale};  // wire value per unit")
         for f in m.fields:
             doc = f"  // {f.doc}" if f.doc else ""
             if f.is_bytes:

@@ -94,6 +94,22 @@ def generate() -> str:
     for k, v in s.constants.items():
         w(f"| `{k}` | {v} (0x{v:X}) |")
     w("")
+    w("### Limits")
+    w("")
+    w("Rules the device enforces on LOAD_TRAJECTORY (NACK BAD_PERIODS); not in the schema hash.")
+    w("")
+    w("| name | value |")
+    w("|---|---|")
+    for k, v in s.limits.items():
+        w(f"| `{k}` | {v} |")
+    w("")
+    w("### State sets")
+    w("")
+    w("| set | states |")
+    w("|---|---|")
+    for k, members in s.state_sets.items():
+        w(f"| {k} | {', '.join(members)} |")
+    w("")
     w("### Device config")
     w("")
     w(
@@ -151,6 +167,8 @@ def generate() -> str:
                 notes.append("seq of the command answered, 0xFFFF if unsolicited")
             if f.is_array:
                 notes.append(f"{f.count} × {f.scalar}")
+            if f.scale:
+                notes.append(f"fixed point: {f.scale} per unit")
             if f.is_bytes:
                 notes.append(f"tail: the rest of the payload, at most {f.count} bytes")
             if f.doc:

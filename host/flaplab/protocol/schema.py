@@ -11,8 +11,9 @@ Schema hash: CRC-32/ISO-HDLC of the canonical text (`canonical_text`), UTF-8. Th
 lists, one item per line and in file order, the protocol section, the constants, every enum
 member and every message with its id, sender, reply and fields (name:type[:enum][:max_len]).
 Comments, docs and formatting do not change it; any change on the wire does. The device config's
-units, ranges and defaults ([[config]]) are not on the wire and not in the hash: a message that
-takes its fields from the config (`then = "config"`) hashes exactly as if it listed them.
+units, ranges and defaults ([[config]]), the [limits] rules, the [state_sets] and the fields'
+`scale` (which the _qN in a field's name fixes) are not on the wire and not in the hash; a message
+that takes its fields from the config (`then = "config"`) hashes exactly as if it listed them.
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ class Field:
     count: int  # array length (1 for a scalar); max_len for bytes
     enum: str | None = None
     doc: str = ""
+    scale: int | None = None  # wire value per unit (fixed point); *_q8 = 256, *_q16 = 65536
 
     # Derived layout facts are cached: the codec asks for them on every frame.
     @cached_property
@@ -153,6 +155,8 @@ class Schema:
     messages_by_name: dict[str, Message] = field(default_factory=dict)
     messages_by_id: dict[int, Message] = field(default_factory=dict)
     config: tuple[ConfigField, ...] = ()
+    limits: dict[str, int] = field(default_factory=dict)  # [limits]: rules, not hashed
+    state_sets: dict[str, tuple[str, ...]] = field(default_factory=dict)  # [state_sets]
 
 
 def default_path() -> Path:
@@ -160,12 +164,23 @@ def default_path() -> Path:
     return repo_root() / "protocol" / "messages.toml"
 
 
-def _parse_field(msg: str, raw: dict) -> Field:
+def _parse_field(msg: str, raw: dict, constants: dict[str, int]) -> Field:
+    """One message field; an array length or a max_len may name a constant (resolved here, so
+    the field, and the hash, are as if the number were written)."""
     name, typ = raw.get("name"), raw.get("type")
     if not isinstance(name, str) or not _NAME.match(name) or not isinstance(typ, str):
         raise SchemaError(f"message {msg}: field {raw!r} needs a name and a type")
+    m = re.match(r"^([a-z0-9]+)\[([A-Z_][A-Z0-9_]*)\]$", typ)
+    if m:
+        if m.group(2) not in constants:
+            raise SchemaError(f"message {msg}: field {name} names unknown constant {m.group(2)}")
+        typ = f"{m.group(1)}[{constants[m.group(2)]}]"
     if typ == "bytes":
         max_len = raw.get("max_len")
+        if isinstance(max_len, str):
+            if max_len not in constants:
+                raise SchemaError(f"message {msg}: field {name} names unknown constant {max_len}")
+            max_len = constants[max_len]
         if not isinstance(max_len, int) or not 0 < max_len <= 255:
             raise SchemaError(f"message {msg}: bytes field {name} needs max_len 1..255")
         return Field(name, typ, "bytes", max_len, raw.get("enum"), raw.get("doc", ""))
@@ -173,7 +188,16 @@ def _parse_field(msg: str, raw: dict) -> Field:
     scalar, count = (m.group(1), int(m.group(2))) if m else (typ, 1)
     if scalar not in SCALAR_BYTES or count < 1:
         raise SchemaError(f"message {msg}: field {name} has unknown type {typ!r}")
-    return Field(name, typ, scalar, count, raw.get("enum"), raw.get("doc", ""))
+    scale = raw.get("scale")
+    q = re.search(r"_q(\d+)$", name)
+    want = 1 << int(q.group(1)) if q else None
+    if scale != want:
+        raise SchemaError(
+            f"message {msg}: field {name} needs scale {want} (its name's fixed point)"
+            if want
+            else f"message {msg}: field {name} has a scale but no _qN in its name"
+        )
+    return Field(name, typ, scalar, count, raw.get("enum"), raw.get("doc", ""), scale)
 
 
 _RANGE_TEXT = re.compile(r"^([\[(])\s*([^,]+?)\s*,\s*([^,]+?)\s*([\])])$")
@@ -304,6 +328,10 @@ def parse_schema(text: str, origin: str = "messages.toml") -> Schema:
     for k, v in constants.items():
         if not _NAME.match(k) or not isinstance(v, int) or isinstance(v, bool):
             raise SchemaError(f"{origin}: constant {k} must be an integer")
+    limits = dict(data.get("limits", {}))
+    for k, v in limits.items():
+        if not _NAME.match(k) or not isinstance(v, int) or isinstance(v, bool) or k in constants:
+            raise SchemaError(f"{origin}: limit {k} must be an integer not named like a constant")
     enums: dict[str, Enum] = {}
     for ename, members in data.get("enums", {}).items():
         items = tuple((k, v) for k, v in members.items())
@@ -312,6 +340,15 @@ def parse_schema(text: str, origin: str = "messages.toml") -> Schema:
         if len({v for _, v in items}) != len(items):
             raise SchemaError(f"{origin}: enum {ename} has duplicate values")
         enums[ename] = Enum(ename, items)
+    states = {k for k, _ in enums["state"].members} if "state" in enums else set()
+    state_sets = {}
+    for sname, members in data.get("state_sets", {}).items():
+        if not _NAME.match(sname) or not isinstance(members, list) or not members:
+            raise SchemaError(f"{origin}: state set {sname} must be a list of states")
+        bad = [m for m in members if m not in states]
+        if bad:
+            raise SchemaError(f"{origin}: state set {sname} names unknown states {bad}")
+        state_sets[sname] = tuple(members)
     hello = next((m for m in data.get("message", []) if m.get("name") == "HELLO"), {})
     refs = {f.get("name") for f in hello.get("fields", []) if f.get("type") == "f32"}
     config = _parse_config(origin, data.get("config", []), refs)
@@ -325,7 +362,7 @@ def parse_schema(text: str, origin: str = "messages.toml") -> Schema:
             raise SchemaError(f"{origin}: message {name} id must be 1..255")
         if sender not in ("device", "host"):
             raise SchemaError(f"{origin}: message {name} dir must be 'device' or 'host'")
-        fields = tuple(_parse_field(name, f) for f in raw.get("fields", []))
+        fields = tuple(_parse_field(name, f, constants) for f in raw.get("fields", []))
         then = raw.get("then")
         if then == "config":
             fields += config_wire
@@ -368,6 +405,8 @@ def parse_schema(text: str, origin: str = "messages.toml") -> Schema:
         by_name,
         by_id,
         config,
+        limits,
+        state_sets,
     )
     object.__setattr__(schema, "hash", schema_hash(schema))
     return schema

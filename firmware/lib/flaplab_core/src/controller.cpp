@@ -3,6 +3,16 @@
 namespace flaplab {
 
 namespace {
+// The effort sums of EPISODE_RESULT accumulate the PIDF's effort u_q8, whose scale is the
+// effort limit's (config_scale), and its square.
+using WireResult = protocol::EpisodeResult;
+static_assert(static_cast<float>(WireResult::sum_abs_u_q8_scale) ==
+                      config_scale::effort_limit_counts &&
+                  WireResult::sum_u_q8_scale == WireResult::sum_abs_u_q8_scale &&
+                  WireResult::sum_u2_q16_scale ==
+                      WireResult::sum_abs_u_q8_scale * WireResult::sum_abs_u_q8_scale,
+              "EPISODE_RESULT's sums are in the tick's effort fixed point");
+
 constexpr int kSlots = kQueueCapacity + 2;
 inline int8_t slot_of(uint32_t n) { return static_cast<int8_t>(n % kSlots); }
 }  // namespace
@@ -15,10 +25,7 @@ void Controller::reset(const Config& cfg) {
   fx_ = make_control_fx(cfg, rate_hz_);
 }
 
-bool Controller::moving() const {
-  return state_ == state::BLEND || state_ == state::SETTLE || state_ == state::RECORD ||
-         state_ == state::HOLD;
-}
+bool Controller::moving() const { return protocol::is_moving(static_cast<protocol::State>(state_)); }
 
 int32_t Controller::blend_weight_q16(uint32_t k) const {
   // s = (k + 1) / blend_ticks, without division: blend_inv = round(2^31 / blend_ticks), so

@@ -9,7 +9,7 @@ namespace pr = protocol;
 
 namespace {
 constexpr float kQ16ToUnit = 1.0f / 65536.0f;
-constexpr float kQ8ToUnit = 1.0f / 256.0f;
+constexpr float kQ8ToUnit = 1.0f / config_scale::effort_limit_counts;  // effort u_q8 -> counts
 constexpr uint8_t kAckDuplicate = 0x01;
 constexpr uint8_t kHelloCalibrationValid = 0x01;
 
@@ -281,6 +281,9 @@ void Core::on_load_trajectory(const pr::LoadTrajectory& m) {
   spec.frequency_hz = m.frequency_hz;
   spec.unrecorded_half_periods = m.unrecorded_half_periods;
   spec.recorded_periods = m.recorded_periods;
+  static_assert(sizeof m.q1_coeffs_rad == sizeof spec.coeffs_rad[0] &&
+                    sizeof m.q2_coeffs_rad == sizeof spec.coeffs_rad[1],
+                "the wire's coefficients are the spec's, axis by axis");
   memcpy(spec.coeffs_rad[0], m.q1_coeffs_rad, sizeof m.q1_coeffs_rad);
   memcpy(spec.coeffs_rad[1], m.q2_coeffs_rad, sizeof m.q2_coeffs_rad);
   const ValidationResult v = validate_trajectory(spec, trajectory_limits());
@@ -397,6 +400,9 @@ void Core::on_calib_write(const pr::CalibWrite& m) {
     reply_nack(nack::CALIB_SEQUENCE, 0);  // the upload starts again at chunk 0
     return;
   }
+  static_assert(sizeof m.data == pr::CALIB_CHUNK_BYTES &&
+                    sizeof pr::CalibData{}.data == pr::CALIB_CHUNK_BYTES,
+                "a calibration chunk is CALIB_CHUNK_BYTES");
   memcpy(calib_blob_ + m.chunk * pr::CALIB_CHUNK_BYTES, m.data, m.data_len);
   calib_chunks_ = m.chunks;
   calib_next_chunk_ = static_cast<uint16_t>(m.chunk + 1);

@@ -13,10 +13,14 @@
 
 #include <stdint.h>
 
+#include "protocol/protocol_schema.h"
+
 namespace flaplab {
 
-constexpr int kHarmonicsPerAxis = 8;                          // wire and firmware capacity
-constexpr int kCoeffsPerAxis = 1 + 2 * kHarmonicsPerAxis;     // 17
+// Wire and firmware capacity: the schema's (messages.toml [constants]).
+constexpr int kHarmonicsPerAxis = static_cast<int>(protocol::MAX_HARMONICS);
+constexpr int kCoeffsPerAxis = static_cast<int>(protocol::COEFFS_PER_AXIS);
+static_assert(kCoeffsPerAxis == 1 + 2 * kHarmonicsPerAxis, "a0, then a_n and b_n per harmonic");
 constexpr int kAxes = 2;
 
 // LOAD_TRAJECTORY as it arrived (wire units).

@@ -10,8 +10,6 @@ namespace flaplab {
 namespace {
 constexpr float kH = 6.28318530717958647692f / 512.0f;
 constexpr float kCurvatureFactor = kH * kH / 8.0f;
-constexpr int kMaxHalfPeriods = 8;
-constexpr int kMaxRecordedPeriods = 8;
 }  // namespace
 
 float whole_period_bound(const float c[kCoeffsPerAxis]) {
@@ -40,13 +38,14 @@ float whole_period_bound(const float c[kCoeffsPerAxis]) {
 
 ValidationResult validate_trajectory(const TrajectorySpec& spec, const TrajectoryLimits& lim) {
   ValidationResult r;
-  if (spec.unrecorded_half_periods > kMaxHalfPeriods) {
+  if (spec.unrecorded_half_periods > protocol::UNRECORDED_HALF_PERIODS_MAX) {
     r.code = nack::BAD_PERIODS;
     r.detail_index = 0;
     r.detail_value = static_cast<float>(spec.unrecorded_half_periods);
     return r;
   }
-  if (spec.recorded_periods < 1 || spec.recorded_periods > kMaxRecordedPeriods) {
+  if (spec.recorded_periods < protocol::RECORDED_PERIODS_MIN ||
+      spec.recorded_periods > protocol::RECORDED_PERIODS_MAX) {
     r.code = nack::BAD_PERIODS;
     r.detail_index = 1;
     r.detail_value = static_cast<float>(spec.recorded_periods);

@@ -250,6 +250,11 @@ constexpr uint32_t CALIB_CHUNK_BYTES = 32u;
 constexpr uint32_t CALIB_MAGIC = 1111706694u;
 constexpr uint32_t LOG_MAX_TEXT = 96u;
 
+// Rules the device enforces (messages.toml [limits]; not on the wire).
+constexpr uint32_t UNRECORDED_HALF_PERIODS_MAX = 8u;
+constexpr uint32_t RECORDED_PERIODS_MIN = 1u;
+constexpr uint32_t RECORDED_PERIODS_MAX = 8u;
+
 // Which side sends a message.
 enum class Sender : uint8_t { DEVICE = 0, HOST = 1 };
 
@@ -434,6 +439,11 @@ inline const char* to_string(LogLevel v) {
     case LogLevel::ERROR: return "ERROR";
   }
   return nullptr;  // a value with no name
+}
+
+// The moving states (messages.toml [state_sets]).
+constexpr bool is_moving(State s) {
+  return s == State::BLEND || s == State::SETTLE || s == State::RECORD || s == State::HOLD;
 }
 
 // Mask of a fault bit in the sticky fault word.
@@ -927,6 +937,9 @@ struct EpisodeResult {
   static constexpr Sender SENDER = Sender::DEVICE;
   static constexpr size_t FIXED_BYTES = 60;
   static constexpr size_t MAX_BYTES = 60;
+  static constexpr int32_t sum_abs_u_q8_scale = 256;  // wire value per unit
+  static constexpr int32_t sum_u_q8_scale = 256;  // wire value per unit
+  static constexpr int32_t sum_u2_q16_scale = 65536;  // wire value per unit
   uint16_t re_seq = 0;
   ResultStatus status = ResultStatus::COMPLETE;
   uint8_t reserved = 0;
