@@ -28,3 +28,9 @@ flash: setup
 bench-optim: setup
 	nice -n 10 $(PY) bench/optim.py --jobs $(JOBS) --out $(BUILD)/bench-optim --result $(BUILD)/optim.json
 	@echo "--- $(BUILD)/optim.json"; cat $(BUILD)/optim.json; echo
+
+# [twin] make bench-twin: identification and twin-assisted training on 3 perturbed rigs x 3 seeds
+# (energy and ratio_2; twin vs BO alone vs the report's actor-critic) -> build/twin.json (long:
+# niced, continues where it stopped; runs in build/bench-twin/). Not part of make test.
+bench-twin: setup sil-lib
+	nice -n 10 $(PY) bench/twin.py --out $(BUILD)/bench-twin --result $(BUILD)/twin.json

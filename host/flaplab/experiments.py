@@ -29,6 +29,9 @@ Fields:
                      "punish": it is recorded with the minimum punishment and the session clears
                      the fault itself (the experiment file is the deliberate decision; SIL only
                      by convention)
+  twin               the path of an identified rig.toml (flaplab identify): the run is twin-assisted
+                     (optimiser "twin", flaplab.twin: the optimiser learns on the twin and the rig
+                     together); `flaplab train ... --twin rig.toml` sets it
 """
 
 from __future__ import annotations
@@ -95,6 +98,7 @@ class Experiment:
     episode_timing: EpisodeTiming = field(default_factory=EpisodeTiming)
     checkpoint_every: int = 25
     on_fault: str = "stop"
+    twin: str | None = None
     notes: str = ""
 
     def __post_init__(self):
@@ -117,6 +121,13 @@ class Experiment:
                 f"experiment {self.name}: optimiser_config is for {self.optimiser_config.name!r}, "
                 f"not {self.optimiser!r}"
             )
+        if (self.optimiser == "twin") != (self.twin is not None):
+            raise FlaplabError(
+                f"experiment {self.name}: the twin optimiser and a twin rig.toml go together "
+                "(flaplab train ... --twin rig.toml sets both)"
+            )
+        if self.twin is not None and self.rig == "shape":
+            raise FlaplabError(f"experiment {self.name}: a twin needs a rig experiment")
         if self.episodes < 1 or self.checkpoint_every < 1:
             raise FlaplabError(
                 f"experiment {self.name}: episodes and checkpoint_every must be >= 1"
@@ -174,6 +185,7 @@ class Experiment:
             "episode_timing": dataclasses.asdict(self.episode_timing),
             "checkpoint_every": self.checkpoint_every,
             "on_fault": self.on_fault,
+            "twin": self.twin,
             "notes": self.notes,
         }
         return d
@@ -209,6 +221,7 @@ class Experiment:
                 episode_timing=_build(EpisodeTiming, d.get("episode_timing", {})),
                 checkpoint_every=int(d.get("checkpoint_every", 25)),
                 on_fault=d.get("on_fault", "stop"),
+                twin=d.get("twin"),
                 notes=d.get("notes", ""),
             )
         except FlaplabError:

@@ -9,7 +9,9 @@
                from the rig's exact episode integrals of |u|.
   Ratio        eq. 5.9: reward_scalar * integral(i dt) / integral(i^2 dt) [1/A].
   Punishment   5.3.2: an out-of-bounds action is never sent to a rig; its reward is
-               -(constant + scalar * degrees out of bounds).
+               -(constant + scalar * degrees out of bounds). A faulted episode scores -constant
+               (the report's flat punishment) unless the experiment asks for the graded fault
+               score, a documented deviation (Punishment.fault_grading = "graded").
 
 Each reward is a frozen dataclass (its settings) with `kind` naming it in configs. Rig rewards
 take an `Integrals` (from flaplab.session's Episode); the shape reward takes the Trajectory.
@@ -206,17 +208,49 @@ class Ratio:
         return self.reward_scalar * integrals.u / (self.amps_per_count * integrals.u2)
 
 
+#: How a faulted episode is scored (Punishment.fault_grading).
+FAULT_GRADINGS = ("flat", "graded")
+
+
 @dataclass(frozen=True)
 class Punishment:
-    """5.3.2: reward of an out-of-bounds action = -(constant + scalar * degrees out of bounds)."""
+    """5.3.2: reward of an out-of-bounds action = -(constant + scalar * degrees out of bounds).
+
+    A faulted episode (a limit or the watchdog ended it on the rig; experiments with
+    on_fault="punish") scores by `fault_grading`:
+      "flat"    (the report's way, the default): -constant, whatever happened -- a plateau that
+                hides from every method how close a motion came to working;
+      "graded"  (a DEVIATION from the report, issue 13; an experiment must ask for it):
+                -(constant * (1 - progress / 2) + scalar_per_deg * degrees past the limit), with
+                progress in [0, 1] the fraction of the recorded period(s) run before the fault
+                and degrees past = how far the tracking error or |q1| went beyond its limit. A
+                fault at the very end scores half the constant, one at the start the whole, and
+                going far past a limit costs as much as being that far out of bounds.
+    """
 
     constant: float = 70.0
     scalar_per_deg: float = 4.0
+    fault_grading: str = "flat"
+
+    def __post_init__(self):
+        if self.fault_grading not in FAULT_GRADINGS:
+            raise FlaplabError(
+                f"fault_grading must be one of {FAULT_GRADINGS}, got {self.fault_grading!r}"
+            )
 
     def reward(self, degrees_out: float) -> float:
         if degrees_out < 0 or not math.isfinite(degrees_out):
             raise FlaplabError(f"degrees out of bounds must be finite and >= 0, got {degrees_out}")
         return -(self.constant + self.scalar_per_deg * degrees_out)
+
+    def fault_reward(self, progress: float, degrees_past: float) -> float:
+        """The reward of a faulted episode (see the class docstring)."""
+        if self.fault_grading == "flat":
+            return self.reward(0.0)
+        if not (math.isfinite(progress) and math.isfinite(degrees_past) and degrees_past >= 0):
+            raise FlaplabError(f"fault progress {progress!r} / degrees past {degrees_past!r}")
+        p = min(max(progress, 0.0), 1.0)
+        return -(self.constant * (1.0 - 0.5 * p) + self.scalar_per_deg * degrees_past)
 
 
 RIG_REWARDS = {Energy.kind: Energy, Ratio.kind: Ratio}

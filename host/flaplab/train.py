@@ -20,6 +20,7 @@ then continue from the first unrecorded episode. No episode is lost, none is run
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
@@ -133,8 +134,14 @@ class RigEvaluator:
             # the experiment file decided that faults are part of the search: clear what this
             # episode latched (its fault and any the soft stop after it added)
             self.rig.clear_faults(None)
-            reward = exp.punishment.reward(0.0)
-            record.update(fault=fault.fault_names, punishment=reward)
+            progress, past = fault_extent(exp, fault.episode, self.rig.config)
+            reward = exp.punishment.fault_reward(progress, past)
+            record.update(
+                fault=fault.fault_names,
+                punishment=reward,
+                fault_progress=progress,
+                fault_degrees_past=past,
+            )
             record["result"] = fault.episode.result_dict() if fault.episode is not None else None
             record["timing"] = {"started_unix": started, "wall_s": time.perf_counter() - t0}
             return Outcome(reward, record)
@@ -150,6 +157,25 @@ class RigEvaluator:
 
     def close(self) -> None:
         self.rig.close()
+
+
+def fault_extent(exp: Experiment, episode, config) -> tuple[float, float]:
+    """(progress, degrees past the limit) of a faulted episode, for the graded fault score:
+    progress = recorded samples / the samples of the whole recorded window; degrees past = how
+    far its tracking error exceeded the tracking limit plus how far its recorded |q1| exceeded
+    the position limit (0 when the episode or the config is unknown)."""
+    if episode is None:
+        return 0.0, 0.0
+    t = exp.episode_timing
+    window = t.recorded_periods / episode.trajectory.frequency_hz * episode.loop_rate_hz
+    progress = min(1.0, episode.sample_count / window) if window > 0 else 0.0
+    past = 0.0
+    if config is not None:
+        past += max(0.0, math.degrees(episode.max_tracking_error_rad - config.tracking_limit_rad))
+        q1 = episode.telemetry.get("q1_rad")
+        if q1 is not None and len(q1):
+            past += max(0.0, math.degrees(float(np.max(np.abs(q1))) - config.q1_limit_rad))
+    return float(progress), float(past)
 
 
 def _trajectory_fields(exp: Experiment, z, traj: Trajectory, check) -> dict[str, Any]:
@@ -232,8 +258,12 @@ def start_run(
     progress: bool = True,
     clear_faults: bool = False,
     log: Callable[[str], None] | None = None,
+    twin: str | Path | None = None,
+    refit_every: int | None = None,
 ) -> Path:
-    """Create a run directory and run the experiment to `episodes` (default: the experiment's)."""
+    """Create a run directory and run the experiment to `episodes` (default: the experiment's).
+    twin: a rig.toml makes the run twin-assisted (flaplab.twin), refit_every its refit period."""
+    experiment = with_twin(experiment, twin, refit_every)
     seed = experiment.seed if seed is None else int(seed)
     budget = experiment.episodes if episodes is None else int(episodes)
     if budget < 1:
@@ -243,7 +273,12 @@ def start_run(
     optimiser = build_optimiser(
         experiment, seed, budget
     )  # before creating anything: config errors first
+    if experiment.twin is not None:
+        from .twin import check_twin_file
+
+        check_twin_file(experiment.twin)
     evaluator = open_evaluator(experiment, url, clear_faults)
+    runner = None
     try:
         run = RunDir.create(path, run_config(experiment, seed, budget, url), target_episodes=budget)
         run.add_session(
@@ -253,10 +288,46 @@ def start_run(
                 **evaluator.session(),
             }
         )
+        if experiment.twin is not None:
+            from .twin import attach_twin, prepare_run_twin
+
+            prepare_run_twin(run.path, experiment.twin)
+            runner = attach_twin(optimiser, run, experiment, lambda: evaluator.rig.config, log)
         _loop(run, experiment, optimiser, evaluator, 0, budget, progress, log)
     finally:
+        if runner is not None:
+            runner.finish()
         evaluator.close()
     return path
+
+
+def with_twin(
+    experiment: Experiment, twin: str | Path | None, refit_every: int | None
+) -> Experiment:
+    """The experiment made twin-assisted (optimiser "twin" on the rig.toml `twin`); refits record
+    the rig's telemetry at the identification rate. Unchanged when neither is given."""
+    if twin is None and refit_every is None:
+        return experiment
+    from .twin import REFIT_TELEMETRY_DECIMATION, TwinConfig
+
+    if twin is None and experiment.twin is None:
+        raise FlaplabError("--refit-every needs a twin (--twin rig.toml)")
+    cfg = experiment.optimiser_config if experiment.optimiser == "twin" else TwinConfig()
+    if refit_every is not None:
+        if refit_every < 0:
+            raise FlaplabError("--refit-every must be >= 0")
+        cfg = dataclasses.replace(cfg, refit_every=int(refit_every))
+    controller = experiment.controller
+    if cfg.refit_every:
+        controller = dataclasses.replace(
+            controller, telemetry_decimation=REFIT_TELEMETRY_DECIMATION
+        )
+    return experiment.replace(
+        optimiser="twin",
+        optimiser_config=cfg,
+        twin=str(Path(twin).resolve()) if twin is not None else experiment.twin,
+        controller=controller,
+    )
 
 
 def resume_run(
@@ -286,6 +357,14 @@ def resume_run(
     covered, state = run.load_checkpoint()
     if state is not None:
         optimiser.load_state_dict(state)
+    runner = None
+    session_holder: list = []
+    if experiment.twin is not None:
+        from .twin import attach_twin
+
+        # the twin's recorded episodes are served back during the replay; a new twin episode
+        # (after the replay) opens the twin with the rig's config, read when the rig is open
+        runner = attach_twin(optimiser, run, experiment, lambda: session_holder[0].rig.config, log)
     for rec in run.episodes[covered:]:
         replay_episode(optimiser, rec, force=force, say=say)
     if partial:
@@ -295,13 +374,21 @@ def resume_run(
         )
         run.cut_partial_line()
     if done >= target:
+        if runner is not None:
+            runner.finish()
         run.set_state(target_episodes=target, completed=True)
         say(f"{run.path}: complete ({done} episodes)")
         return run.path
     run.set_state(target_episodes=target, completed=False)
     # the run's own rig unless told otherwise; a sil:// URL gives a fresh simulated device
     url = rig_url(experiment, rig, seed) if rig is not None else run.config["rig"]
-    evaluator = open_evaluator(experiment, url, clear_faults)
+    try:
+        evaluator = open_evaluator(experiment, url, clear_faults)
+    except BaseException:
+        if runner is not None:
+            runner.finish()
+        raise
+    session_holder.append(evaluator)
     try:
         run.add_session(
             {
@@ -316,6 +403,8 @@ def resume_run(
         )
         _loop(run, experiment, optimiser, evaluator, done, target, progress, log)
     finally:
+        if runner is not None:
+            runner.finish()
         evaluator.close()
     return run.path
 

@@ -109,3 +109,25 @@ def test_punishment_refuses_negative_or_non_finite_degrees():
     for bad in (-1.0, math.nan, math.inf):
         with pytest.raises(FlaplabError):
             Punishment().reward(bad)
+
+
+@pytest.mark.parametrize(
+    "progress, past, flat, graded",
+    [
+        (0.0, 0.0, -70.0, -70.0),  # a fault at the start: the whole constant either way
+        (1.0, 0.0, -70.0, -35.0),  # at the very end: half of it when graded
+        (0.5, 0.0, -70.0, -52.5),
+        (0.5, 2.0, -70.0, -60.5),  # 2 degrees past a limit cost 2 x 4
+        (1.7, 0.0, -70.0, -35.0),  # progress is clipped to [0, 1]
+    ],
+)
+def test_a_faulted_episode_scores_flat_as_the_report_unless_graded_is_asked_for(
+    progress, past, flat, graded
+):
+    assert Punishment().fault_reward(progress, past) == pytest.approx(flat)
+    assert Punishment(fault_grading="graded").fault_reward(progress, past) == pytest.approx(graded)
+
+
+def test_an_unknown_fault_grading_is_a_clear_error():
+    with pytest.raises(FlaplabError, match="fault_grading must be one of"):
+        Punishment(fault_grading="gentle")

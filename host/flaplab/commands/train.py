@@ -39,6 +39,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="clear faults latched on the device before starting",
     )
+    p.add_argument(
+        "--twin",
+        metavar="RIG_TOML",
+        help="learn on this identified twin (flaplab identify) and the rig together (flaplab.twin)",
+    )
+    p.add_argument(
+        "--refit-every",
+        type=int,
+        metavar="N",
+        help="with --twin: refit the twin from the recorded rig episodes every N rig episodes",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -63,6 +74,8 @@ def run(args: argparse.Namespace) -> int:
             run_dir=run_dir,
             progress=not args.no_progress,
             clear_faults=args.clear_faults,
+            twin=args.twin,
+            refit_every=args.refit_every,
         )
     except KeyboardInterrupt:
         print(

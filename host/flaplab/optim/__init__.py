@@ -9,6 +9,7 @@ optimiser and give its typed config, and flaplab.train builds it with
   "random"  random search (random_search.py)              [host]
   "ac"      the report's actor-critic, Algorithm 1 (actor_critic.py)   [host]
   "cmaes", "bo"  CMA-ES and Bayesian optimisation (cmaes.py, bo.py)    [optim]
+  "twin"    twin-assisted: the identified twin and the rig together (flaplab.twin)  [twin]
 
 Modules are imported when first looked up, so `import flaplab.optim` does not pull in torch.
 """
@@ -26,6 +27,7 @@ _ENTRIES: dict[str, tuple[str, str, str]] = {
     "ac": ("flaplab.optim.actor_critic", "ActorCriticConfig", "ActorCritic"),
     "cmaes": ("flaplab.optim.cmaes", "CMAESConfig", "CMAES"),
     "bo": ("flaplab.optim.bo", "BOConfig", "BayesOpt"),
+    "twin": ("flaplab.twin", "TwinConfig", "TwinAssisted"),
 }
 
 

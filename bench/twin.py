@@ -1,0 +1,276 @@
+"""make bench-twin: twin-assisted optimisation on rigs the code has never seen -> build/twin.json.
+
+Rigs: `flaplab_sim.identify.perturbed_rig(seed)` for RIG_SEEDS (each physical parameter of the
+placeholder, friction and drag included, times 1 +- U(0.3, 0.5); seeds no test or tuning used),
+simulated by the SIL (sil://?rig=truth.toml) with its sensor noise on (noise=1). For each rig and
+each seed (3 x 3):
+
+  identify   `flaplab identify` (3 excitation episodes) -> rig.toml; the identified theta / k_t
+             against the truth's (flaplab_sim.identify.relative_errors); `--validate` on 2
+             held-out episodes -> effort NRMSE (below 10 Hz, flaplab.identify)
+  twin       `flaplab train EXP --twin rig.toml` for the budget; its rig episodes count after the
+             3 identification episodes
+  bo         BO on the rig alone, the same budget
+  ac         the report's actor-critic (the experiment's own optimiser), the same budget
+
+Experiments: energy (energy_sil, table 5.2 limits; budget 30, goal: within 10 % of the best known
+reward on that rig) and ratio_2 (table 5.3 II; budget 60, goal: 95 % of the best known, i.e.
+within 5 %). Best known on a rig: the best reward of a long CMA-ES run on it (`CMAES_EPISODES`
+on its SIL, noise on) or of any episode any method ran on it, whichever is higher. A method's
+figure: the rig episodes (identification included for the twin) until the first episode whose
+reward reaches the goal; the median over rigs x seeds (null when fewer than half reach it within
+the budget). Rewards are the recorded episode rewards (one noisy draw each, as on a rig).
+
+build/twin.json:
+    {"identify": {"param_rel_err_max", "param_rel_err": {name: max}, "effort_nrmse" (median),
+                  "effort_nrmse_max", "episodes", "rig_device_s", "rig_wall_s" (medians)},
+     "energy"|"ratio_2": {"rig_episodes_to_goal": {"twin", "bo", "ac"} (medians),
+                          "per_run": {...}, "best_known": {rig: r}, "goal": ..., "budget": ...},
+     "rigs", "seeds", "updated", "wall_s"}
+
+Written after every finished unit, so an interrupted bench leaves what it measured; running it
+again reuses every finished run in --out.
+
+    python bench/twin.py [--out DIR] [--result FILE] [--rigs 3] [--seeds 3] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+RIG_SEEDS = (9101, 9102, 9103)
+EXPERIMENTS = {
+    "energy": {"file": "energy_sil", "budget": 30, "within": 0.10},
+    "ratio_2": {"file": "ratio_2", "budget": 60, "within": 0.05},
+}
+CMAES_EPISODES = 600
+IDENTIFY_EPISODES = 3
+
+
+def log(msg: str) -> None:
+    print(f"[bench-twin {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+def rewards_of(run: Path) -> list[float]:
+    path = run / "episodes.jsonl"
+    if not path.is_file():
+        return []
+    return [json.loads(line)["reward"] for line in path.read_text().splitlines() if line.strip()]
+
+
+def complete(run: Path) -> bool:
+    try:
+        return bool(json.loads((run / "state.json").read_text()).get("completed"))
+    except (OSError, ValueError):
+        return False
+
+
+def ensure_run(run: Path, make, budget: int) -> list[float]:
+    """The rewards of a finished run: reused, resumed or started."""
+    from flaplab.train import resume_run
+
+    if complete(run) and len(rewards_of(run)) >= budget:
+        return rewards_of(run)
+    if (run / "config.json").is_file():
+        resume_run(run, episodes=budget, progress=False, log=log)
+    else:
+        make(run)
+    return rewards_of(run)
+
+
+def episodes_to_goal(rewards: list[float], goal: float, offset: int = 0) -> int | None:
+    for k, r in enumerate(rewards):
+        if r >= goal:
+            return offset + k + 1
+    return None
+
+
+def median_or_null(values: list[int | None]) -> float | None:
+    """Median with 'never' as +inf; null when the median itself is 'never'."""
+    if not values:
+        return None
+    m = float(np.median([math.inf if v is None else v for v in values]))
+    return None if math.isinf(m) else m
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=str(ROOT / "build" / "bench-twin"))
+    ap.add_argument("--result", default=str(ROOT / "build" / "twin.json"))
+    ap.add_argument("--rigs", type=int, default=3)
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--quick", action="store_true", help="smoke run: 1 rig, 1 seed, short budgets")
+    args = ap.parse_args()
+
+    from flaplab.experiments import load_experiment
+    from flaplab.identify import identify, twin_url, validate
+    from flaplab.optim.cmaes import CMAESConfig
+    from flaplab.train import start_run
+    from flaplab_sim.identify import THETA_NAMES, perturbed_rig, relative_errors
+    from flaplab_sim.rigfile import dump_rig
+
+    out = Path(args.out + ("-quick" if args.quick else ""))
+    out.mkdir(parents=True, exist_ok=True)
+    n_rigs, n_seeds = (1, 1) if args.quick else (args.rigs, args.seeds)
+    cmaes_episodes = 60 if args.quick else CMAES_EPISODES
+    t_start = time.time()
+    ident: list[dict] = []
+    runs: dict[str, dict[str, dict]] = {k: {} for k in EXPERIMENTS}
+    best: dict[str, dict[str, float]] = {k: {} for k in EXPERIMENTS}
+
+    def write() -> None:
+        result = summarise(ident, runs, best, n_rigs, n_seeds, THETA_NAMES)
+        result["wall_s"] = time.time() - t_start
+        result["out_dir"] = str(out)
+        Path(args.result).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.result).write_text(json.dumps(result, indent=1) + "\n")
+
+    for ri, rig_seed in enumerate(RIG_SEEDS[:n_rigs]):
+        rig_name = f"rig{rig_seed}"
+        rdir = out / rig_name
+        rdir.mkdir(exist_ok=True)
+        truth = perturbed_rig(rig_seed)
+        truth_toml = rdir / "truth.toml"
+        dump_rig(truth, truth_toml)
+        for key, spec in EXPERIMENTS.items():
+            budget = 10 if args.quick else spec["budget"]
+            base = load_experiment(spec["file"])
+            exp = base.replace(sil_options=f"noise=1&rig={truth_toml}")
+            cma_run = rdir / f"{key}-cmaes"
+            cma_exp = exp.with_optimiser("cmaes", CMAESConfig())
+            r = ensure_run(
+                cma_run,
+                lambda p, e=cma_exp, n=cmaes_episodes: start_run(
+                    e, rig="sil", episodes=n, seed=1, run_dir=p, progress=False
+                ),
+                cmaes_episodes,
+            )
+            best[key][rig_name] = max(best[key].get(rig_name, -math.inf), max(r))
+            log(f"{rig_name} {key}: CMA-ES best {max(r):.4g} over {len(r)} episodes")
+        for s in range(n_seeds):
+            seed = 100 + s
+            toml = rdir / f"identified-s{seed}.toml"
+            ifile = rdir / f"identified-s{seed}.json"
+            if ifile.is_file():
+                info = json.loads(ifile.read_text())
+            else:
+                res = identify(
+                    twin_url(truth_toml, seed=seed, noise=1.0),
+                    toml,
+                    episodes=IDENTIFY_EPISODES,
+                    seed=seed,
+                )
+                val = validate(
+                    twin_url(truth_toml, seed=seed + 50, noise=1.0),
+                    toml,
+                    episodes=2,
+                    seed=seed,
+                    plot=rdir / f"validate-s{seed}.png",
+                )
+                err = relative_errors(
+                    res.fit.theta, res.fit.params.torque_constant_nm_per_count, truth
+                )
+                info = {
+                    "rig": rig_name,
+                    "seed": seed,
+                    "episodes": res.episodes,
+                    "rig_device_s": res.rig_device_s,
+                    "rig_wall_s": res.rig_wall_s,
+                    "param_rel_err": dict(zip(THETA_NAMES, map(float, err), strict=True)),
+                    "effort_nrmse": val.effort_nrmse,
+                    "effort_nrmse_raw": val.effort_nrmse_raw,
+                }
+                ifile.write_text(json.dumps(info, indent=1))
+            ident.append(info)
+            log(
+                f"{rig_name} s{seed}: identified, max param error "
+                f"{100 * max(info['param_rel_err'].values()):.2f} %, effort NRMSE "
+                f"{100 * info['effort_nrmse']:.2f} %"
+            )
+            for key, spec in EXPERIMENTS.items():
+                budget = 10 if args.quick else spec["budget"]
+                base = load_experiment(spec["file"])
+                exp = base.replace(sil_options=f"noise=1&rig={truth_toml}")
+                methods = {
+                    "twin": lambda p, e=exp, b=budget, t=toml, sd=seed: start_run(
+                        e, rig="sil", episodes=b, seed=sd, run_dir=p, progress=False, twin=t
+                    ),
+                    "bo": lambda p, e=exp.with_optimiser("bo"), b=budget, sd=seed: start_run(
+                        e, rig="sil", episodes=b, seed=sd, run_dir=p, progress=False
+                    ),
+                    "ac": lambda p, e=exp, b=budget, sd=seed: start_run(
+                        e, rig="sil", episodes=b, seed=sd, run_dir=p, progress=False
+                    ),
+                }
+                for method, make in methods.items():
+                    run = rdir / f"{key}-{method}-s{seed}"
+                    t0 = time.time()
+                    rew = ensure_run(run, make, budget)
+                    best[key][rig_name] = max(best[key][rig_name], max(rew))
+                    runs[key].setdefault(method, {})[f"{rig_name}-s{seed}"] = {
+                        "rewards": rew,
+                        "offset": IDENTIFY_EPISODES if method == "twin" else 0,
+                        "rig": rig_name,
+                        "wall_s": time.time() - t0,
+                    }
+                    log(f"{rig_name} s{seed} {key} {method}: best {max(rew):.4g}")
+                write()
+    write()
+    print(Path(args.result).read_text())
+    return 0
+
+
+def summarise(ident, runs, best, n_rigs, n_seeds, theta_names) -> dict:
+    result: dict = {"rigs": n_rigs, "seeds": n_seeds, "updated": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    if ident:
+        per = {n: max(i["param_rel_err"][n] for i in ident) for n in theta_names}
+        result["identify"] = {
+            "param_rel_err_max": max(per.values()),
+            "param_rel_err": per,
+            "param_rel_err_max_inertia_gravity": max(
+                per[n]
+                for n in ("q1_inertia_kg_m2", "wing_pitch_inertia_kg_m2", "gravity_torque_nm")
+            ),
+            "effort_nrmse": float(np.median([i["effort_nrmse"] for i in ident])),
+            "effort_nrmse_max": max(i["effort_nrmse"] for i in ident),
+            "effort_nrmse_raw": float(np.median([i["effort_nrmse_raw"] for i in ident])),
+            "episodes": IDENTIFY_EPISODES,
+            "rig_device_s": float(np.median([i["rig_device_s"] for i in ident])),
+            "rig_wall_s": float(np.median([i["rig_wall_s"] for i in ident])),
+            "identifications": len(ident),
+        }
+    for key, spec in EXPERIMENTS.items():
+        entry: dict = {"budget": spec["budget"], "within": spec["within"], "best_known": best[key]}
+        to_goal: dict = {}
+        per_run: dict = {}
+        for method, rs in runs[key].items():
+            counts = []
+            for name, r in rs.items():
+                b = best[key][r["rig"]]
+                goal = b - spec["within"] * abs(b)
+                n = episodes_to_goal(r["rewards"], goal, r["offset"])
+                counts.append(n)
+                per_run.setdefault(method, {})[name] = {
+                    "rig_episodes_to_goal": n,
+                    "best": max(r["rewards"]),
+                    "goal": goal,
+                    "wall_s": r["wall_s"],
+                }
+            to_goal[method] = median_or_null(counts)
+        entry["rig_episodes_to_goal"] = to_goal
+        entry["per_run"] = per_run
+        result[key] = entry
+    return result
+
+
+if __name__ == "__main__":
+    sys.exit(main())

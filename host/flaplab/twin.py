@@ -1,0 +1,468 @@
+"""Twin-assisted optimisation: learn on the identified twin (cheap) and the rig (expensive) at once.
+
+    flaplab train energy_board --rig /dev/ttyACM0 --twin rig.toml [--refit-every 10]
+
+The run loop (flaplab.train) is unchanged: every rig episode is one ask -> rig episode -> record ->
+tell, stored and resumable like any other. The optimiser "twin" (TwinAssisted) owns the twin: a
+SIL of the identified rig.toml (flaplab identify) running the same firmware core with the rig's
+own controller config (read back from the device), sensor noise off. Its episodes are stored as
+such in <run>/twin/episodes/ (a run directory of kind "twin": episodes.jsonl, no telemetry), beside
+the run's own copy of rig.toml (<run>/twin/rig.toml) and of its identification episodes.
+
+The model (a GP on the rig-minus-twin residual, "transfer" in the multi-fidelity sense):
+
+    R_rig(z) = R_twin(z) + r(z),   r ~ GP (BoTorch SingleTaskGP, Matérn-5/2 ARD, learnt noise)
+
+fitted to the residuals of the rig episodes so far (with fewer than 3, r is a constant: their mean).
+The corrected objective R_twin(z) + mu_r(z) is searched on the twin by CMA-ES (pycma): a first
+search of `twin_init_episodes` from the centre of the box, then `twin_round_episodes` per round
+from the best corrected point. The rig episode goes to the twin-evaluated point with the highest
+upper confidence bound R_twin + mu_r + beta sigma_r.
+
+When is a rig episode worth it: when that candidate's expected improvement over the best rig
+reward so far (under the residual GP) is at least `min_gain_fraction` of the reward scale; if not,
+the twin searches another round first (at most `max_rounds` rounds per rig episode; then the best
+candidate goes to the rig anyway, since the loop asks for one).
+
+Refit (`refit_every` N > 0): after every N rig episodes the twin is refitted from the recorded
+rig episodes' telemetry together with the identification episodes beside rig.toml
+(flaplab_sim.identify.fit), written as <run>/twin/rig-<n>.toml, and the twin reopened on it; the
+twin's values at the rig points are then re-evaluated (the residuals must refer to the new twin)
+and the twin search restarts from them. With refits the rig's telemetry is recorded at the
+identification rate (telemetry_decimation 13).
+
+Resume: the twin episodes recorded in <run>/twin/ are served back in order (their actions must
+match, as for rig episodes), so a resumed run asks exactly the rig actions of the uninterrupted
+one; twin episodes after the resume point run on a freshly opened twin (which starts at rest).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from .errors import FlaplabError
+from .optim.base import Optimiser, OptimiserConfig
+
+TWIN_DIR = "twin"
+TWIN_TOML = "rig.toml"
+#: Telemetry rate of rig episodes when the twin is refitted from them (the identification's).
+REFIT_TELEMETRY_DECIMATION = 13
+
+
+@dataclass(frozen=True)
+class TwinConfig(OptimiserConfig):
+    """Settings of the twin-assisted optimiser (see the module docstring)."""
+
+    name: ClassVar[str] = "twin"
+    twin_init_episodes: int = 240
+    twin_round_episodes: int = 24
+    max_rounds: int = 3
+    sigma_init: float = 0.3
+    sigma_round: float = 0.08
+    beta: float = 1.0
+    min_gain_fraction: float = 0.002
+    refit_every: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("twin_init_episodes", "twin_round_episodes", "max_rounds"):
+            if getattr(self, name) < 1:
+                raise FlaplabError(f"{name} must be >= 1, got {getattr(self, name)!r}")
+        if self.refit_every < 0:
+            raise FlaplabError(f"refit_every must be >= 0, got {self.refit_every!r}")
+        if not (0 < self.sigma_init <= 1 and 0 < self.sigma_round <= 1):
+            raise FlaplabError("sigma_init and sigma_round must be in (0, 1]")
+        if not (self.beta >= 0 and self.min_gain_fraction >= 0):
+            raise FlaplabError("beta and min_gain_fraction must be >= 0")
+
+
+class TwinRunner:
+    """Runs twin episodes, records them in <run>/twin/episodes/, serves recorded ones back on
+    resume. rig_config: a callable returning the rig's CONFIG (its session opens after replay)."""
+
+    def __init__(self, run_dir: Path, experiment, rig_config, twin_toml: Path):
+        from .runs import RunDir
+
+        self.run_dir = Path(run_dir)
+        self.path = self.run_dir / TWIN_DIR / "episodes"
+        self.experiment = experiment
+        self.rig_config = rig_config
+        self.toml = Path(twin_toml)
+        if (self.path / "config.json").exists():
+            self.run, partial = RunDir.open(self.path)
+            if partial:
+                self.run.cut_partial_line()
+        else:
+            self.run = RunDir.create(
+                self.path, {"kind": "twin", "rig": str(self.toml)}, target_episodes=0
+            )
+        self._evaluator = None
+        self.current_toml = self.toml
+
+    @property
+    def recorded(self) -> int:
+        return len(self.run.episodes)
+
+    def _open(self):
+        if self._evaluator is None:
+            from .identify import controller_of, twin_url
+            from .session import RigSession
+            from .train import RigEvaluator
+
+            ctl = controller_of(self.rig_config())
+            ctl = ctl.__class__(**{**ctl.overrides(), "telemetry_decimation": 0})
+            exp = self.experiment.replace(controller=ctl, on_fault="punish")
+            session = RigSession.open(twin_url(self.current_toml), exp)
+            self._evaluator = RigEvaluator(exp, session)
+        return self._evaluator
+
+    def reopen(self, toml: Path) -> None:
+        self.close()
+        self.current_toml = Path(toml)
+
+    def __call__(self, index: int, z: np.ndarray, purpose: str) -> float:
+        """The twin's reward of z: recorded episode `index` if there is one, else a new one."""
+        if index < self.recorded:
+            rec = self.run.episodes[index]
+            if not np.allclose(rec["action"], z, rtol=0.0, atol=1e-9):
+                raise FlaplabError(
+                    f"replaying twin episode {index}: the optimiser asks a different action than "
+                    "the run recorded (different software versions?)"
+                )
+            return float(rec["reward"])
+        if index != self.recorded:
+            raise FlaplabError(f"twin episode {index} asked with {self.recorded} recorded")
+        outcome = self._open()(np.asarray(z, dtype=np.float64))
+        reward = float(outcome.reward)
+        record = {
+            "episode": index,
+            **outcome.record,
+            "reward": reward,
+            "fidelity": "twin",
+            "purpose": purpose,
+            "twin": str(self.current_toml),
+        }
+        self.run.append_episode(record)
+        return reward
+
+    def close(self) -> None:
+        """Close the twin's session (a later episode reopens it)."""
+        if self._evaluator is not None:
+            self._evaluator.close()
+            self._evaluator = None
+
+    def finish(self) -> None:
+        self.close()
+        self.run.close()
+
+
+class TwinAssisted(Optimiser):
+    """Ask/tell over the rig's episodes; the twin episodes happen inside ask (module docstring)."""
+
+    def __init__(self, config: TwinConfig, dim: int, seed: int, budget: int):
+        super().__init__(config, dim, seed, budget)
+        self.config: TwinConfig = config
+        self.runner: TwinRunner | None = None
+        self._refit = None  # callable(n_rig) -> Path of a refitted rig.toml
+        self._twin_calls = 0
+        self._Zt = np.zeros((0, dim))  # twin-evaluated points (current twin)
+        self._Yt = np.zeros(0)
+        self._Zr = np.zeros((0, dim))  # rig-evaluated points
+        self._Yr = np.zeros(0)
+        self._Tr = np.zeros(0)  # the twin's reward at each rig point (current twin)
+        self._outstanding: tuple[np.ndarray, float] | None = None
+        self._refits = 0
+        self.decisions: list[dict[str, Any]] = []
+
+    # ---- wiring (flaplab.train) -----------------------------------------------------------------
+    def attach(self, runner: TwinRunner, refit=None) -> None:
+        self.runner = runner
+        self._refit = refit
+
+    def _twin(self, z: np.ndarray, purpose: str) -> float:
+        if self.runner is None:
+            raise FlaplabError("the twin optimiser has no twin attached (train --twin rig.toml)")
+        y = self.runner(self._twin_calls, z, purpose)
+        self._twin_calls += 1
+        self._Zt = np.vstack([self._Zt, z[None, :]])
+        self._Yt = np.append(self._Yt, y)
+        return y
+
+    # ---- the residual model -----------------------------------------------------------------
+    def _residual_model(self):
+        """(predict(Z) -> (mean, std)) of r = R_rig - R_twin."""
+        r = self._Yr - self._Tr
+        n = len(r)
+        if n == 0:
+            return lambda Z: (np.zeros(len(Z)), np.full(len(Z), np.inf))
+        if n < 3:
+            spread = float(np.std(r)) if n > 1 else abs(float(r[0])) + 1e-9
+            return lambda Z: (np.full(len(Z), float(np.mean(r))), np.full(len(Z), spread))
+        import torch
+        from botorch.fit import fit_gpytorch_mll
+        from botorch.models import SingleTaskGP
+        from botorch.models.transforms.outcome import Standardize
+        from gpytorch.mlls import ExactMarginalLogLikelihood
+
+        X = torch.tensor((self._Zr + 1.0) / 2.0, dtype=torch.float64)
+        Y = torch.tensor(r, dtype=torch.float64).unsqueeze(-1)
+        with torch.random.fork_rng(devices=[]), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            torch.manual_seed(self.seed * 7919 + n)
+            model = SingleTaskGP(X, Y, outcome_transform=Standardize(m=1))
+            try:
+                fit_gpytorch_mll(ExactMarginalLogLikelihood(model.likelihood, model))
+            except Exception:  # noqa: BLE001 - an unfitted GP keeps its prior hyperparameters
+                pass
+        model.eval()
+
+        def predict(Z: np.ndarray):
+            with torch.no_grad():
+                post = model.posterior(torch.tensor((Z + 1.0) / 2.0, dtype=torch.float64))
+                mean = post.mean.squeeze(-1).numpy()
+                std = post.variance.clamp_min(0).sqrt().squeeze(-1).numpy()
+            return mean, std
+
+        return predict
+
+    # ---- the twin search ------------------------------------------------------------------------
+    def _search(self, predict, episodes: int, sigma: float, round_: int) -> None:
+        import cma
+
+        if len(self._Yt):
+            mean, _ = predict(self._Zt)
+            x0 = self._Zt[int(np.argmax(self._Yt + mean))]
+        else:
+            x0 = np.zeros(self.dim)
+        opts = {
+            "bounds": [-1.0, 1.0],
+            "seed": int(np.random.SeedSequence([self.seed, round_]).generate_state(1)[0] % 2**31)
+            + 1,
+            "verbose": -9,
+            "popsize": max(6, 4 + int(3 * math.log(self.dim))),
+        }
+        es = cma.CMAEvolutionStrategy(np.clip(x0, -1, 1), sigma, opts)
+        done = 0
+        while done < episodes:
+            X = es.ask()
+            X = [np.clip(np.asarray(x, dtype=np.float64), -1.0, 1.0) for x in X]
+            X = X[: episodes - done]
+            ys = np.array([self._twin(x, "search") for x in X])
+            done += len(X)
+            corr, _ = predict(np.array(X))
+            if len(X) == es.popsize:
+                es.tell(X, list(-(ys + corr)))
+
+    def ask(self) -> np.ndarray:
+        if self._outstanding is not None:
+            raise RuntimeError("ask() called twice without tell()")
+        n_rig = len(self._Yr)
+        if self._refit is not None and self.config.refit_every and n_rig:
+            if (
+                n_rig % self.config.refit_every == 0
+                and self._refits < n_rig // self.config.refit_every
+            ):
+                self._do_refit(n_rig)
+        predict = self._residual_model()
+        if len(self._Yt) == 0:
+            self._search(predict, self.config.twin_init_episodes, self.config.sigma_init, 0)
+        decision = {}
+        for round_ in range(self.config.max_rounds):
+            if round_ > 0 or n_rig > 0:
+                self._search(
+                    predict,
+                    self.config.twin_round_episodes,
+                    self.config.sigma_round,
+                    1 + n_rig * self.config.max_rounds + round_,
+                )
+            mean, std = predict(self._Zt)
+            std = np.where(np.isfinite(std), std, 0.0)
+            ucb = self._Yt + mean + self.config.beta * std
+            k = int(np.argmax(ucb))
+            gain = self._expected_improvement(self._Yt[k] + mean[k], std[k])
+            scale = max(1e-9, float(np.std(self._Yt)) if len(self._Yt) > 1 else 1.0)
+            decision = {
+                "rig_episode": n_rig,
+                "rounds": round_ + 1,
+                "twin_episodes": int(self._twin_calls),
+                "predicted": float(self._Yt[k] + mean[k]),
+                "residual_std": float(std[k]),
+                "expected_improvement": gain,
+            }
+            if n_rig == 0 or gain >= self.config.min_gain_fraction * scale:
+                break
+        self.decisions.append(decision)
+        z = self._Zt[k].copy()
+        self._outstanding = (z, float(self._Yt[k]))
+        return z
+
+    def _expected_improvement(self, mu: float, sigma: float) -> float:
+        if len(self._Yr) == 0:
+            return math.inf
+        best = float(np.max(self._Yr))
+        if sigma <= 0:
+            return max(mu - best, 0.0)
+        from scipy.stats import norm
+
+        u = (mu - best) / sigma
+        return float(sigma * (u * norm.cdf(u) + norm.pdf(u)))
+
+    def _do_refit(self, n_rig: int) -> None:
+        toml = self._refit(n_rig)
+        self._refits += 1
+        if toml is None:
+            return
+        self.runner.reopen(toml)
+        # the twin's values at the rig points, on the new twin; its search starts from them
+        self._Zt = np.zeros((0, self.dim))
+        self._Yt = np.zeros(0)
+        self._Tr = np.array([self._twin(z, "refit") for z in self._Zr])
+
+    def tell(self, z: np.ndarray, reward: float) -> None:
+        if self._outstanding is None:
+            raise RuntimeError("tell() without a preceding ask()")
+        z = np.asarray(z, dtype=np.float64)
+        asked, twin_value = self._outstanding
+        if not np.array_equal(z, asked):  # a run resumed with --force: the twin's value at z
+            twin_value = self._twin(z, "forced")
+        self._Zr = np.vstack([self._Zr, z[None, :]])
+        self._Yr = np.append(self._Yr, float(reward))
+        self._Tr = np.append(self._Tr, twin_value)
+        self._outstanding = None
+
+    def recommend(self) -> np.ndarray:
+        if len(self._Yr) == 0:
+            return np.zeros(self.dim)
+        return self._Zr[int(np.argmax(self._Yr))].copy()
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "kind": "twin",
+            "dim": self.dim,
+            "twin_calls": self._twin_calls,
+            "Zt": self._Zt.copy(),
+            "Yt": self._Yt.copy(),
+            "Zr": self._Zr.copy(),
+            "Yr": self._Yr.copy(),
+            "Tr": self._Tr.copy(),
+            "refits": self._refits,
+            "outstanding": None
+            if self._outstanding is None
+            else (self._outstanding[0].copy(), self._outstanding[1]),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if state.get("kind") != "twin" or int(state.get("dim", -1)) != self.dim:
+            raise ValueError(f"not a twin-optimiser state for dim {self.dim}")
+        self._twin_calls = int(state["twin_calls"])
+        self._Zt = np.asarray(state["Zt"], dtype=np.float64).reshape(-1, self.dim).copy()
+        self._Yt = np.asarray(state["Yt"], dtype=np.float64).copy()
+        self._Zr = np.asarray(state["Zr"], dtype=np.float64).reshape(-1, self.dim).copy()
+        self._Yr = np.asarray(state["Yr"], dtype=np.float64).copy()
+        self._Tr = np.asarray(state["Tr"], dtype=np.float64).copy()
+        self._refits = int(state["refits"])
+        out = state["outstanding"]
+        self._outstanding = None if out is None else (np.asarray(out[0]).copy(), float(out[1]))
+
+
+# ------------------------------------------------------------------------------------------------
+# wiring into a run (flaplab.train calls these)
+
+
+def prepare_run_twin(run_dir: Path, twin_source: str | Path) -> Path:
+    """Copy the twin's rig.toml (and its identification episodes) into the run directory, so the
+    run resumes on its own copy; returns the copy's path. A bad file is a clear error first."""
+    import shutil
+
+    from flaplab_sim.rigfile import RigFileError, load_rig
+
+    from .identify import episodes_path
+
+    src = Path(twin_source)
+    try:
+        load_rig(src)
+    except RigFileError as exc:
+        raise FlaplabError(str(exc)) from None
+    dst_dir = Path(run_dir) / TWIN_DIR
+    dst_dir.mkdir(parents=True, exist_ok=True)
+    dst = dst_dir / TWIN_TOML
+    if not dst.exists():
+        shutil.copyfile(src, dst)
+        if episodes_path(src).is_file():
+            shutil.copyfile(episodes_path(src), episodes_path(dst))
+    return dst
+
+
+def check_twin_file(path: str | Path) -> None:
+    from flaplab_sim.rigfile import RigFileError, load_rig
+
+    try:
+        load_rig(path)
+    except RigFileError as exc:
+        raise FlaplabError(str(exc)) from None
+
+
+def attach_twin(optimiser, run, experiment, rig_config, log=None) -> TwinRunner:
+    """Give a TwinAssisted optimiser its twin (the run's copy of rig.toml) and its refit."""
+    twin_toml = Path(run.path) / TWIN_DIR / TWIN_TOML
+    runner = TwinRunner(run.path, experiment, rig_config, twin_toml)
+
+    def refit(n_rig: int) -> Path | None:
+        return refit_twin(run, twin_toml, n_rig, log)
+
+    optimiser.attach(runner, refit)
+    return runner
+
+
+def refit_twin(run, twin_toml: Path, n_rig: int, log=None) -> Path | None:
+    """The twin refitted from the identification episodes and the run's first n_rig rig
+    episodes with telemetry; None if there is nothing to fit. Deterministic for the data."""
+    from flaplab_sim import identify as sid
+    from flaplab_sim.rig import RigParams
+    from flaplab_sim.rigfile import dump_rig
+
+    from .identify import episodes_path
+
+    out = Path(run.path) / TWIN_DIR / f"rig-{n_rig}.toml"
+    records = []
+    ids = episodes_path(twin_toml)
+    if ids.is_file():
+        with np.load(ids) as d:
+            k = 0
+            while f"{k:04d}/sample_index" in d.files:
+                tel = {n: d[f"{k:04d}/{n}"] for n in ("sample_index", "q1_rad", "q2_cmd_rad")}
+                tel["u_counts"] = d[f"{k:04d}/u_counts"]
+                records.append(sid.Record.from_telemetry(tel, float(d[f"{k:04d}/loop_rate_hz"])))
+                k += 1
+    for e in range(n_rig):
+        tel = run.telemetry(e)
+        rec = run.episodes[e]
+        if tel is None or len(tel.get("sample_index", ())) < 64:
+            continue
+        rate = (rec.get("result") or {}).get("loop_rate_hz")
+        if rate:
+            records.append(sid.Record.from_telemetry(tel, float(rate)))
+    if not records:
+        return None
+    t0 = time.perf_counter()
+    try:
+        fit = sid.fit(records, RigParams())
+    except ValueError as exc:
+        if log:
+            log(f"twin refit after {n_rig} rig episodes failed ({exc}); keeping the twin")
+        return None
+    dump_rig(
+        fit.params,
+        out,
+        identification={"refit_after_rig_episodes": n_rig, "estimates": fit.table()},
+        comment=f"twin refitted from {len(records)} episodes after {n_rig} rig episodes",
+    )
+    if log:
+        log(f"twin refitted from {len(records)} episodes ({time.perf_counter() - t0:.1f} s): {out}")
+    return out
