@@ -5,7 +5,7 @@ placeholder, friction and drag included, times 1 +- U(0.3, 0.5); seeds no test o
 simulated by the SIL (sil://?rig=truth.toml) with its sensor noise on (noise=1). For each rig and
 each seed (3 x 3):
 
-  identify   `flaplab identify` (3 excitation episodes) -> rig.toml; the identified theta / k_t
+  identify   `flaplab identify` (8 excitation episodes) -> rig.toml; the identified theta / k_t
              against the truth's (flaplab_sim.identify.relative_errors); `--validate` on 2
              held-out episodes -> effort NRMSE (below 10 Hz, flaplab.identify)
   twin       `flaplab train EXP --twin rig.toml` for the budget; its rig episodes count after the
@@ -53,7 +53,7 @@ EXPERIMENTS = {
     "ratio_2": {"file": "ratio_2", "budget": 60, "within": 0.05},
 }
 CMAES_EPISODES = 600
-IDENTIFY_EPISODES = 3
+IDENTIFY_EPISODES = 8
 
 
 def log(msg: str) -> None:
@@ -134,15 +134,16 @@ def main() -> int:
         Path(args.result).parent.mkdir(parents=True, exist_ok=True)
         Path(args.result).write_text(json.dumps(result, indent=1) + "\n")
 
-    for ri, rig_seed in enumerate(RIG_SEEDS[:n_rigs]):
+    rigs = {}
+    for rig_seed in RIG_SEEDS[:n_rigs]:
         rig_name = f"rig{rig_seed}"
         rdir = out / rig_name
         rdir.mkdir(exist_ok=True)
         truth = perturbed_rig(rig_seed)
         truth_toml = rdir / "truth.toml"
         dump_rig(truth, truth_toml)
+        rigs[rig_name] = (rdir, truth, truth_toml)
         for key, spec in EXPERIMENTS.items():
-            budget = 10 if args.quick else spec["budget"]
             base = load_experiment(spec["file"])
             exp = base.replace(sil_options=f"noise=1&rig={truth_toml}")
             cma_run = rdir / f"{key}-cmaes"
@@ -156,7 +157,9 @@ def main() -> int:
             )
             best[key][rig_name] = max(best[key].get(rig_name, -math.inf), max(r))
             log(f"{rig_name} {key}: CMA-ES best {max(r):.4g} over {len(r)} episodes")
-        for s in range(n_seeds):
+    # seeds outside, rigs inside: an interrupted bench has every rig at its first seeds
+    for s in range(n_seeds):
+        for rig_name, (rdir, truth, truth_toml) in rigs.items():
             seed = 100 + s
             toml = rdir / f"identified-s{seed}.toml"
             ifile = rdir / f"identified-s{seed}.json"
@@ -200,11 +203,12 @@ def main() -> int:
                 budget = 10 if args.quick else spec["budget"]
                 base = load_experiment(spec["file"])
                 exp = base.replace(sil_options=f"noise=1&rig={truth_toml}")
+                bo_exp = exp.with_optimiser("bo")
                 methods = {
                     "twin": lambda p, e=exp, b=budget, t=toml, sd=seed: start_run(
                         e, rig="sil", episodes=b, seed=sd, run_dir=p, progress=False, twin=t
                     ),
-                    "bo": lambda p, e=exp.with_optimiser("bo"), b=budget, sd=seed: start_run(
+                    "bo": lambda p, e=bo_exp, b=budget, sd=seed: start_run(
                         e, rig="sil", episodes=b, seed=sd, run_dir=p, progress=False
                     ),
                     "ac": lambda p, e=exp, b=budget, sd=seed: start_run(

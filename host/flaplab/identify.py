@@ -1,6 +1,6 @@
 """flaplab.identify: a digital twin of the user's own rig from its telemetry (issue 13).
 
-    fit = identify("/dev/ttyACM0", "rig.toml", episodes=3, seed=0)     # excitation + fit
+    fit = identify("/dev/ttyACM0", "rig.toml", episodes=8, seed=0)     # excitation + fit
     report = validate("/dev/ttyACM0", "rig.toml", episodes=2)            # held-out replay
 
 Excitation: `episodes` random multisines (ExcitationOptions): per axis a Fourier series of the
@@ -210,7 +210,7 @@ class Identified:
 def identify(
     url: str,
     out: str | Path,
-    episodes: int = 3,
+    episodes: int = 8,
     seed: int = 0,
     options: ExcitationOptions = ExcitationOptions(),
     base=None,

@@ -64,7 +64,7 @@ class TwinConfig(OptimiserConfig):
     twin_init_episodes: int = 240
     twin_round_episodes: int = 24
     max_rounds: int = 3
-    sigma_init: float = 0.3
+    sigma_init: float = 0.15
     sigma_round: float = 0.08
     beta: float = 1.0
     min_gain_fraction: float = 0.002
@@ -249,6 +249,9 @@ class TwinAssisted(Optimiser):
         }
         es = cma.CMAEvolutionStrategy(np.clip(x0, -1, 1), sigma, opts)
         done = 0
+        if len(self._Yt) == 0:  # the first search looks at its starting point too
+            self._twin(np.clip(np.asarray(x0, dtype=np.float64), -1.0, 1.0), "search")
+            done = 1
         while done < episodes:
             X = es.ask()
             X = [np.clip(np.asarray(x, dtype=np.float64), -1.0, 1.0) for x in X]

@@ -1,6 +1,6 @@
 """flaplab identify PORT|URL: fit the rig model to this rig's telemetry, or validate a fit.
 
-    flaplab identify /dev/ttyACM0 --out rig.toml [--episodes 3] [--seed 0]
+    flaplab identify /dev/ttyACM0 --out rig.toml [--episodes 8] [--seed 0]
     flaplab identify /dev/ttyACM0 --validate rig.toml [--episodes 2] [--plot validate.png] [--json]
 
 See flaplab.identify (the excitation, the twin replay) and flaplab_sim.identify (the fit: what
@@ -29,7 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--validate", metavar="FILE", help="replay held-out trajectories on the rig and its twin"
     )
     p.add_argument(
-        "--episodes", type=int, default=None, help="episodes (default 3 to identify, 2 to validate)"
+        "--episodes", type=int, default=None, help="episodes (default 8 to identify, 2 to validate)"
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the excitation's phases")
     p.add_argument("--plot", metavar="PNG", help="validation plot (default: <rig>.validate.png)")
@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
         result = identify(
             args.port,
             args.out,
-            episodes=3 if args.episodes is None else args.episodes,
+            episodes=8 if args.episodes is None else args.episodes,
             seed=args.seed,
             clear_faults=args.clear_faults,
             log=_say,
