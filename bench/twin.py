@@ -45,6 +45,13 @@ from pathlib import Path
 
 import numpy as np
 
+from flaplab.experiments import load_experiment
+from flaplab.identify import identify, twin_url, validate
+from flaplab.optim.cmaes import CMAESConfig
+from flaplab.train import resume_run, start_run
+from flaplab_sim.identify import THETA_NAMES, perturbed_rig, relative_errors
+from flaplab_sim.rigfile import dump_rig
+
 ROOT = Path(__file__).resolve().parents[1]
 
 RIG_SEEDS = (9101, 9102, 9103)
@@ -76,8 +83,6 @@ def complete(run: Path) -> bool:
 
 def ensure_run(run: Path, make, budget: int) -> list[float]:
     """The rewards of a finished run: reused, resumed or started."""
-    from flaplab.train import resume_run
-
     if complete(run) and len(rewards_of(run)) >= budget:
         return rewards_of(run)
     if (run / "config.json").is_file():
@@ -110,13 +115,6 @@ def main() -> int:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--quick", action="store_true", help="smoke run: 1 rig, 1 seed, short budgets")
     args = ap.parse_args()
-
-    from flaplab.experiments import load_experiment
-    from flaplab.identify import identify, twin_url, validate
-    from flaplab.optim.cmaes import CMAESConfig
-    from flaplab.train import start_run
-    from flaplab_sim.identify import THETA_NAMES, perturbed_rig, relative_errors
-    from flaplab_sim.rigfile import dump_rig
 
     out = Path(args.out + ("-quick" if args.quick else ""))
     out.mkdir(parents=True, exist_ok=True)

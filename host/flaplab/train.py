@@ -274,7 +274,7 @@ def start_run(
         experiment, seed, budget
     )  # before creating anything: config errors first
     if experiment.twin is not None:
-        from .twin import check_twin_file
+        from .twin import check_twin_file  # noqa: PLC0415 (flaplab.twin uses this module)
 
         check_twin_file(experiment.twin)
     evaluator = open_evaluator(experiment, url, clear_faults)
@@ -289,7 +289,7 @@ def start_run(
             }
         )
         if experiment.twin is not None:
-            from .twin import attach_twin, prepare_run_twin
+            from .twin import attach_twin, prepare_run_twin  # noqa: PLC0415 (flaplab.twin uses this module)
 
             prepare_run_twin(run.path, experiment.twin)
             runner = attach_twin(optimiser, run, experiment, lambda: evaluator.rig.config, log)
@@ -308,7 +308,7 @@ def with_twin(
     the rig's telemetry at the identification rate. Unchanged when neither is given."""
     if twin is None and refit_every is None:
         return experiment
-    from .twin import REFIT_TELEMETRY_DECIMATION, TwinConfig
+    from .twin import REFIT_TELEMETRY_DECIMATION, TwinConfig  # noqa: PLC0415 (flaplab.twin uses this module)
 
     if twin is None and experiment.twin is None:
         raise FlaplabError("--refit-every needs a twin (--twin rig.toml)")
@@ -360,7 +360,7 @@ def resume_run(
     runner = None
     session_holder: list = []
     if experiment.twin is not None:
-        from .twin import attach_twin
+        from .twin import attach_twin  # noqa: PLC0415 (flaplab.twin uses this module)
 
         # the twin's recorded episodes are served back during the replay; a new twin episode
         # (after the replay) opens the twin with the rig's config, read when the rig is open

@@ -39,16 +39,27 @@ one; twin episodes after the resume point run on a freshly opened twin (which st
 from __future__ import annotations
 
 import math
+import shutil
 import time
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
+import cma
 import numpy as np
+from scipy.stats import norm
+
+from flaplab_sim import identify as sid
+from flaplab_sim.rig import RigParams
+from flaplab_sim.rigfile import RigFileError, dump_rig, load_rig
 
 from .errors import FlaplabError
+from .identify import controller_of, episodes_path, twin_url
 from .optim.base import Optimiser, OptimiserConfig
+from .runs import RunDir
+from .session import RigSession
+from .train import RigEvaluator
 
 TWIN_DIR = "twin"
 TWIN_TOML = "rig.toml"
@@ -87,8 +98,6 @@ class TwinRunner:
     resume. rig_config: a callable returning the rig's CONFIG (its session opens after replay)."""
 
     def __init__(self, run_dir: Path, experiment, rig_config, twin_toml: Path):
-        from .runs import RunDir
-
         self.run_dir = Path(run_dir)
         self.path = self.run_dir / TWIN_DIR / "episodes"
         self.experiment = experiment
@@ -111,10 +120,6 @@ class TwinRunner:
 
     def _open(self):
         if self._evaluator is None:
-            from .identify import controller_of, twin_url
-            from .session import RigSession
-            from .train import RigEvaluator
-
             ctl = controller_of(self.rig_config())
             ctl = ctl.__class__(**{**ctl.overrides(), "telemetry_decimation": 0})
             exp = self.experiment.replace(controller=ctl, on_fault="punish")
@@ -204,11 +209,12 @@ class TwinAssisted(Optimiser):
         if n < 3:
             spread = float(np.std(r)) if n > 1 else abs(float(r[0])) + 1e-9
             return lambda Z: (np.full(len(Z), float(np.mean(r))), np.full(len(Z), spread))
-        import torch
-        from botorch.fit import fit_gpytorch_mll
-        from botorch.models import SingleTaskGP
-        from botorch.models.transforms.outcome import Standardize
-        from gpytorch.mlls import ExactMarginalLogLikelihood
+        # torch and BoTorch: heavy, loaded only once a residual model is needed
+        import torch  # noqa: PLC0415
+        from botorch.fit import fit_gpytorch_mll  # noqa: PLC0415
+        from botorch.models import SingleTaskGP  # noqa: PLC0415
+        from botorch.models.transforms.outcome import Standardize  # noqa: PLC0415
+        from gpytorch.mlls import ExactMarginalLogLikelihood  # noqa: PLC0415
 
         X = torch.tensor((self._Zr + 1.0) / 2.0, dtype=torch.float64)
         Y = torch.tensor(r, dtype=torch.float64).unsqueeze(-1)
@@ -233,8 +239,6 @@ class TwinAssisted(Optimiser):
 
     # ---- the twin search ------------------------------------------------------------------------
     def _search(self, predict, episodes: int, sigma: float, round_: int) -> None:
-        import cma
-
         if len(self._Yt):
             mean, _ = predict(self._Zt)
             x0 = self._Zt[int(np.argmax(self._Yt + mean))]
@@ -311,8 +315,6 @@ class TwinAssisted(Optimiser):
         best = float(np.max(self._Yr))
         if sigma <= 0:
             return max(mu - best, 0.0)
-        from scipy.stats import norm
-
         u = (mu - best) / sigma
         return float(sigma * (u * norm.cdf(u) + norm.pdf(u)))
 
@@ -381,12 +383,6 @@ class TwinAssisted(Optimiser):
 def prepare_run_twin(run_dir: Path, twin_source: str | Path) -> Path:
     """Copy the twin's rig.toml (and its identification episodes) into the run directory, so the
     run resumes on its own copy; returns the copy's path. A bad file is a clear error first."""
-    import shutil
-
-    from flaplab_sim.rigfile import RigFileError, load_rig
-
-    from .identify import episodes_path
-
     src = Path(twin_source)
     try:
         load_rig(src)
@@ -403,8 +399,6 @@ def prepare_run_twin(run_dir: Path, twin_source: str | Path) -> Path:
 
 
 def check_twin_file(path: str | Path) -> None:
-    from flaplab_sim.rigfile import RigFileError, load_rig
-
     try:
         load_rig(path)
     except RigFileError as exc:
@@ -426,12 +420,6 @@ def attach_twin(optimiser, run, experiment, rig_config, log=None) -> TwinRunner:
 def refit_twin(run, twin_toml: Path, n_rig: int, log=None) -> Path | None:
     """The twin refitted from the identification episodes and the run's first n_rig rig
     episodes with telemetry; None if there is nothing to fit. Deterministic for the data."""
-    from flaplab_sim import identify as sid
-    from flaplab_sim.rig import RigParams
-    from flaplab_sim.rigfile import dump_rig
-
-    from .identify import episodes_path
-
     out = Path(run.path) / TWIN_DIR / f"rig-{n_rig}.toml"
     records = []
     ids = episodes_path(twin_toml)

@@ -13,6 +13,7 @@ from flaplab.cli import main
 from flaplab.errors import FlaplabError
 from flaplab.experiments import load_experiment
 from flaplab.train import resume_run, start_run
+from flaplab.twin import TwinConfig
 from flaplab_sim.identify import perturbed_rig
 from flaplab_sim.rigfile import dump_rig
 
@@ -100,8 +101,6 @@ def test_bad_twin_input_is_one_clear_line_and_creates_no_run(args, message, tmp_
 
 
 def test_the_twin_optimiser_needs_a_twin_file():
-    from flaplab.twin import TwinConfig
-
     exp = load_experiment("energy_sil")
     with pytest.raises(FlaplabError, match="go together"):
         exp.replace(optimiser="twin", optimiser_config=TwinConfig())
