@@ -14,6 +14,9 @@ from flaplab_sim.identify import THETA_NAMES, perturbed_rig, relative_errors
 from flaplab_sim.rig import RigParams
 from flaplab_sim.rigfile import dump_rig, load_rig
 
+#: seconds of SIL episodes each (make test-quick skips them; make test runs them)
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def identified(tmp_path_factory):
@@ -93,3 +96,15 @@ def test_bad_identify_input_is_one_clear_line_and_writes_nothing(args, message, 
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
     assert not (tmp_path / "x.toml").exists()
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--rig", "/no/such/rig.toml"], "does not exist"),
+    ],
+)
+def test_flaplab_sil_with_a_bad_rig_file_is_one_clear_line(args, message, capsys):
+    assert main(["sil", *args, "--duration", "0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1

@@ -17,6 +17,9 @@ from flaplab.twin import TwinConfig
 from flaplab_sim.identify import perturbed_rig
 from flaplab_sim.rigfile import dump_rig
 
+#: seconds of SIL episodes each (make test-quick skips them; make test runs them)
+pytestmark = pytest.mark.slow
+
 SMALL = """
 from flaplab.experiments import load_experiment
 from flaplab.twin import TwinConfig
