@@ -275,6 +275,7 @@ class Validation:
     plot: Path | None
     rig_device_s: float
     effort_nrmse_raw: float
+    abs_effort_counts_s: list[tuple[float, float]]  # per episode: (rig, twin) integral |u| dt
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -282,6 +283,7 @@ class Validation:
             "episodes": self.episodes,
             "effort_nrmse_raw": self.effort_nrmse_raw,
             "effort_cutoff_hz": EFFORT_CUTOFF_HZ,
+            "abs_effort_counts_s": [list(p) for p in self.abs_effort_counts_s],
             "effort_rms_counts": self.effort_rms_counts,
             "per_episode_nrmse": self.per_episode_nrmse,
             "rig_device_s": self.rig_device_s,
@@ -354,7 +356,14 @@ def validate(
         plot_path = Path(plot)
         _plot(pairs, plot_path, nrmse)
     return Validation(
-        nrmse, len(pairs), rms, per, plot_path, float(sum(m.device_s for m, _ in pairs)), nrmse_raw
+        nrmse,
+        len(pairs),
+        rms,
+        per,
+        plot_path,
+        float(sum(m.device_s for m, _ in pairs)),
+        nrmse_raw,
+        [(m.integrals.abs_u, p.integrals.abs_u) for m, p in pairs],
     )
 
 

@@ -79,8 +79,11 @@ def run(args: argparse.Namespace) -> int:
         clear_faults=args.clear_faults,
     )
     print(f"held-out effort on {args.port}: twin {args.validate} vs rig, {v.episodes} episodes")
-    for k, e in enumerate(v.per_episode_nrmse):
-        print(f"  episode {k}: NRMSE {100 * e:.2f} % of the effort's RMS")
+    for k, (e, (um, up)) in enumerate(zip(v.per_episode_nrmse, v.abs_effort_counts_s, strict=True)):
+        print(
+            f"  episode {k}: NRMSE {100 * e:.2f} % of the effort's RMS; integral |u| dt "
+            f"measured {um:.4g}, predicted {up:.4g} counts s ({100 * (up / um - 1):+.2f} %)"
+        )
     print(
         f"  all: NRMSE {100 * v.effort_nrmse:.2f} % (below 10 Hz; {100 * v.effort_nrmse_raw:.1f} "
         "% raw) "
