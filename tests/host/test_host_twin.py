@@ -107,3 +107,31 @@ def test_the_twin_optimiser_needs_a_twin_file():
     exp = load_experiment("energy_sil")
     with pytest.raises(FlaplabError, match="go together"):
         exp.replace(optimiser="twin", optimiser_config=TwinConfig())
+
+
+def test_refit_every_refits_the_twin_from_the_recorded_rig_episodes(small_twin, tmp_path):
+    d, exp = small_twin
+    # a twin with its identification episodes beside it, as flaplab identify writes it
+    truth = d / "truth.toml"
+    ident = tmp_path / "identified.toml"
+    rig = f"sil://?seed=4&noise=1&rig={truth}"
+    assert main(["identify", rig, "--out", str(ident), "--episodes", "2", "--seed", "4"]) == 0
+    run = start_run(
+        exp,
+        rig="sil",
+        seed=3,
+        episodes=3,
+        run_dir=tmp_path / "run",
+        progress=False,
+        twin=ident,
+        refit_every=2,
+        log=lambda m: None,
+    )
+    assert (run / "twin" / "rig-2.toml").is_file()
+    twin = _lines(run / "twin" / "episodes" / "episodes.jsonl")
+    refits = [t for t in twin if t["purpose"] == "refit"]
+    assert len(refits) == 2  # the twin's value at each rig point so far, on the refitted twin
+    assert all(t["twin"].endswith("rig-2.toml") for t in refits)
+    config = json.loads((run / "config.json").read_text())["experiment"]
+    assert config["optimiser_config"]["refit_every"] == 2
+    assert config["controller"]["telemetry_decimation"] == 13
