@@ -1,6 +1,8 @@
 # firmware rules for the top-level Makefile (see its header for the shared variables).
 #
 #   make sil-lib          build/sil/libflaplab_sil.so: the core + SIL board layer (sil_api.h)
+#   make validator-lib    build/host/libflaplab_validator.so: the core's trajectory validator for the
+#                         host's out-of-bounds decision (firmware/host/validator_api.h)
 #   make firmware-test    native tests of the core, the board layer against the Arduino API
 #                         stub, and the Cortex-M0+ link check (part of `make test`)
 #   make firmware-arm     build/arm/flaplab_core.elf: the core cross-compiled and linked for
@@ -32,11 +34,11 @@ define fw_atomic
 endef
 
 NATIVE_TEST_TARGETS += firmware-test firmware-image
-FIRMWARE_TARGETS += sil-lib firmware-arm firmware-test firmware-image
+FIRMWARE_TARGETS += sil-lib validator-lib firmware-arm firmware-test firmware-image
 BENCH_TARGETS += firmware-bench
 
-.PHONY: sil-lib firmware-test firmware-arm firmware-bench firmware-core-testlib firmware-stub-build \
-  firmware-image
+.PHONY: sil-lib validator-lib firmware-test firmware-arm firmware-bench firmware-core-testlib \
+  firmware-stub-build firmware-image
 
 # ---- the Mechaduino image (firmware/image.mk, its own sub-make so it runs -j$(JOBS)) ---------
 # ARDUINO_SAMD_PKGS (and ARDUINO_SAMD_SERVO) pass through the environment when set.
@@ -52,6 +54,15 @@ $(SIL_OUT)/libflaplab_sil.so: $(FW_CORE_SRC) $(FW_CORE_HDR) $(SIL_SRC) firmware/
 	  $(SIL_SRC) $(FW_CORE_SRC) -o $$tmp)
 
 sil-lib: $(SIL_OUT)/libflaplab_sil.so
+
+# ---- the core's trajectory validator for the host (flaplab.action decides with it) ----------
+VALIDATOR_OUT := $(BUILD)/host
+VALIDATOR_SRC := firmware/host/validator_api.cpp $(FW_CORE)/validate.cpp $(FW_CORE)/tables.cpp
+$(VALIDATOR_OUT)/libflaplab_validator.so: $(VALIDATOR_SRC) firmware/host/validator_api.h $(FW_CORE_HDR)
+	$(call fw_atomic,$@,$(FW_CXX) $(FW_WARN) $(FW_NOEXC) -O2 -fPIC -shared -fvisibility=hidden \
+	  -I$(FW_CORE) -Ifirmware/host $(VALIDATOR_SRC) -o $$tmp)
+
+validator-lib: $(VALIDATOR_OUT)/libflaplab_validator.so
 
 # ---- core parts as a C library for pytest + ctypes ------------------------------------------
 FW_TESTLIB_SRC := firmware/test/core_capi.cpp

@@ -19,17 +19,18 @@ Layout of z (eq. 5.5 order): [q1: a0?, a1, b1, ..., a_m, b_m] [q2: a0?, a1, b1, 
 Units: limits in degrees (as the report's tables), coefficients on the wire and in Trajectory in
 radians, frequency in hertz.
 
-Out of bounds (report 5.3.2, "the number of degrees that a trajectory is out of bounds"): for each
-axis with a position limit, the whole-period peak bound of rule 12
+Out of bounds (report 5.3.2, "the number of degrees that a trajectory is out of bounds"): the
+decision is the firmware's own. `ActionSpace.check` asks the compiled firmware core
+(flaplab.core_validator: validate.cpp's LOAD_TRAJECTORY rules in float32, the very code the device
+runs) with the limits the device holds -- the float32 position limits SET_CONFIG sends and the
+HELLO frequency range -- so the host never sends what the device would refuse and never
+punishes what it would run. Rule 12's whole-period peak bound per axis,
 
     bound = max_k |q(theta_k)| + h^2/8 * sum_n n^2 sqrt(a_n^2 + b_n^2),  theta_k = 2 pi k / 512,
-    h = 2 pi / 512, harmonic n at sample k taken from table entry (n k) mod 512,
 
-is compared with the limit; the trajectory is out of bounds if any bound exceeds its limit (or any
-coefficient exceeds the axis limit, the firmware's COEFF_BOUND rule, or the frequency leaves the
-device's range). degrees_out = sum over axes of max(0, bound - limit), in degrees. The firmware
-computes the same bound in float32 on the float32 coefficients it receives; Trajectory rounds its
-coefficients to float32 when it is made, so the host checks exactly the numbers the rig gets.
+comes from the core too; degrees_out = sum over the axes whose bound exceeds the limit of
+(bound - limit), in degrees (the punishment's measure). Trajectory rounds its coefficients to
+float32 when it is made, so the host checks exactly the numbers the rig gets.
 """
 
 from __future__ import annotations
@@ -45,19 +46,6 @@ from .errors import FlaplabError
 #: Wire capacity per axis (protocol constant MAX_HARMONICS) and the coefficients it carries.
 MAX_HARMONICS = 8
 COEFFS_PER_AXIS = 1 + 2 * MAX_HARMONICS
-
-#: Rule 12: phases sampled per period and the sample spacing.
-LIMIT_SAMPLES = 512
-_H = 2.0 * math.pi / LIMIT_SAMPLES
-_TABLE_PHASE = 2.0 * math.pi * np.arange(LIMIT_SAMPLES) / LIMIT_SAMPLES
-_COS_TABLE = np.cos(_TABLE_PHASE)
-_SIN_TABLE = np.sin(_TABLE_PHASE)
-# harmonic n at sample k: table entry (n k) mod 512, rows n = 1..8
-_IDX = (np.arange(1, 9)[:, None] * np.arange(LIMIT_SAMPLES)[None, :]) % LIMIT_SAMPLES
-_COS_N = _COS_TABLE[_IDX]
-_SIN_N = _SIN_TABLE[_IDX]
-_N2 = np.arange(1, 9, dtype=np.float64) ** 2
-
 
 def _f32(values) -> np.ndarray:
     """float64 array holding exactly the float32 values the wire will carry."""
@@ -140,16 +128,6 @@ def fourier_eval(coeffs: np.ndarray, phase: np.ndarray) -> np.ndarray:
     for n in range(1, (len(c) - 1) // 2 + 1):
         out += c[2 * n - 1] * np.cos(n * phase) + c[2 * n] * np.sin(n * phase)
     return out
-
-
-def peak_bound_rad(coeffs: Sequence[float]) -> float:
-    """Rule 12's upper bound on max |q| over a whole period, float64 (the firmware: float32)."""
-    c = np.asarray(coeffs, dtype=np.float64)
-    m = (len(c) - 1) // 2
-    a, b = c[1 : 2 * m : 2], c[2 : 2 * m + 1 : 2]
-    q = c[0] + a @ _COS_N[:m] + b @ _SIN_N[:m]
-    curvature = float(_N2[:m] @ np.hypot(a, b))
-    return float(np.max(np.abs(q)) + _H * _H / 8.0 * curvature)
 
 
 @dataclass(frozen=True)
@@ -305,37 +283,53 @@ class ActionSpace:
             out.append(2.0 * (traj.frequency_hz - lo) / (hi - lo) - 1.0)
         return np.asarray(out)
 
-    # ---- the out-of-bounds decision (rule 8's trajectory rules + rule 12)
+    # ---- the out-of-bounds decision: the firmware core's own (flaplab.core_validator)
     def check(
         self, traj: Trajectory, device_freq_range_hz: tuple[float, float] | None = None
     ) -> LimitCheck:
-        """Out of bounds or not, and by how many degrees; the firmware's decision on this
-        trajectory.
+        """Out of bounds or not, and by how many degrees: the firmware's decision on this
+        trajectory (see check_many)."""
+        return self.check_many([traj], device_freq_range_hz)[0]
 
-        Rule order as the firmware's: non-finite, coefficient bound, frequency range, q1, q2.
-        A non-finite trajectory is not "out of bounds", it is an error (never sent, never scored).
+    def check_many(
+        self, trajs: Sequence[Trajectory], device_freq_range_hz: tuple[float, float] | None = None
+    ) -> list[LimitCheck]:
+        """The firmware core's verdict on each trajectory, in one call to the compiled core.
+
+        Limits: each axis' position limit as the device holds it (None: not checked), and the
+        device's frequency range when given. The reason is the NACK the device would send
+        ("" when it would run the trajectory). A non-finite trajectory is not "out of bounds",
+        it is an error (never sent, never scored).
         """
-        if not traj.is_finite():
-            raise FlaplabError("trajectory has a non-finite coefficient or frequency")
-        bounds = [peak_bound_rad(c) for c in traj.coeffs()]
-        degrees_out = 0.0
-        reason = ""
-        for ax, c in zip(self.axes, traj.coeffs(), strict=False):
-            if ax.position_limit_deg is not None and not reason:
-                if np.any(np.abs(c) > ax.position_limit_rad32):
-                    reason = "COEFF_BOUND"
-        if device_freq_range_hz is not None and not reason:
-            lo, hi = device_freq_range_hz
-            if not lo <= traj.frequency_hz <= hi:
-                reason = "FREQ_RANGE"
-        for j, (ax, b) in enumerate(zip(self.axes, bounds, strict=False), start=1):
-            if ax.position_limit_deg is None:
-                continue
-            if b > ax.position_limit_rad32:
-                degrees_out += max(math.degrees(b) - ax.position_limit_deg, 0.0)
-                if not reason:
-                    reason = f"Q{j}_LIMIT"
-        return LimitCheck(bool(reason), degrees_out, bounds[0], bounds[1], reason)
+        from .protocol import NackCode
+        from .core_validator import DeviceLimits, validate
+
+        if not trajs:
+            return []
+        for t in trajs:
+            if not t.is_finite():
+                raise FlaplabError("trajectory has a non-finite coefficient or frequency")
+        limits = DeviceLimits(
+            *(None if ax.position_limit_deg is None else ax.position_limit_rad32 for ax in self.axes),
+            freq_range_hz=device_freq_range_hz,
+            harmonics_capacity=MAX_HARMONICS,
+        )
+        wire = np.zeros((2, len(trajs), COEFFS_PER_AXIS), dtype=np.float32)
+        for i, t in enumerate(trajs):
+            wire[0, i, : len(t.q1_coeffs_rad)] = t.q1_coeffs_rad
+            wire[1, i, : len(t.q2_coeffs_rad)] = t.q2_coeffs_rad
+        v = validate(limits, [t.frequency_hz for t in trajs], wire[0], wire[1])
+        out = []
+        for i in range(len(trajs)):
+            bounds = (float(v.q1_bound_rad[i]), float(v.q2_bound_rad[i]))
+            degrees_out = 0.0
+            for ax, b in zip(self.axes, bounds, strict=True):
+                if ax.position_limit_deg is not None and b > ax.position_limit_rad32:
+                    degrees_out += max(math.degrees(b) - ax.position_limit_deg, 0.0)
+            code = int(v.code[i])
+            reason = "" if code == 0 else NackCode(code).name
+            out.append(LimitCheck(code != 0, degrees_out, bounds[0], bounds[1], reason))
+        return out
 
     def sample(self, rng: np.random.Generator, n: int | None = None) -> np.ndarray:
         """Uniform random actions in [-1, 1]^dim (shape (dim,) or (n, dim))."""

@@ -117,7 +117,8 @@ class RigEvaluator:
         try:
             ep = self.rig.run_episode(traj, exp.episode_timing)
         except OutOfBoundsNack as nack:
-            # the firmware refused what the host passed (float32 edge of rule 12): it was not run
+            # the host decides with the core's own validator, so this means the device judges
+            # with other limits or another core than the session set up: it was not run
             reward = exp.punishment.reward(max(check.degrees_out, nack.degrees_out))
             record.update(
                 out_of_bounds=True,

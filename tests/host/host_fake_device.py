@@ -187,8 +187,11 @@ class FakeLink:
         traj = Trajectory(
             msg.frequency_hz, np.array(msg.q1_coeffs_rad), np.array(msg.q2_coeffs_rad)
         )
+        from flaplab.core_validator import DeviceLimits, validate
 
-        b = peak_bound_rad(traj.q1_coeffs_rad)
+        b = float(
+            validate(DeviceLimits(), traj.frequency_hz, traj.q1_coeffs_rad, [0.0]).q1_bound_rad[0]
+        )
         if b > self.cfg["q1_limit_rad"]:
             self._nack(msg, "Q1_LIMIT", -1, b)
         dup = (

@@ -5,17 +5,18 @@ import math
 import numpy as np
 import pytest
 
-from flaplab.action import (
-    LIMIT_SAMPLES,
-    ActionSpace,
-    AxisSpec,
-    Trajectory,
-    fourier_eval,
-    peak_bound_rad,
-)
+from flaplab.action import ActionSpace, AxisSpec, Trajectory, fourier_eval
 from flaplab.errors import FlaplabError
 
-H = 2 * math.pi / LIMIT_SAMPLES
+H = 2 * math.pi / 512  # rule 12's sample spacing
+
+#: An axis that can hold any coefficient: the bound of its check is the core's, unlimited.
+UNLIMITED = ActionSpace(q1=AxisSpec(8, 360.0, 360.0, 1e6), frequency_hz=1.0)
+
+
+def peak_bound_rad(coeffs) -> float:
+    """The firmware core's rule-12 bound of one axis (float32), through ActionSpace.check."""
+    return UNLIMITED.check(Trajectory(1.0, coeffs)).q1_bound_rad
 
 ENERGY = ActionSpace(
     q1=AxisSpec(7, 90.0, 0.0, 180.0), q2=AxisSpec(7, 20.0, 20.0, 90.0), frequency_hz=0.5
@@ -101,17 +102,17 @@ def test_trajectory_holds_exactly_the_float32_values_the_wire_carries():
         ),
     ],
 )
-def test_peak_bound_matches_hand_computed_cases(coeffs, expected):
-    assert peak_bound_rad(coeffs) == pytest.approx(expected, rel=1e-12)
+def test_the_cores_peak_bound_matches_hand_computed_cases_to_float32_rounding(coeffs, expected):
+    assert peak_bound_rad(coeffs) == pytest.approx(expected, rel=1e-6)
 
 
 @pytest.mark.slow
-def test_peak_bound_is_never_below_the_true_peak():
+def test_the_cores_peak_bound_is_never_below_the_true_peak():
     rng = np.random.default_rng(7)
     theta = np.linspace(0, 2 * np.pi, 40_001)
-    for _ in range(200):
-        c = rng.uniform(-1, 1, 15) * rng.uniform(0.1, 2)
-        assert np.max(np.abs(fourier_eval(c, theta))) <= peak_bound_rad(c) + 1e-12
+    trajs = [Trajectory(1.0, rng.uniform(-1, 1, 15) * rng.uniform(0.1, 2)) for _ in range(200)]
+    for t, check in zip(trajs, UNLIMITED.check_many(trajs)):
+        assert np.max(np.abs(fourier_eval(t.q1_coeffs_rad, theta))) <= check.q1_bound_rad + 1e-6
 
 
 def test_out_of_bounds_decision_and_degrees_at_the_limit():
@@ -124,7 +125,7 @@ def test_out_of_bounds_decision_and_degrees_at_the_limit():
     edge = space.check(Trajectory(1.0, [0.0, math.radians(180.0), 0.0]))
     assert edge.out_of_bounds and edge.reason == "Q1_LIMIT"
     a1 = float(np.float32(math.pi))  # the float32 coefficient the wire carries
-    assert edge.degrees_out == pytest.approx(math.degrees(a1 + H * H / 8 * a1) - 180.0, rel=1e-9)
+    assert edge.degrees_out == pytest.approx(math.degrees(a1 + H * H / 8 * a1) - 180.0, abs=5e-5)
     # both axes over: degrees add up; the NACK reason is the first rule that fails (q1)
     both = space.check(
         Trajectory(
