@@ -50,6 +50,7 @@ from typing import Any, ClassVar
 
 import cma
 import numpy as np
+from cma.utilities.utils import SolutionDict
 
 from ..errors import FlaplabError
 from .base import Optimiser, OptimiserConfig
@@ -349,7 +350,43 @@ class CMAES(Optimiser):
                 f"dim={state.get('dim')!r})"
             )
         internal = pickle.loads(state["internal"])
+        _rekey_solution_dicts(internal, set())
         self.__dict__.update(internal)
+
+
+def _rekey_solution_dicts(obj: Any, seen: set[int]) -> None:
+    """Re-key every cma SolutionDict reachable from obj for this process.
+
+    cma archives the solutions it hands out (`sent_solutions`, `archive`, ...) in SolutionDicts
+    keyed by `hash(x.tobytes())`, and Python salts the hash of bytes per process
+    (PYTHONHASHSEED). Unpickled in another process, those keys no longer match the same
+    solutions: cma's tell() then misses them, maps the population back into its own space by the
+    boundary transform's inverse instead of using the stored genotypes, and the strategy takes
+    another step than the uninterrupted run (the "replaying episode N: the optimiser asks a
+    different action" of a resumed CMA-ES run). The stored unhashed keys give the new ones; the
+    entries keep their order (cma's truncation relies on it).
+    """
+    if id(obj) in seen or isinstance(obj, (np.ndarray, str, bytes, int, float, type(None))):
+        return
+    seen.add(id(obj))
+    if isinstance(obj, SolutionDict):
+        unhashed = obj._unhashed_keys
+
+        def new(k):
+            x = unhashed.get(k) if isinstance(k, int) else None
+            return obj.key(x) if isinstance(x, np.ndarray) else k
+
+        obj.data = {new(k): v for k, v in obj.data.items()}
+        obj.data_with_same_key = {new(k): v for k, v in obj.data_with_same_key.items()}
+        obj._unhashed_keys = {new(k): v for k, v in unhashed.items()}
+    if isinstance(obj, dict):
+        children = list(obj.values())
+    elif isinstance(obj, (list, tuple, set)):
+        children = list(obj)
+    else:
+        children = list(getattr(obj, "__dict__", {}).values())
+    for child in children:
+        _rekey_solution_dicts(child, seen)
 
 
 def _checked_action(z: np.ndarray, dim: int) -> np.ndarray:
