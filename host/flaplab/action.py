@@ -41,11 +41,14 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from .core_validator import DeviceLimits, validate
 from .errors import FlaplabError
+from .protocol import NackCode
 
 #: Wire capacity per axis (protocol constant MAX_HARMONICS) and the coefficients it carries.
 MAX_HARMONICS = 8
 COEFFS_PER_AXIS = 1 + 2 * MAX_HARMONICS
+
 
 def _f32(values) -> np.ndarray:
     """float64 array holding exactly the float32 values the wire will carry."""
@@ -301,16 +304,13 @@ class ActionSpace:
         ("" when it would run the trajectory). A non-finite trajectory is not "out of bounds",
         it is an error (never sent, never scored).
         """
-        from .protocol import NackCode
-        from .core_validator import DeviceLimits, validate
-
         if not trajs:
             return []
         for t in trajs:
             if not t.is_finite():
                 raise FlaplabError("trajectory has a non-finite coefficient or frequency")
         limits = DeviceLimits(
-            *(None if ax.position_limit_deg is None else ax.position_limit_rad32 for ax in self.axes),
+            *(None if a.position_limit_deg is None else a.position_limit_rad32 for a in self.axes),
             freq_range_hz=device_freq_range_hz,
             harmonics_capacity=MAX_HARMONICS,
         )

@@ -19,7 +19,8 @@ import math
 import numpy as np
 
 from flaplab import protocol as P
-from flaplab.action import Trajectory, peak_bound_rad
+from flaplab.action import Trajectory
+from flaplab.core_validator import DeviceLimits, validate
 from flaplab.link import LinkTimeout, NackError
 from flaplab.protocol import calib as C
 
@@ -187,8 +188,6 @@ class FakeLink:
         traj = Trajectory(
             msg.frequency_hz, np.array(msg.q1_coeffs_rad), np.array(msg.q2_coeffs_rad)
         )
-        from flaplab.core_validator import DeviceLimits, validate
-
         b = float(
             validate(DeviceLimits(), traj.frequency_hz, traj.q1_coeffs_rad, [0.0]).q1_bound_rad[0]
         )

@@ -18,6 +18,7 @@ def peak_bound_rad(coeffs) -> float:
     """The firmware core's rule-12 bound of one axis (float32), through ActionSpace.check."""
     return UNLIMITED.check(Trajectory(1.0, coeffs)).q1_bound_rad
 
+
 ENERGY = ActionSpace(
     q1=AxisSpec(7, 90.0, 0.0, 180.0), q2=AxisSpec(7, 20.0, 20.0, 90.0), frequency_hz=0.5
 )
@@ -111,7 +112,7 @@ def test_the_cores_peak_bound_is_never_below_the_true_peak():
     rng = np.random.default_rng(7)
     theta = np.linspace(0, 2 * np.pi, 40_001)
     trajs = [Trajectory(1.0, rng.uniform(-1, 1, 15) * rng.uniform(0.1, 2)) for _ in range(200)]
-    for t, check in zip(trajs, UNLIMITED.check_many(trajs)):
+    for t, check in zip(trajs, UNLIMITED.check_many(trajs), strict=True):
         assert np.max(np.abs(fourier_eval(t.q1_coeffs_rad, theta))) <= check.q1_bound_rad + 1e-6
 
 

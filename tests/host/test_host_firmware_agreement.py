@@ -48,7 +48,7 @@ def agree(space, trajs):
     """Host and device verdicts side by side; asserts the host's bound is the device's."""
     config = device_config(space)
     verdicts = {}
-    for traj, host in zip(trajs, space.check_many(trajs, DEVICE_FREQ_HZ)):
+    for traj, host in zip(trajs, space.check_many(trajs, DEVICE_FREQ_HZ), strict=True):
         q1, q2 = traj.wire_coeffs()
         fw = device_verdict(traj.frequency_hz, q1, q2, config=config)
         fw_reason = "" if fw.ok else fw.code.name
@@ -102,6 +102,6 @@ def test_host_and_device_agree_within_float32_steps_of_the_limit_where_float64_w
     # the edge is real: a float64 decision disagrees with the device on some of these
     float64_differs = sum(
         (float64_bound(t.q1_coeffs_rad) > limit) != c.out_of_bounds
-        for t, c in zip(trajs, space.check_many(trajs, DEVICE_FREQ_HZ))
+        for t, c in zip(trajs, space.check_many(trajs, DEVICE_FREQ_HZ), strict=True)
     )
     assert float64_differs >= 10
