@@ -17,6 +17,7 @@ import sys
 
 from flaplab_sim.errors import SimError
 
+from . import __version__
 from .errors import FlaplabError
 
 # name -> (module, one-line help). Add a row when you add a command module.
@@ -80,6 +81,7 @@ def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="flaplab", description="Learn energy-efficient flapping motions on a 2-DoF wing rig."
     )
+    parser.add_argument("--version", action="version", version=f"flaplab {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (_, help_) in COMMANDS.items():
         sub.add_parser(name, help=help_, add_help=False)
@@ -88,6 +90,9 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["--version"]:
+        print(f"flaplab {__version__}")
+        return 0
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in COMMANDS:
         parser = _parser()
         if argv and argv[0] not in ("-h", "--help"):

@@ -45,7 +45,7 @@ import numpy as np
 
 from . import __version__, protocol
 from .errors import FlaplabError
-from .paths import repo_root
+from .paths import checkout_root
 
 CONFIG = "config.json"
 VERSIONS = "versions.json"
@@ -145,7 +145,8 @@ def software_versions() -> dict[str, Any]:
         "python": platform.python_version(),
         "numpy": np.__version__,
     }
-    out.update(git_version(repo_root()))
+    root = checkout_root()
+    out.update(git_version(root) if root is not None else {"git_commit": None, "git_dirty": None})
     try:
         out["protocol_version"] = protocol.PROTOCOL_VERSION
         out["schema_hash"] = f"0x{protocol.SCHEMA_HASH:08X}"

@@ -36,7 +36,7 @@ from .action import Trajectory
 from .errors import FlaplabError
 from .experiments import Experiment
 from .optim import REGISTRY, Optimiser
-from .paths import repo_root
+from .paths import runs_dir
 from .runs import RunDir
 from .session import EpisodeFaulted, OutOfBoundsNack, RigSession
 
@@ -235,7 +235,7 @@ def open_evaluator(experiment: Experiment, url: str, clear_faults: bool = False)
 def default_run_dir(experiment: Experiment, seed: int) -> Path:
 
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    return repo_root() / "runs" / f"{experiment.name}-s{seed}-{stamp}"
+    return runs_dir() / f"{experiment.name}-s{seed}-{stamp}"
 
 
 def run_config(experiment: Experiment, seed: int, budget: int, url: str, **extra) -> dict[str, Any]:

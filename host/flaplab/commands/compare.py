@@ -8,7 +8,7 @@ import time
 
 from ..errors import FlaplabError
 from ..experiments import load_experiment
-from ..paths import repo_root
+from ..paths import runs_dir
 
 HELP = (
     "compare optimisers over seeds on one experiment "
@@ -100,9 +100,7 @@ def run(args: argparse.Namespace) -> int:
             f"--budgets: expected comma-separated integers, got {args.budgets!r}"
         ) from None
     exp = load_experiment(args.experiment)
-    out = args.out or str(
-        repo_root() / "runs" / f"compare-{exp.name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    )
+    out = args.out or str(runs_dir() / f"compare-{exp.name}-{time.strftime('%Y%m%d-%H%M%S')}")
     spec = CompareSpec(
         experiment=args.experiment,
         optimisers=names,

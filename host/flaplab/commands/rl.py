@@ -13,7 +13,7 @@ import dataclasses
 import datetime as _dt
 from pathlib import Path
 
-from ..paths import repo_root
+from ..paths import runs_dir
 
 HELP = (
     "chapter 4: train DDPG on the pendulum with the ratio reward (rl train --punishment end|step)"
@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
     run_dir = args.run
     if run_dir is None:
         stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%d-%H%M%S")
-        run_dir = repo_root() / "runs" / f"{config.run_name}-{stamp}"
+        run_dir = runs_dir() / f"{config.run_name}-{stamp}"
     print(f"flaplab rl train: run {config.run_name} -> {run_dir}", flush=True)
     result = train(config, run_dir, progress=not args.no_progress)
     print(

@@ -26,7 +26,7 @@ from functools import cached_property
 from pathlib import Path
 
 from ..errors import FlaplabError
-from ..paths import repo_root
+from ..paths import checkout_root
 
 SCALAR_BYTES = {"u8": 1, "i8": 1, "u16": 2, "i16": 2, "u32": 4, "i32": 4, "i64": 8, "f32": 4}
 HEADER_BYTES = 4  # u8 version, u8 type, u16 seq
@@ -160,8 +160,12 @@ class Schema:
 
 
 def default_path() -> Path:
-
-    return repo_root() / "protocol" / "messages.toml"
+    """The checkout's protocol/messages.toml, or the copy an installed flaplab carries (the
+    package build puts it beside this module)."""
+    root = checkout_root()
+    if root is not None:
+        return root / "protocol" / "messages.toml"
+    return Path(__file__).resolve().parent / "messages.toml"
 
 
 def _parse_field(msg: str, raw: dict, constants: dict[str, int]) -> Field:
@@ -413,7 +417,7 @@ def parse_schema(text: str, origin: str = "messages.toml") -> Schema:
 
 
 def load_schema(path: Path | str | None = None) -> Schema:
-    """Load protocol/messages.toml (default: the checkout's, via flaplab.paths.repo_root())."""
+    """Load protocol/messages.toml (default: `default_path()`)."""
     p = Path(path) if path is not None else default_path()
     try:
         text = p.read_text(encoding="utf-8")

@@ -5,8 +5,9 @@
 
 `SilDevice` owns one sil_device and keeps its plant (the numba cfunc's context array) alive. The
 per-tick path is C++: sil_run ticks the firmware core and calls the plant's cfunc once per tick,
-without coming back to Python. `load_library()` runs `make -s -C <root> sil-lib` once per process
-(make decides whether the library is stale) and loads it.
+without coming back to Python. From a checkout, `load_library()` runs `make -s -C <root> sil-lib`
+once per process (make decides whether the library is stale) and loads it; an installed package
+loads the library its build put into the package.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from pathlib import Path
 
 from .. import rig
 from ..errors import SimError
-from ..paths import build_dir, source_root
+from ..paths import PACKAGED_SIL_LIBRARY, build_dir, has_checkout, source_root
 
 PLANT_FN = ctypes.CFUNCTYPE(
     None,
@@ -49,6 +50,8 @@ _lib: ctypes.CDLL | None = None
 
 
 def library_path() -> Path:
+    if not has_checkout():
+        return PACKAGED_SIL_LIBRARY
     return build_dir() / "sil" / "libflaplab_sil.so"
 
 
@@ -58,8 +61,8 @@ def load_library(build: bool = True) -> ctypes.CDLL:
     with _lock:
         if _lib is not None:
             return _lib
-        root = source_root()
-        if build:
+        if build and has_checkout():
+            root = source_root()
             proc = subprocess.run(
                 ["make", "-s", "-C", str(root), "sil-lib"], capture_output=True, text=True
             )
