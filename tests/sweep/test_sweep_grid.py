@@ -123,6 +123,7 @@ def _digest(path: Path) -> str:
     return hashlib.sha256((path / "episodes.jsonl").read_bytes()).hexdigest()
 
 
+@pytest.mark.slow
 def test_a_killed_sweep_run_again_finishes_only_what_is_missing(tmp_path):
     out = tmp_path / "sweep"
     argv = ["sweep", "square_fixed", "--optimisers", "random", "--seeds", "3"]

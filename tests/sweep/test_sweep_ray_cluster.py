@@ -86,6 +86,7 @@ def _span(run_dir: Path) -> tuple[float, float]:
     return t[0]["started_unix"], t[-1]["started_unix"] + t[-1]["wall_s"]
 
 
+@pytest.mark.slow
 def test_a_sweep_and_a_comparison_on_a_two_node_cluster_equal_their_serial_runs_the_board_alone(
     cluster, board_pty, tmp_path
 ):
