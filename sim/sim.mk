@@ -1,7 +1,9 @@
 # sim rules for the top-level Makefile (see its header for the shared variables).
 #
 #   make bench   (BENCH_TARGETS) sim-bench: bench/sil.py -> build/bench.json keys
-#                sil_realtime_factor, peer_scipy_realtime_factor (and their details)
+#                sil_realtime_factor, peer_scipy_realtime_factor (and their details);
+#                image-bench: bench/image.py -> image_tick_cycles_mean/_max,
+#                image_irq_off_cycles_max, image_emulation_realtime_factor
 # The sim tests (tests/sim) build the SIL library themselves through `make sil-lib`.
 
 BENCH_TARGETS += sim-bench
@@ -22,3 +24,9 @@ $(SAMD21_HOOK): sim/flaplab_sim/samd21/cyclehook.c
 	@set -e; uc=$(SAMD21_UC_DIR); tmp=$@.tmp.$$$$; \
 	$(CC) -std=c11 -O2 -Wall -Wextra -Werror -fPIC -shared -I$$uc/include $< \
 	  -L$$uc/lib -l:libunicorn.so.2 -Wl,-rpath,$$uc/lib -o $$tmp; mv -f $$tmp $@
+
+# ---- the real image on the emulated SAMD21: TC5_Handler cycles per tick ----------------------
+BENCH_TARGETS += image-bench
+.PHONY: image-bench
+image-bench: setup firmware-image samd21-hook sil-lib
+	nice -n 10 $(PY) bench/image.py --out $(BUILD)/bench.json

@@ -7,7 +7,9 @@ import fcntl
 import subprocess
 from pathlib import Path
 
+from flaplab.protocol import calib as C
 from flaplab_sim.paths import build_dir, source_root
+from flaplab_sim.samd21.board import ideal_calibration_points
 
 _built: Path | None = None
 
@@ -29,3 +31,10 @@ def image_path() -> Path:
             raise RuntimeError(f"make firmware-image failed:\n{proc.stderr or proc.stdout}")
         _built = build_dir() / "firmware" / "firmware.elf"
     return _built
+
+
+def ideal_calibration_blob(options=None) -> bytes:
+    """The blob of a perfect calibration run on the emulated board (see
+    flaplab_sim.samd21.board.ideal_calibration_points)."""
+    points = ideal_calibration_points(options)
+    return C.pack_blob(C.CalibTable(steps_per_rev=200, direction=1, points=points))

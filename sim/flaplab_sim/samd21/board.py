@@ -27,7 +27,7 @@ from pathlib import Path
 from .. import rig
 from ..paths import build_dir
 from . import cpu as cpu_mod
-from .a4954 import StepperDrive
+from .a4954 import POLE_PAIRS, StepperDrive
 from .analog import Adc, Dac
 from .as5047 import As5047
 from .cpu import Image, Machine
@@ -67,6 +67,19 @@ class BoardOptions:
     reversed_coils: bool = False
     encoder_fault: str = "none"  # flaplab_sim.samd21.as5047.FAULTS
     seed: int = 0
+
+
+def ideal_calibration_points(options: BoardOptions | None = None) -> tuple[int, ...]:
+    """What a perfect calibration run measures on this board: the encoder's reading (u16 turns,
+    14-bit x 4) at each of the 200 full steps k, where the rotor's electrical angle is k x 90
+    degrees (SPEC §7's table points; flaplab.protocol.calib packs them into a blob)."""
+    o = options or BoardOptions()
+    points = []
+    for k in range(200):
+        q1 = k * (math.pi / 2) / POLE_PAIRS - o.rotor_offset_rad
+        turns = (q1 + o.magnet_offset_rad) / (2 * math.pi)
+        points.append((round(turns * 16384) % 16384) * 4)
+    return tuple(points)
 
 
 class Board:

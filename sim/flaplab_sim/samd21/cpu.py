@@ -25,12 +25,19 @@ import capstone
 from elftools.elf.elffile import ELFFile
 from unicorn import (
     UC_ARCH_ARM,
-    UC_HOOK_INTR,
     UC_HOOK_MEM_INVALID,
+    UC_HOOK_MEM_WRITE,
+    UC_MEM_FETCH_PROT,
+    UC_MEM_FETCH_UNMAPPED,
+    UC_MEM_READ_PROT,
+    UC_MEM_READ_UNMAPPED,
+    UC_MEM_WRITE_PROT,
+    UC_MEM_WRITE_UNMAPPED,
     UC_MODE_MCLASS,
     UC_MODE_THUMB,
     UC_PROT_EXEC,
     UC_PROT_READ,
+    UC_PROT_WRITE,
     Uc,
     UcError,
 )
@@ -47,11 +54,6 @@ APP_BASE = 0x2000  # the bootloader's 8 KB
 BRIDGES = [(0x40000000, 0x2000), (0x41000000, 0x8000), (0x42000000, 0x6000)]
 IOBUS_PORT = 0x60000000
 SCS_BASE = 0xE000E000
-EXC_RETURN_THREAD = 0xFFFFFFF9
-EXC_RETURN_HANDLER = 0xFFFFFFF1
-EXCP_EXCEPTION_EXIT = 8  # QEMU's exception number for a branch to EXC_RETURN in handler mode
-_FRAME_REGS = (A.UC_ARM_REG_R0, A.UC_ARM_REG_R1, A.UC_ARM_REG_R2, A.UC_ARM_REG_R3,
-               A.UC_ARM_REG_R12, A.UC_ARM_REG_LR, A.UC_ARM_REG_PC, A.UC_ARM_REG_XPSR)  # fmt: skip
 
 
 class EmulationError(SimError):
@@ -120,8 +122,14 @@ class Machine:
         self._fast_w: dict[tuple[int, int], Callable[[int], None]] = {}
         for base, size in BRIDGES + [(IOBUS_PORT, 0x400), (SCS_BASE, 0x1000)]:
             uc.mmio_map(base, size, self._mmio_read, base, self._mmio_write, base)
-        uc.hook_add(UC_HOOK_INTR, self._on_intr)
         uc.hook_add(UC_HOOK_MEM_INVALID, self._on_invalid)
+        # Stores to flash go to NVMCTRL's page buffer. The flash is read-only (a store faults)
+        # except while NVMCTRL has a page write under way (`arm_flash_writes`, after PBC or ER
+        # until WP): then a write hook hands each store to the page buffer and keeps the flash's
+        # old bytes, which `flash_restore` puts back (the chip's store does not reach the array).
+        self._flash_shadow: dict[int, bytes] = {}
+        self._flash_hook = None
+        self._flash_arm: bool | None = None  # a change requested from a callback
         self.cycles = cyc.Cycles(
             uc, cyc.build_costs(bytes(self.flash_image), image.code_ranges, flash_wait_states),
             flash_wait_states,
@@ -134,9 +142,7 @@ class Machine:
             capstone.CS_ARCH_ARM, capstone.CS_MODE_THUMB | capstone.CS_MODE_MCLASS
         )
         self.nvic = None  # set by scs.Scs
-        self.active: list[int] = []  # active exceptions, innermost last
         self.irq_lines: dict[int, Callable[[], bool]] = {}  # IRQ n -> level of its line
-        self.exception_hooks: dict[int, tuple[Callable[[int], None], Callable[[int], None]]] = {}
 
     # ---- bus ----
     def attach(self, base: int, p: Peripheral) -> None:
@@ -205,14 +211,54 @@ class Machine:
             self._pending_error = e
         self.uc.emu_stop()
 
+    def _on_flash_store(self, uc, access, address, size, value, _ud):
+        try:
+            if self.flash_write is None:
+                raise EmulationError(f"store to flash at 0x{address:08x} without NVMCTRL")
+            for a in range(address, address + size):
+                if a not in self._flash_shadow:
+                    self._flash_shadow[a] = bytes(uc.mem_read(a, 1))
+            self.flash_write(address, size, value)
+        except BaseException as e:
+            self._fail(e)
+
+    def arm_flash_writes(self, on: bool) -> None:
+        """Request (from a peripheral callback) that stores to flash go to the page buffer."""
+        if on != (self._flash_hook is not None):
+            self._flash_arm = on
+            self.uc.emu_stop()  # hooks and protections change between runs, not inside one
+
+    def _apply_flash_arm(self) -> None:
+        on, self._flash_arm = self._flash_arm, None
+        uc = self.uc
+        if on and self._flash_hook is None:
+            uc.mem_protect(0, FLASH_BYTES, UC_PROT_READ | UC_PROT_WRITE | UC_PROT_EXEC)
+            self._flash_hook = uc.hook_add(
+                UC_HOOK_MEM_WRITE, self._on_flash_store, begin=0, end=FLASH_BYTES - 1
+            )
+            uc.ctl_flush_tb()
+        elif not on and self._flash_hook is not None:
+            uc.hook_del(self._flash_hook)
+            self._flash_hook = None
+            self.flash_restore()
+            uc.mem_protect(0, FLASH_BYTES, UC_PROT_READ | UC_PROT_EXEC)
+            uc.ctl_flush_tb()
+
+    def flash_restore(self) -> None:
+        """Undo the CPU's own stores to flash (they went to the page buffer)."""
+        for a, b in self._flash_shadow.items():
+            self.uc.mem_write(a, b)
+        self._flash_shadow.clear()
+
     def _on_invalid(self, uc, access, address, size, value, _ud):
-        if address < FLASH_BYTES and self.flash_write is not None and access in (20, 23):
-            # UC_MEM_WRITE_PROT (23) / UNMAPPED? a store to flash: NVMCTRL's page buffer
-            self._flash_store = (address, size, value)
-            return False
-        kind = {19: "read", 20: "write", 21: "fetch", 22: "read", 23: "write", 24: "fetch"}.get(
-            access, f"access {access}"
-        )
+        kind = {
+            UC_MEM_READ_UNMAPPED: "read",
+            UC_MEM_WRITE_UNMAPPED: "write",
+            UC_MEM_FETCH_UNMAPPED: "fetch",
+            UC_MEM_WRITE_PROT: "write (read-only memory)",
+            UC_MEM_READ_PROT: "read (protected)",
+            UC_MEM_FETCH_PROT: "fetch (not executable)",
+        }.get(access, f"access {access}")
         pc = uc.reg_read(A.UC_ARM_REG_PC)
         self._fail(
             EmulationError(
@@ -247,95 +293,41 @@ class Machine:
                 best = (name, a)
         return f"{best[0]}+0x{pc - best[1]:x}" if best else "?"
 
-    # ---- exceptions ----
-    def _execution_priority(self) -> int:
-        if not self.active:
-            return 256
-        return min(self.nvic.priority(e) for e in self.active)
+    # ---- exceptions (entry and return in cyclehook.c) ----
+    @property
+    def active(self) -> list[int]:
+        """Active exceptions, innermost last."""
+        st = self.cycles.state
+        return [st.active[i] for i in range(st.depth)]
 
     def maybe_take_exception(self) -> bool:
         """Enter the highest-priority pending exception if it may preempt now."""
-        if self.uc.reg_read(A.UC_ARM_REG_PRIMASK) & 1:
-            self.cycles.state.irq_pending = 1 if self.nvic.best_pending() is not None else 0
+        nv = self.nvic
+        st = self.cycles.state
+        if not (nv.pending & nv.enabled or nv.sys_pending):
+            st.irq_pending = 0
             return False
-        best = self.nvic.best_pending()
-        if best is None:
-            self.cycles.state.irq_pending = 0
-            return False
-        exc, prio = best
-        if prio >= self._execution_priority():
-            self.cycles.state.irq_pending = 0
-            return False
-        self._enter(exc)
-        return True
+        exc, prio = nv.best_pending()
+        if self.cycles.try_enter(exc, prio):
+            nv.activate(exc)
+            return True
+        st.irq_pending = 1  # masked or not above the running handler: retried when that ends
+        return False
 
-    def _enter(self, exc: int) -> None:
-        uc = self.uc
-        vals = list(uc.reg_read_batch(_FRAME_REGS))
-        sp = uc.reg_read(A.UC_ARM_REG_SP)
-        xpsr = vals[7]
-        align = sp & 4
-        sp = (sp - 32) & ~7 if align else sp - 32
-        if align:
-            xpsr |= 1 << 9
-        vals[7] = xpsr
-        vals[6] &= ~1
-        uc.mem_write(sp, struct.pack("<8I", *vals))
-        uc.reg_write(A.UC_ARM_REG_SP, sp)
-        uc.reg_write(A.UC_ARM_REG_LR, EXC_RETURN_HANDLER if self.active else EXC_RETURN_THREAD)
-        vtor = self.nvic.vtor
-        handler = self.read_u32(vtor + 4 * exc)
-        uc.reg_write(A.UC_ARM_REG_XPSR, (1 << 24) | exc)
-        uc.reg_write(A.UC_ARM_REG_PC, handler | 1)
-        self.nvic.activate(exc)
-        self.active.append(exc)
-        self.cycles.charge(cyc.EXCEPTION_ENTRY_CYCLES + 2 * self.cycles.ws)
-        self.cycles.state.prev_cond = 0
-        hook = self.exception_hooks.get(exc)
-        if hook:
-            hook[0](self.now)
-
-    def _return(self) -> None:
-        uc = self.uc
-        exc = self.active.pop()
-        self.nvic.deactivate(exc)
-        sp = uc.reg_read(A.UC_ARM_REG_SP)
-        vals = struct.unpack("<8I", uc.mem_read(sp, 32))
-        sp += 32
-        if vals[7] & (1 << 9):
-            sp += 4
-        regs = list(_FRAME_REGS[:6])
-        uc.reg_write_batch(list(zip(regs, vals[:6], strict=True)))
-        uc.reg_write(A.UC_ARM_REG_SP, sp)
-        uc.reg_write(A.UC_ARM_REG_XPSR, vals[7] & ~(1 << 9))
-        uc.reg_write(A.UC_ARM_REG_PC, vals[6] | 1)
-        self.cycles.charge(cyc.EXCEPTION_RETURN_CYCLES + self.cycles.ws)
-        self.cycles.state.prev_cond = 0
-        line = self.irq_lines.get(exc - 16)
-        if line is not None and line():
-            self.nvic.raise_irq(exc - 16)  # level-sensitive: still high, pending again
-        hook = self.exception_hooks.get(exc)
-        if hook:
-            hook[1](self.now)
-
-    def _on_intr(self, uc, intno, _ud):
-        try:
-            if intno == EXCP_EXCEPTION_EXIT and self.active:
-                self._return()
-                self.maybe_take_exception()  # tail-chaining
-                return
-            pc = uc.reg_read(A.UC_ARM_REG_PC)
-            raise EmulationError(
-                f"CPU exception {intno} at pc 0x{pc:08x} ({self.symbolize(pc)}): a fault in the "
-                "image (HardFault on a board)"
-            )
-        except BaseException as e:
-            self._fail(e)
+    def _after_returns(self) -> None:
+        """Level-sensitive lines: an interrupt whose line is still high is pending again."""
+        st = self.cycles.state
+        for i in range(st.n_returned):
+            line = self.irq_lines.get(st.returned[i] - 16)
+            if line is not None and line():
+                self.nvic.raise_irq(st.returned[i] - 16)
+        st.n_returned = 0
 
     # ---- running ----
     def reset(self) -> None:
         """The bootloader's hand-off: VTOR at the application, MSP and PC from its vectors."""
         self.nvic.vtor = APP_BASE
+        self.cycles.state.vtor = APP_BASE
         self.uc.reg_write(A.UC_ARM_REG_SP, self.read_u32(APP_BASE))
         self.uc.reg_write(A.UC_ARM_REG_PC, self.read_u32(APP_BASE + 4) | 1)
 
@@ -354,13 +346,20 @@ class Machine:
             st.stop_at = min(cycle, ev[0][0]) if ev else cycle
             st.stopped_by = 0
             pc = uc.reg_read(A.UC_ARM_REG_PC)
-            self._flash_store = None
             try:
                 uc.emu_start(pc | 1, 0xFFFFFFFF)
+                if st.n_returned:
+                    self._after_returns()
+                if self._flash_arm is not None:
+                    self._apply_flash_arm()
+                if st.fault_intno:
+                    intno, st.fault_intno = st.fault_intno, 0
+                    raise EmulationError(
+                        f"CPU exception {intno} at pc 0x{st.fault_pc:08x} "
+                        f"({self.symbolize(st.fault_pc)}): a fault in the image (a HardFault on "
+                        "a board)"
+                    )
             except UcError as e:
-                if self._flash_store is not None:
-                    self._do_flash_store()
-                    continue
                 if self._pending_error is not None:
                     err, self._pending_error = self._pending_error, None
                     raise err from None
@@ -374,13 +373,3 @@ class Machine:
                     pc = uc.reg_read(A.UC_ARM_REG_PC)
                     raise type(err)(f"{err} (pc near 0x{pc:08x}, {self.symbolize(pc)})") from None
                 raise err
-
-    def _do_flash_store(self) -> None:
-        addr, size, value = self._flash_store
-        self._flash_store = None
-        self.flash_write(addr, size, value)
-        pc = self.uc.reg_read(A.UC_ARM_REG_PC)
-        code = bytes(self.uc.mem_read(pc & ~1, 4))
-        insn = next(self._md.disasm(code, pc & ~1, 1))
-        self.uc.reg_write(A.UC_ARM_REG_PC, (pc + insn.size) | 1)
-        self.cycles.charge(2)

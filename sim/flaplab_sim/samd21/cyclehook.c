@@ -34,8 +34,27 @@ typedef struct {
   uint64_t off_max_pc;    /* where the longest section began */
   uint64_t off_count;
   uint64_t off_total;
-  uint32_t irq_pending;   /* set by Python: stop when interrupts are enabled again */
-  uint32_t stopped_by;    /* 1 stop_at, 2 irq enabled */
+  uint32_t irq_pending;   /* set by Python: an interrupt waits (for PRIMASK or a return) */
+  uint32_t stopped_by;    /* 1 stop_at */
+  /* exceptions (entry by cyc_try_enter, return by cyc_intr) */
+  uint32_t entry_cycles;  /* charged on entry (latency + wait states) */
+  uint32_t return_cycles;
+  uint32_t vtor;
+  int32_t depth;
+  uint32_t active[8];       /* exception numbers, innermost last */
+  uint32_t active_prio[8];
+  uint64_t active_since[8]; /* cycle of entry */
+  uint64_t isr_count[64];
+  uint64_t isr_total[64];
+  uint64_t isr_max[64];
+  uint32_t returned[16];    /* exceptions returned from since Python last looked */
+  uint32_t n_returned;
+  uint32_t trace_exc;       /* record every duration of this exception ... */
+  uint32_t *trace_buf;      /* ... here (trace_cap entries, ring) */
+  uint32_t trace_cap;
+  uint64_t trace_n;
+  uint32_t fault_intno;     /* a CPU exception other than a return: the emulation stops */
+  uint64_t fault_pc;
 } cyc_state;
 
 static inline uint64_t cost_between(const cyc_state *s, uint64_t a, uint64_t b) {
@@ -106,6 +125,94 @@ void cyc_primask(uc_engine *uc, uint64_t addr, uint32_t size, void *user) {
        with interrupts still off): the pending interrupt is taken there. */
     if (s->irq_pending) s->stop_at = 0;
   }
+}
+
+static const int frame_regs[8] = {UC_ARM_REG_R0, UC_ARM_REG_R1, UC_ARM_REG_R2, UC_ARM_REG_R3,
+                                  UC_ARM_REG_R12, UC_ARM_REG_LR, UC_ARM_REG_PC, UC_ARM_REG_XPSR};
+
+/* Enter exception exc (priority prio) if it may preempt now: PRIMASK clear and prio above the
+   execution priority. The ARMv6-M entry: the 8-word frame on the main stack (8-byte aligned,
+   xPSR bit 9 telling), LR = EXC_RETURN, IPSR = exc, PC = the vector. Returns 1 if entered. */
+int cyc_try_enter(uc_engine *uc, cyc_state *s, uint32_t exc, uint32_t prio) {
+  uint32_t primask = 0;
+  uc_reg_read(uc, UC_ARM_REG_PRIMASK, &primask);
+  if (primask & 1) {
+    s->irq_pending = 1;
+    return 0;
+  }
+  uint32_t cur = s->depth > 0 ? s->active_prio[s->depth - 1] : 256;
+  if (prio >= cur || s->depth >= 8) return 0;
+  uint32_t v[8];
+  for (int i = 0; i < 8; i++) uc_reg_read(uc, frame_regs[i], &v[i]);
+  uint32_t sp = 0;
+  uc_reg_read(uc, UC_ARM_REG_SP, &sp);
+  uint32_t align = sp & 4;
+  sp = (sp - 32) & ~7u;
+  if (align) v[7] |= 1u << 9;
+  v[6] &= ~1u;
+  uc_mem_write(uc, sp, v, 32);
+  uc_reg_write(uc, UC_ARM_REG_SP, &sp);
+  uint32_t lr = s->depth > 0 ? 0xFFFFFFF1u : 0xFFFFFFF9u;
+  uc_reg_write(uc, UC_ARM_REG_LR, &lr);
+  uint32_t xpsr = (1u << 24) | exc;
+  uc_reg_write(uc, UC_ARM_REG_XPSR, &xpsr);
+  uint32_t handler = 0;
+  uc_mem_read(uc, s->vtor + 4 * exc, &handler, 4);
+  handler |= 1;
+  uc_reg_write(uc, UC_ARM_REG_PC, &handler);
+  s->active[s->depth] = exc;
+  s->active_prio[s->depth] = prio;
+  s->active_since[s->depth] = s->cycles;
+  s->depth++;
+  s->cycles += s->entry_cycles;
+  s->prev_cond = 0;
+  s->irq_pending = 0;
+  return 1;
+}
+
+/* UC_HOOK_INTR: a branch to EXC_RETURN in handler mode (QEMU's exception exit, 8) is the
+   exception return: pop the frame, resume. Anything else is a fault: stop. */
+void cyc_intr(uc_engine *uc, uint32_t intno, void *user) {
+  cyc_state *s = (cyc_state *)user;
+  if (intno != 8 || s->depth <= 0) {
+    uint32_t pc = 0;
+    uc_reg_read(uc, UC_ARM_REG_PC, &pc);
+    s->fault_intno = intno ? intno : 0xFFFF;
+    s->fault_pc = pc;
+    uc_emu_stop(uc);
+    return;
+  }
+  uint32_t sp = 0, v[8];
+  uc_reg_read(uc, UC_ARM_REG_SP, &sp);
+  uc_mem_read(uc, sp, v, 32);
+  sp += 32;
+  if (v[7] & (1u << 9)) sp += 4;
+  for (int i = 0; i < 6; i++) uc_reg_write(uc, frame_regs[i], &v[i]);
+  uint32_t xpsr = v[7] & ~(1u << 9);
+  uc_reg_write(uc, UC_ARM_REG_XPSR, &xpsr);
+  uc_reg_write(uc, UC_ARM_REG_SP, &sp);
+  uint32_t pc = v[6] | 1u;
+  uc_reg_write(uc, UC_ARM_REG_PC, &pc);
+  s->depth--;
+  uint32_t exc = s->active[s->depth];
+  s->cycles += s->return_cycles;
+  s->prev_cond = 0;
+  uint64_t d = s->cycles - s->active_since[s->depth];
+  if (exc < 64) {
+    s->isr_count[exc]++;
+    s->isr_total[exc] += d;
+    if (d > s->isr_max[exc]) s->isr_max[exc] = d;
+  }
+  if (exc == s->trace_exc && s->trace_buf && s->trace_cap) {
+    s->trace_buf[s->trace_n % s->trace_cap] = (uint32_t)d;
+    s->trace_n++;
+  }
+  if (s->n_returned < 16) s->returned[s->n_returned++] = exc;
+  if (s->irq_pending || s->n_returned >= 16) s->stop_at = 0; /* tail-chain: Python takes it */
+}
+
+int cyc_install_intr(uc_engine *uc, cyc_state *s, uc_hook *hook) {
+  return uc_hook_add(uc, hook, UC_HOOK_INTR, (void *)cyc_intr, s, (uint64_t)1, (uint64_t)0);
 }
 
 /* Python calls these through ctypes to install the hooks on its Uc handle. */

@@ -63,6 +63,24 @@ class CycState(ctypes.Structure):
         ("off_total", ctypes.c_uint64),
         ("irq_pending", ctypes.c_uint32),
         ("stopped_by", ctypes.c_uint32),
+        ("entry_cycles", ctypes.c_uint32),
+        ("return_cycles", ctypes.c_uint32),
+        ("vtor", ctypes.c_uint32),
+        ("depth", ctypes.c_int32),
+        ("active", ctypes.c_uint32 * 8),
+        ("active_prio", ctypes.c_uint32 * 8),
+        ("active_since", ctypes.c_uint64 * 8),
+        ("isr_count", ctypes.c_uint64 * 64),
+        ("isr_total", ctypes.c_uint64 * 64),
+        ("isr_max", ctypes.c_uint64 * 64),
+        ("returned", ctypes.c_uint32 * 16),
+        ("n_returned", ctypes.c_uint32),
+        ("trace_exc", ctypes.c_uint32),
+        ("trace_buf", ctypes.c_void_p),
+        ("trace_cap", ctypes.c_uint32),
+        ("trace_n", ctypes.c_uint64),
+        ("fault_intno", ctypes.c_uint32),
+        ("fault_pc", ctypes.c_uint64),
     ]
 
 
@@ -85,7 +103,7 @@ def hook_library() -> ctypes.CDLL:
                     + (proc.stderr or proc.stdout).strip()[-2000:]
                 )
             _lib = ctypes.CDLL(str(build_dir() / "samd21" / "libcyclehook.so"))
-            for name in ("cyc_install", "cyc_install_primask"):
+            for name in ("cyc_install", "cyc_install_primask", "cyc_install_intr", "cyc_try_enter"):
                 getattr(_lib, name).restype = ctypes.c_int
         return _lib
 
@@ -187,11 +205,19 @@ class Cycles:
         s.n_hw = len(table.kind)
         s.ram_cost = 1
         s.stop_at = 2**63
+        s.entry_cycles = EXCEPTION_ENTRY_CYCLES + 2 * ws  # vector fetch + refill
+        s.return_cycles = EXCEPTION_RETURN_CYCLES + ws
+        s.trace_exc = 0xFFFFFFFF
         self._hooks = []
         uch = uc._uch
+        self._uch = uch
         h = ctypes.c_size_t()
         if self.lib.cyc_install(uch, ctypes.byref(s), ctypes.byref(h)) != 0:
             raise RuntimeError("uc_hook_add (block) failed")
+        self._hooks.append(h)
+        h = ctypes.c_size_t()
+        if self.lib.cyc_install_intr(uch, ctypes.byref(s), ctypes.byref(h)) != 0:
+            raise RuntimeError("uc_hook_add (intr) failed")
         self._hooks.append(h)
         for addr in table.primask_sites:
             h = ctypes.c_size_t()
@@ -206,8 +232,30 @@ class Cycles:
     def charge(self, cycles: int) -> None:
         self.state.cycles += cycles
 
-    def branch_refill(self) -> int:
-        return self.ws
+    def try_enter(self, exc: int, prio: int) -> bool:
+        """Enter exception exc if PRIMASK and the execution priority let it (cyclehook.c)."""
+        return bool(self.lib.cyc_try_enter(self._uch, ctypes.byref(self.state), exc, prio))
+
+    def trace(self, exc: int, capacity: int = 1 << 16) -> np.ndarray:
+        """Record the duration (cycles, entry to return) of every run of exception exc into a
+        ring of `capacity`; returns the buffer (valid entries: state.trace_n, the last ones)."""
+        buf = np.zeros(capacity, dtype=np.uint32)
+        self._trace_buf = buf
+        self.state.trace_buf = buf.ctypes.data
+        self.state.trace_cap = capacity
+        self.state.trace_n = 0
+        self.state.trace_exc = exc
+        return buf
+
+    def traced(self) -> np.ndarray:
+        """The recorded durations, oldest first."""
+        n = int(self.state.trace_n)
+        cap = int(self.state.trace_cap)
+        buf = self._trace_buf
+        if n <= cap:
+            return buf[:n].copy()
+        k = n % cap
+        return np.concatenate([buf[k:], buf[:k]])
 
 
 def hook_source() -> Path:

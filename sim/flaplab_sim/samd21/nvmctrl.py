@@ -1,13 +1,14 @@
 """NVMCTRL (datasheet ch. 22): flash wait states, the page buffer and the erase/write commands.
 
 Flash: 64-byte pages, rows of 4 pages (256 bytes). Stores to flash addresses fill the page buffer
-(the CPU's store is trapped by the machine and handed to `buffer_store`); WP writes the buffer to
-the page at ADDR (a flash bit only goes 1 -> 0: write after erase), ER erases the row at ADDR to
-0xFF, PBC clears the buffer to 0xFF. ADDR counts 16-bit words. With CTRLB.MANW = 0 a page is
-written when its last word is stored. The CPU stalls while a command runs (it fetches from the
-flash): the machine's clock jumps by the command's time, tFPP = 2.5 ms for a page write and
-tFRE = 6 ms for a row erase (the datasheet's maximum NVM timings), so the control interrupt is
-late meanwhile, as on the chip. Unknown commands stop the emulation.
+(while a write is under way, after PBC or ER until WP, the machine hands the CPU's stores to
+`buffer_store` and undoes them in memory; a store to flash at any other time stops the emulation);
+WP writes the buffer to the page at ADDR (a flash bit only goes 1 -> 0: write after erase), ER
+erases the row at ADDR to 0xFF, PBC clears the buffer to 0xFF. ADDR counts 16-bit words. With
+CTRLB.MANW = 0 a page is written when its last word is stored. The CPU stalls while a command runs
+(it fetches from the flash): the machine's clock jumps by the command's time, tFPP = 2.5 ms for a
+page write and tFRE = 6 ms for a row erase (the datasheet's maximum NVM timings), so the control
+interrupt is late meanwhile, as on the chip. Unknown commands stop the emulation.
 """
 
 from __future__ import annotations
@@ -65,6 +66,7 @@ class Nvmctrl(Peripheral):
             self._write_page(page)
 
     def _write_page(self, page: int) -> None:
+        self.m.flash_restore()
         cur = bytes(self.m.uc.mem_read(page, PAGE))
         new = bytes(a & b for a, b in zip(cur, self.buf, strict=True))
         self.m.uc.mem_write(page, new)
@@ -77,20 +79,24 @@ class Nvmctrl(Peripheral):
             raise NotImplementedError(f"NVMCTRL CTRLA write 0x{v:04x} without the CMDEX key")
         cmd = v & 0x7F
         byte_addr = self.addr * 2
+        self.m.flash_restore()
         if cmd == CMD_ER:
             row = byte_addr & ~(ROW - 1)
             if row < 0x2000:
                 raise NotImplementedError("NVMCTRL: erase of the bootloader's rows")
             self.m.uc.mem_write(row, b"\xff" * ROW)
             self.erases += 1
+            self.m.arm_flash_writes(True)
             self.m.cycles.charge(ERASE_CYCLES)
         elif cmd == CMD_WP:
             page = byte_addr & ~(PAGE - 1)
             if page < 0x2000:
                 raise NotImplementedError("NVMCTRL: write to the bootloader's pages")
             self._write_page(page)
+            self.m.arm_flash_writes(False)
         elif cmd == CMD_PBC:
             self.buf[:] = b"\xff" * PAGE
+            self.m.arm_flash_writes(True)
         elif cmd == CMD_INVALL:
             pass
         else:

@@ -79,6 +79,7 @@ class Scs(Peripheral):
 
     def _vtor(self, v):
         self.vtor = v & 0xFFFFFF80
+        self.m.cycles.state.vtor = self.vtor
 
     def _aircr(self, v):
         if (v >> 16) == 0x05FA and v & 4:

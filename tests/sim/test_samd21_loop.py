@@ -1,0 +1,94 @@
+"""The loop closed on the emulated Mechaduino: the real image's control interrupt drives the coils
+(A4954 + stepper model) and the one rig plant, the AS5047 model reads it back, all over the
+emulated USB, exactly as the host drives a board."""
+
+from __future__ import annotations
+
+import pytest
+from samd21_image import ideal_calibration_blob, image_path
+from sim_plain_client import matched_config, trajectory
+
+from flaplab import protocol as P
+from flaplab.calibration import import_table
+from flaplab.link import Link
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module", autouse=True)
+def elf():
+    return image_path()
+
+
+def configure(link: Link, **extra) -> None:
+    cfg = link.request(P.GetConfig())
+    values = {k: getattr(cfg, k) for k in P.SetConfig.__dataclass_fields__}
+    values.update(matched_config(**extra))
+    link.request(P.SetConfig(**values))
+
+
+def calibrated_image(url: str = "sil://?board=image") -> Link:
+    link = Link.open(url)
+    import_table(link, ideal_calibration_blob())
+    configure(link)
+    return link
+
+
+def episode(link: Link, episode_id: int = 1, **traj) -> P.Message:
+    link.request(trajectory(episode_id, **traj))
+    link.request(P.Start())
+    return link.wait_for(P.EpisodeResult, timeout_s=20.0)
+
+
+@pytest.fixture(scope="module")
+def image_episode():
+    """One episode on the calibrated image: its result and what the emulator measured during it
+    (normal running: after boot, import and configuration)."""
+    with calibrated_image() as link:
+        status = link.request(P.GetStatus())
+        board = link.port.device.board
+        st = board.m.cycles.state
+        st.off_max = 0
+        res = episode(link, frequency_hz=1.0)
+        return {
+            "faults_before": status.faults,
+            "result": res,
+            "off_max_cycles": int(st.off_max),
+            "off_max_at": board.m.symbolize(int(st.off_max_pc)),
+            "off_sections": int(st.off_count),
+        }
+
+
+def test_an_episode_on_the_image_agrees_with_the_sil_within_the_drives_quantisation(
+    image_episode,
+):
+    """Same action, same gains, same plant. Not exact, by design: the image reads q1 through the
+    AS5047's 14 bits and the calibration table's interpolation (the SIL here: the plant's exact
+    angle), and makes its torque through the sine-table commutation with each coil's VREF in
+    whole 8-bit counts (amplitudes truncated: a little less torque than asked, so a little more
+    effort), and the plant sees the torque of those coil currents at the true rotor angle.
+    Measured: |u| integral +6.7 %, u^2 integral +14 %, max tracking error within 0.2 %; against
+    a SIL with the 14-bit quantisation too (noise ~0), |u| +6 % and u^2 +10 %."""
+    assert image_episode["faults_before"] == 0  # the import cleared NO_CALIBRATION
+    img = image_episode["result"]
+    with Link.open("sil://") as link:
+        configure(link)
+        sil = episode(link, frequency_hz=1.0)
+    for res in (img, sil):
+        assert res.status == P.ResultStatus.COMPLETE and res.fault_bits == 0
+        assert res.sample_count == 6500 and res.telemetry_dropped == 0
+    assert img.sum_abs_u_q8 == pytest.approx(sil.sum_abs_u_q8, rel=0.10)
+    assert img.sum_u2_q16 == pytest.approx(sil.sum_u2_q16, rel=0.20)
+    assert abs(img.sum_u_q8 - sil.sum_u_q8) < 0.02 * sil.sum_abs_u_q8
+    assert img.max_tracking_error_rad == pytest.approx(sil.max_tracking_error_rad, rel=0.05)
+    assert img.saturated_ticks == sil.saturated_ticks == 0
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="measured on the image: Core::on_load_trajectory holds interrupts off ~493 cycles "
+    "(10 us) and Core::locked ~319, over the 240-cycle (5 us) budget (issue 11 §3)",
+)
+def test_no_interrupts_off_section_is_longer_than_5_us_in_normal_running(image_episode):
+    assert image_episode["off_sections"] > 100  # the loop's locks were seen
+    assert image_episode["off_max_cycles"] <= 240, image_episode["off_max_at"]
