@@ -9,6 +9,7 @@
 #   make fuzz         the long protocol fuzz run -> build/fuzz.json
 #   make bench        firmware tick cost and SIL speed -> build/bench.json
 #   make bench-optim  optimiser comparison over seeds -> build/optim.json
+#   make bench-sweep  a 24-trial SIL sweep, serial vs Ray on 2 cores -> build/sweep.json
 #   make firmware     native core + SIL library + Cortex-M0+ cross build of the core
 #   make flash        build and upload the Mechaduino firmware with PlatformIO (needs network)
 #
@@ -32,7 +33,7 @@ FIRMWARE_TARGETS :=
 FUZZ_TARGETS :=
 BENCH_TARGETS :=
 
-.PHONY: help setup setup-system lint test test-quick native-test pytest fuzz bench bench-optim demo firmware flash clean
+.PHONY: help setup setup-system lint test test-quick native-test pytest fuzz bench bench-optim bench-sweep demo firmware flash clean
 
 help:
 	@sed -n '/^[^#]/q;p' Makefile | sed 's/^# \{0,1\}//'

@@ -11,9 +11,11 @@ import pyarrow.csv as pa_csv
 import pyarrow.parquet as pq
 import pytest
 from host_helpers import tree_digest
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from flaplab import cli
 from flaplab.experiments import load_experiment
+from flaplab.live import TensorBoardFollower
 from flaplab.plots import off_scale_note, run_labels, zoom_on
 from flaplab.runs import RunDir
 from flaplab.summary import episodes_to_fraction, find_runs, summarise_run
@@ -187,3 +189,49 @@ def test_plot_of_a_sweep_overlays_its_runs_and_of_one_run_draws_its_figures(tmp_
         "amplitude.png",
     }
     assert find_runs([sweep]) == [sweep / "energy_sil" / f"random-s{s}" for s in range(3)]
+
+
+def _events(run_dir):
+    acc = EventAccumulator(str(run_dir / "tensorboard"), size_guidance={"images": 0, "scalars": 0})
+    acc.Reload()
+    return acc
+
+
+def test_a_run_followed_into_tensorboard_logs_every_recorded_episode(tmp_path):
+    run_dir = crafted_run(tmp_path / "r")
+    with TensorBoardFollower(tmp_path / "fresh", image_every=3) as follower:
+        pass  # a run not created yet: nothing to follow, nothing created
+    assert follower.logged == 0 and not (tmp_path / "fresh").exists()
+    follower = TensorBoardFollower(run_dir, image_every=3)
+    assert follower.poll() == len(EPISODES) and follower.poll() == 0
+    follower.writer.close()
+    acc = _events(run_dir)
+    rewards = [(s.step, s.value) for s in acc.Scalars("episode/reward")]
+    assert rewards == [(e, pytest.approx(r[0])) for e, r in enumerate(EPISODES)]
+    best = [s.value for s in acc.Scalars("episode/best_so_far")]
+    assert best == pytest.approx(np.maximum.accumulate([e[0] for e in EPISODES]).tolist())
+    assert [s.value for s in acc.Scalars("episode/out_of_bounds")] == [
+        float(e[1]) for e in EPISODES
+    ]
+    assert [(s.step, s.value) for s in acc.Scalars("faults/POSITION_LIMIT")] == [(3, 1), (6, 2)]
+    assert [(s.step, s.value) for s in acc.Scalars("faults/TRACKING_LIMIT")] == [(6, 1)]
+    # the trajectory every 3 episodes and at each new best after the first
+    assert [i.step for i in acc.Images("trajectory")] == [1, 2, 4, 5, 7]
+
+
+def test_train_with_tensorboard_logs_the_run_as_it_happens(tmp_path):
+    run_dir = tmp_path / "run"
+    argv = ["train", "square_fixed", "--episodes", "12", "--run", str(run_dir), "--no-progress"]
+    assert cli.main([*argv, "--tensorboard", "--tensorboard-every", "5"]) == 0
+    acc = _events(run_dir)
+    steps = [s.step for s in acc.Scalars("episode/reward")]
+    assert steps == list(range(12))
+    values = [s.value for s in acc.Scalars("episode/reward")]
+    assert values == pytest.approx(RunDir.open(run_dir)[0].rewards().tolist(), rel=1e-6)
+    assert 4 in [i.step for i in acc.Images("trajectory")]
+    assert (
+        cli.main(["resume", str(run_dir), "--episodes", "15", "--tensorboard", "--no-progress"])
+        == 0
+    )
+    steps = [s.step for s in _events(run_dir).Scalars("episode/reward")]
+    assert steps == list(range(15))  # the resumed episodes added, none logged twice

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from .. import live
 from ..train import resume_run
 
 HELP = "continue a stopped or killed run (or extend a finished one with --episodes)"
@@ -26,20 +27,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="continue even if the replayed optimiser diverges from the record",
     )
+    live.add_arguments(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
 
     try:
-        path = resume_run(
-            args.run,
-            episodes=args.episodes,
-            rig=args.rig,
-            progress=not args.no_progress,
-            clear_faults=args.clear_faults,
-            force=args.force,
-        )
+        with live.following(args.run, args):
+            path = resume_run(
+                args.run,
+                episodes=args.episodes,
+                rig=args.rig,
+                progress=not args.no_progress,
+                clear_faults=args.clear_faults,
+                force=args.force,
+            )
     except KeyboardInterrupt:
         print(
             "flaplab resume: interrupted; every finished episode is recorded: flaplab resume "

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from .. import live
 from ..errors import FlaplabError
 from ..experiments import list_experiments, load_experiment
 from ..train import default_run_dir, start_run
@@ -50,6 +51,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="N",
         help="with --twin: refit the twin from the recorded rig episodes every N rig episodes",
     )
+    live.add_arguments(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -66,17 +68,18 @@ def run(args: argparse.Namespace) -> int:
     seed = exp.seed if args.seed is None else args.seed
     run_dir = args.run or default_run_dir(exp, seed)
     try:
-        path = start_run(
-            exp,
-            rig=args.rig,
-            episodes=args.episodes,
-            seed=seed,
-            run_dir=run_dir,
-            progress=not args.no_progress,
-            clear_faults=args.clear_faults,
-            twin=args.twin,
-            refit_every=args.refit_every,
-        )
+        with live.following(run_dir, args):
+            path = start_run(
+                exp,
+                rig=args.rig,
+                episodes=args.episodes,
+                seed=seed,
+                run_dir=run_dir,
+                progress=not args.no_progress,
+                clear_faults=args.clear_faults,
+                twin=args.twin,
+                refit_every=args.refit_every,
+            )
     except KeyboardInterrupt:
         print(
             "flaplab train: interrupted; every finished episode is recorded: flaplab resume "
