@@ -55,6 +55,12 @@ class FakeBoard final : public Board {
  public:
   bool read_q1(int32_t* q1) override {
     if (follow) q1_q16 += (ref_seen - q1_q16) / 2;  // a plant that tracks the reference well
+    // Or a motor whose speed is the last effort times plant_gain (q16 rad per tick per count;
+    // negative: it pushes the wrong way).
+    q1_q16 += static_cast<int32_t>((static_cast<int64_t>(u_q8) * plant_gain) >> 8);
+    // Or one with inertia: acceleration = effort * accel_q8 / 256 (q32 rad per tick^2).
+    v_q32 += (static_cast<int64_t>(u_q8) * accel_q8) >> 8;
+    q1_q16 += static_cast<int32_t>(v_q32 >> 16);
     *q1 = q1_q16;
     return encoder_ok;
   }
@@ -76,6 +82,9 @@ class FakeBoard final : public Board {
   int32_t q1_q16 = 0;
   int32_t ref_seen = 0;
   bool follow = true;
+  int32_t plant_gain = 0;
+  int64_t accel_q8 = 0;
+  int64_t v_q32 = 0;  // q16 rad per tick, q16
   bool encoder_ok = true;
   int32_t u_q8 = 0;
   int32_t q2_q16 = 0;
@@ -482,6 +491,8 @@ TEST(faults_latch_until_cleared_and_block_start) {
   r.run(2);
   CHECK(r.ctl().faults() & fault::POSITION_LIMIT);
   CHECK_EQ(r.ctl().state(), state::FAULT);
+  CHECK(r.ctl().faults() & fault::RUNAWAY);  // beyond the hard limit (pi) too: level 2
+  CHECK_EQ(r.board.u_q8, 0);                 // the current is cut, not a soft stop
   r.board.q1_q16 = 0;
   r.board.follow = true;
   r.run(700);
@@ -511,6 +522,83 @@ TEST(a_tracking_error_beyond_the_limit_latches_tracking_limit) {
   r.run(2);
   CHECK(r.ctl().faults() & fault::TRACKING_LIMIT);
   CHECK_EQ(r.ctl().state(), state::FAULT);
+  CHECK(r.board.u_q8 != 0);  // level 1: a soft stop, the loop still drives q1 back
+  CHECK(!(r.ctl().faults() & fault::RUNAWAY));
+}
+
+TEST(a_motor_pushing_the_wrong_way_in_an_episode_is_cut_in_the_soft_stop_that_follows) {
+  Rig r;
+  short_blend(r);
+  CHECK(is_ack(r.request(traj(1))));
+  CHECK(is_ack(r.request(pr::Start{})));
+  r.run(200);
+  r.board.follow = false;
+  r.board.plant_gain = -1;  // the table of another motor: the effort moves q1 the wrong way
+  r.run(3000);
+  CHECK(r.ctl().faults() & fault::TRACKING_LIMIT);  // first the soft stop ...
+  CHECK(r.ctl().faults() & fault::RUNAWAY);         // ... then the cut
+  CHECK_EQ(r.board.u_q8, 0);
+}
+
+TEST(a_motor_pushing_the_wrong_way_is_cut_by_the_runaway_detector_even_at_rest) {
+  Rig r;
+  r.board.follow = false;
+  r.board.plant_gain = -1;  // reversed: every count of effort moves q1 the other way
+  r.board.q1_q16 = 655;     // 0.01 rad off the rest: the hold loop pushes, q1 runs away
+  const uint32_t window = static_cast<uint32_t>(kRunawayWindowS * 6500.0f + 0.5f);
+  uint32_t ticks = 0;
+  while (!(r.ctl().faults() & fault::RUNAWAY) && ticks < 3 * window) {
+    r.run(1);
+    ++ticks;
+  }
+  CHECK(r.ctl().faults() & fault::RUNAWAY);
+  CHECK(ticks <= window + 50);  // within one window of saturating (a few ticks to saturate)
+  CHECK_EQ(r.ctl().state(), state::FAULT);
+  CHECK_EQ(r.board.u_q8, 0);
+  r.run(100);
+  CHECK_EQ(r.board.u_q8, 0);  // stays cut until cleared
+}
+
+TEST(a_loop_braking_a_fast_swing_away_from_rest_is_not_a_runaway) {
+  Rig r;
+  r.board.follow = false;
+  r.board.accel_q8 = 138;                     // ~156 rad/s^2 at the 115-count limit
+  r.board.v_q32 = static_cast<int64_t>(12.0 / 6500.0 * 65536.0 * 65536.0);  // 12 rad/s away
+  r.run(2000);
+  CHECK(!(r.ctl().faults() & fault::RUNAWAY));
+}
+
+TEST(a_motor_with_inertia_pushing_the_wrong_way_is_cut) {
+  Rig r;
+  r.board.follow = false;
+  r.board.accel_q8 = -138;
+  r.board.q1_q16 = 655;
+  r.run(2000);
+  CHECK(r.ctl().faults() & fault::RUNAWAY);
+  CHECK_EQ(r.board.u_q8, 0);
+}
+
+TEST(an_effort_saturated_for_two_seconds_at_rest_is_a_stall_and_cut) {
+  Rig r;
+  r.board.follow = false;                               // the motor moves nothing
+  r.board.q1_q16 = static_cast<int32_t>(0.5 * 65536);   // held off the rest
+  r.run(static_cast<uint32_t>(kStallS * 6500.0f) - 100);
+  CHECK_EQ(r.ctl().faults(), 0);
+  r.run(200);
+  CHECK(r.ctl().faults() & fault::RUNAWAY);
+  CHECK_EQ(r.board.u_q8, 0);
+}
+
+TEST(a_saturated_effort_that_closes_the_error_is_not_a_runaway) {
+  Rig r;
+  r.board.follow = false;
+  r.board.plant_gain = 1;                             // slow but the right way
+  r.board.q1_q16 = static_cast<int32_t>(2.5 * 65536);  // 2.5 rad off: saturated for > 2 windows
+  r.run(1000);
+  CHECK(r.ctl().last().saturated);  // still saturated after 1.5 windows
+  r.run(3000);
+  CHECK_EQ(r.ctl().faults(), 0);
+  CHECK(r.board.q1_q16 < 3277 && r.board.q1_q16 > -3277);  // back within 0.05 rad of rest
 }
 
 TEST(three_bad_encoder_frames_in_a_row_latch_encoder_and_cut_the_effort) {

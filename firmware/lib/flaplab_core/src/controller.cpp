@@ -17,10 +17,21 @@ constexpr int kSlots = kQueueCapacity + 2;
 inline int8_t slot_of(uint32_t n) { return static_cast<int8_t>(n % kSlots); }
 }  // namespace
 
-Controller::Controller(Board& board, float loop_rate_hz) : board_(&board), rate_hz_(loop_rate_hz) {}
+Controller::Controller(Board& board, float loop_rate_hz, float q1_hard_limit_rad)
+    : board_(&board), rate_hz_(loop_rate_hz) {
+  const float hard = q1_hard_limit_rad * 65536.0f;
+  q1_hard_limit_q16_ = hard > 0.0f && hard < 2.0e9f ? static_cast<int32_t>(hard) : INT32_MAX;
+  const float window = kRunawayWindowS * loop_rate_hz + 0.5f;
+  runaway_window_ticks_ = window < 1.0f ? 1u : static_cast<uint32_t>(window);
+  runaway_growth_q16_ = static_cast<int32_t>(kRunawayGrowthRad * 65536.0f + 0.5f);
+  const float stall = kStallS * loop_rate_hz + 0.5f;
+  stall_window_ticks_ = stall < 2.0f ? 2u : static_cast<uint32_t>(stall);
+}
 
 void Controller::reset(const Config& cfg) {
+  const int32_t hard_q16 = q1_hard_limit_q16_;
   *this = Controller(*board_, rate_hz_);
+  q1_hard_limit_q16_ = hard_q16;
   cfg_ = cfg;
   fx_ = make_control_fx(cfg, rate_hz_);
 }
@@ -155,6 +166,8 @@ void Controller::latch(uint32_t bits, int32_t detail_q16) {
   loaded_ = started_;  // the queue is cleared
   if (bits & fault::kCutEffort) {
     effort_cut_ = true;
+    saturated_run_ticks_ = 0;
+    stall_ticks_ = 0;
     rest_blend_ = false;
     from_ = Source();
     state_ = state::FAULT;
@@ -212,6 +225,7 @@ void Controller::tick() {
       sample_telemetry(y, r1, o.u_q8);
     }
     check_limits(y, o.error_q16);
+    check_runaway(y, o);
   }
   board_->write_q1_effort(o.u_q8);
   board_->write_q2_angle(q2_cmd_q16_);
@@ -340,6 +354,41 @@ void Controller::check_limits(int32_t y, int32_t error_q16) {
              (moving() || state_ == state::STOPPING)) {
     limit_pending_ = fault::TRACKING_LIMIT;
     limit_detail_q16_ = error_q16;
+  }
+}
+
+// Level 2 (controller.h): q1 beyond the hard limit; or, with the reference at or blending to
+// rest, the effort saturated for a whole window while |e| grew by the growth limit and grew
+// faster in the window's second half than in its first (q1 accelerates away from where the loop
+// pushes it; a loop braking a swing decelerates it); or saturated for kStallS without a break.
+// Latched (cutting the effort) next tick.
+void Controller::check_runaway(int32_t y, const PidfOut& o) {
+  if (abs_i32(y) > q1_hard_limit_q16_) {
+    limit_pending_ |= fault::RUNAWAY;  // with POSITION_LIMIT (q1_limit <= the hard limit)
+    limit_detail_q16_ = y;
+    return;
+  }
+  if (!o.saturated || moving()) {
+    saturated_run_ticks_ = 0;
+    stall_ticks_ = 0;
+    return;
+  }
+  const int32_t abs_e = abs_i32(o.error_q16);
+  if (++stall_ticks_ >= stall_window_ticks_) {
+    limit_pending_ |= fault::RUNAWAY;
+    limit_detail_q16_ = o.error_q16;
+    stall_ticks_ = 0;
+  }
+  if (saturated_run_ticks_ == 0) saturated_start_error_q16_ = abs_e;
+  ++saturated_run_ticks_;
+  if (saturated_run_ticks_ == runaway_window_ticks_ / 2u) saturated_mid_error_q16_ = abs_e;
+  if (saturated_run_ticks_ < runaway_window_ticks_) return;
+  saturated_run_ticks_ = 0;  // the next window starts
+  const int32_t first = saturated_mid_error_q16_ - saturated_start_error_q16_;
+  const int32_t second = abs_e - saturated_mid_error_q16_;
+  if (first + second >= runaway_growth_q16_ && second > first) {
+    limit_pending_ |= fault::RUNAWAY;
+    limit_detail_q16_ = o.error_q16;
   }
 }
 

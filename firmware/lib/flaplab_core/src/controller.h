@@ -14,12 +14,23 @@
 //   then the result; the next queued trajectory starts at once (chaining), else HOLD (the last
 //   trajectory keeps running unrecorded; a newly loaded one starts at once).
 // STOP: result ABORTED, queue cleared, STOPPING = blend to rest over blend_ticks, then IDLE.
-// Faults latch a bit, end the episode (FAULTED), clear the queue and soft-stop to rest in state
-// FAULT; ESTOP (result ABORTED) and ENCODER cut the effort to 0 at once. CLEAR_FAULTS(mask):
-// with no fault left, FAULT -> IDLE (or STOPPING while the soft-stop blend is still running).
+// Faults latch a bit, end the episode (FAULTED), clear the queue and, level 1, soft-stop to rest
+// in state FAULT with the loop still driving (WATCHDOG, POSITION_LIMIT, TRACKING_LIMIT,
+// LOOP_OVERRUN: a healthy loop brings q1 back, gently); level 2 cuts the effort to 0 at once
+// (fault::kCutEffort: ESTOP, result ABORTED; ENCODER; RUNAWAY: the loop is not to be trusted).
+// CLEAR_FAULTS(mask): with no fault left, FAULT -> IDLE (or STOPPING while the soft-stop blend
+// is still running).
 // Fault triggers: watchdog (moving states BLEND..HOLD, no valid frame for watchdog_ms),
 // |q1| > q1_limit (whenever q1 is controlled), |e| > tracking_limit (BLEND..STOPPING),
-// kEncoderFaultTicks consecutive bad encoder frames, a loop overrun reported by the board.
+// kEncoderFaultTicks consecutive bad encoder frames, a loop overrun reported by the board, and
+// RUNAWAY: |q1| beyond the board's hard limit (whenever q1 is controlled), or, while the
+// reference is rest or a blend to rest (IDLE, STOPPING, FAULT: after a level-1 fault too), the
+// effort saturated for kRunawayWindowS without a break while |e| grew by kRunawayGrowthRad or
+// more, faster in the window's second half than in its first (q1 accelerating away from where
+// the loop pushes: another motor's CRC-valid table, reversed coils; a loop braking a fast swing
+// decelerates it and is not cut), or saturated for kStallS without a break (a stall). While a
+// trajectory runs, saturation with a growing error is the tracking limit's case (an aggressive
+// trajectory does that legitimately), and a runaway is caught in the soft stop that follows.
 #ifndef FLAPLAB_CONTROLLER_H
 #define FLAPLAB_CONTROLLER_H
 
@@ -37,6 +48,9 @@ constexpr int kQueueCapacity = 2;
 constexpr int kKeptResults = 4;
 constexpr int kTelemetryRing = 32;     // samples between tick and loop (power of two)
 constexpr uint32_t kEncoderFaultTicks = 3;
+constexpr float kRunawayWindowS = 0.1f;
+constexpr float kRunawayGrowthRad = 0.1f;
+constexpr float kStallS = 2.0f;
 
 struct EpisodeResult {
   uint8_t status = 0;
@@ -90,7 +104,8 @@ struct CommandReply {
 
 class Controller {
  public:
-  Controller(Board& board, float loop_rate_hz);
+  // q1_hard_limit_rad: the board's (HELLO); |q1| beyond it latches RUNAWAY. 0: no such check.
+  Controller(Board& board, float loop_rate_hz, float q1_hard_limit_rad = 0.0f);
 
   // Boot state with cfg applied (cfg must be valid).
   void reset(const Config& cfg);
@@ -182,6 +197,7 @@ class Controller {
   [[gnu::always_inline]] inline void sample_telemetry(int32_t y_q16, int32_t r1_q16,
                                                      int32_t u_q8);
   [[gnu::always_inline]] inline void check_limits(int32_t y_q16, int32_t error_q16);
+  [[gnu::always_inline]] inline void check_runaway(int32_t y_q16, const PidfOut& o);
   [[gnu::always_inline]] inline void advance_timeline();
 
   Board* board_;
@@ -222,6 +238,14 @@ class Controller {
   bool overrun_pending_ = false;
   uint32_t limit_pending_ = 0;
   int32_t limit_detail_q16_ = 0;
+  int32_t q1_hard_limit_q16_;           // RUNAWAY beyond it (INT32_MAX: none)
+  uint32_t runaway_window_ticks_;       // kRunawayWindowS in ticks (constructor)
+  int32_t runaway_growth_q16_;          // kRunawayGrowthRad, q16
+  uint32_t stall_window_ticks_;         // kStallS in ticks (constructor)
+  uint32_t saturated_run_ticks_ = 0;    // ticks saturated in a row (this window)
+  uint32_t stall_ticks_ = 0;            // ticks saturated in a row (rest-ward states)
+  int32_t saturated_start_error_q16_ = 0;  // |e| when the window began
+  int32_t saturated_mid_error_q16_ = 0;    // |e| half-way through it
   bool calib_done_pending_ = false;
   CalibOutcome calib_outcome_{};
 

@@ -17,7 +17,7 @@ float q16(int32_t v) { return static_cast<float>(v) * kQ16ToUnit; }
 }  // namespace
 
 Core::Core(Board& board, const DeviceInfo& info)
-    : board_(board), info_(info), ctl_(board, info.limits.loop_rate_hz),
+    : board_(board), info_(info), ctl_(board, info.limits.loop_rate_hz, info.limits.q1_hard_limit_rad),
       rate_mhz_(static_cast<uint64_t>(lroundf(info.limits.loop_rate_hz * 1000.0f))) {}
 
 Config Core::default_config() const {

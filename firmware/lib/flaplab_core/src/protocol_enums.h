@@ -31,9 +31,10 @@ namespace fault {  // masks of the sticky fault word
 #define FLAPLAB_FAULT(name) constexpr uint32_t name = protocol::fault_mask(protocol::FaultBit::name);
 FLAPLAB_FAULT(ESTOP) FLAPLAB_FAULT(WATCHDOG) FLAPLAB_FAULT(POSITION_LIMIT)
 FLAPLAB_FAULT(TRACKING_LIMIT) FLAPLAB_FAULT(ENCODER) FLAPLAB_FAULT(LOOP_OVERRUN)
-FLAPLAB_FAULT(NO_CALIBRATION) FLAPLAB_FAULT(INTERNAL)
+FLAPLAB_FAULT(NO_CALIBRATION) FLAPLAB_FAULT(INTERNAL) FLAPLAB_FAULT(RUNAWAY)
 #undef FLAPLAB_FAULT
-constexpr uint32_t kCutEffort = ESTOP | ENCODER;  // these cut the effort to 0 at once (rule 11)
+// These cut the effort to 0 at once (SPEC 6.4, level 2); the others soft-stop to rest.
+constexpr uint32_t kCutEffort = ESTOP | ENCODER | RUNAWAY;
 }  // namespace fault
 
 namespace result_status {

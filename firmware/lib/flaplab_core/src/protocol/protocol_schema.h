@@ -194,6 +194,9 @@
 #ifdef RECORD
 #error "macro RECORD collides with a flaplab protocol enumerator; #undef it before protocol_schema.h"
 #endif
+#ifdef RUNAWAY
+#error "macro RUNAWAY collides with a flaplab protocol enumerator; #undef it before protocol_schema.h"
+#endif
 #ifdef SETTLE
 #error "macro SETTLE collides with a flaplab protocol enumerator; #undef it before protocol_schema.h"
 #endif
@@ -240,7 +243,7 @@
 namespace flaplab::protocol {
 
 constexpr uint8_t PROTOCOL_VERSION = 1;
-constexpr uint32_t SCHEMA_HASH = 0x61B4C204u;  // CRC-32 of the canonical schema (SPEC.md)
+constexpr uint32_t SCHEMA_HASH = 0xC78A95ABu;  // CRC-32 of the canonical schema (SPEC.md)
 constexpr size_t MAX_PAYLOAD = 200;  // payload bytes per frame
 
 constexpr uint32_t MAX_HARMONICS = 8u;
@@ -332,6 +335,7 @@ enum class FaultBit : uint8_t {
   LOOP_OVERRUN = 5,
   NO_CALIBRATION = 6,
   INTERNAL = 7,
+  RUNAWAY = 8,
 };
 inline const char* to_string(FaultBit v) {
   switch (v) {
@@ -343,6 +347,7 @@ inline const char* to_string(FaultBit v) {
     case FaultBit::LOOP_OVERRUN: return "LOOP_OVERRUN";
     case FaultBit::NO_CALIBRATION: return "NO_CALIBRATION";
     case FaultBit::INTERNAL: return "INTERNAL";
+    case FaultBit::RUNAWAY: return "RUNAWAY";
   }
   return nullptr;  // a value with no name
 }
