@@ -11,7 +11,7 @@
 #   make bench-optim  optimiser comparison over seeds -> build/optim.json
 #   make bench-sweep  a 24-trial SIL sweep, serial vs Ray on 2 cores -> build/sweep.json
 #   make firmware     native core + SIL library + Cortex-M0+ cross build of the core
-#   make flash        build and upload the Mechaduino firmware with PlatformIO (needs network)
+#   make flash        upload the Mechaduino firmware (PlatformIO, else bossac: make firmware-image)
 #
 # Each area adds its own rules in its fragment (protocol/, firmware/, sim/, host/): they append to
 # NATIVE_TEST_TARGETS, FIRMWARE_TARGETS, FUZZ_TARGETS and BENCH_TARGETS.

@@ -3,7 +3,7 @@
 #   make demo    set up (venv, SIL library), then a short energy-minimisation run on the SIL
 #                (flaplab/experiment_files/demo_energy.py: 600 episodes of the report's
 #                actor-critic) with a progress bar, then its plots; prints where the run and the plots are
-#   make flash   build and upload the Mechaduino firmware with PlatformIO (`flaplab flash`)
+#   make flash   upload the Mechaduino firmware (`flaplab flash`: PlatformIO, else bossac)
 
 ifndef DEMO_RUN
 DEMO_RUN := $(CURDIR)/runs/demo-$(shell date +%Y%m%d-%H%M%S)

@@ -49,7 +49,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "run, export or import a board's calibration table (calibrate PORT run|export FILE|import "
         "FILE)",
     ),
-    "flash": ("flaplab.commands.flash", "build and upload the Mechaduino firmware with PlatformIO"),
+    "flash": (
+        "flaplab.commands.flash",
+        "upload the firmware (PlatformIO if installed, else bossac) (flash [--port PORT])",
+    ),
     "sil": (
         "flaplab.commands.sil",
         "serve the SIL emulator on a pseudo-terminal (sil [--seed S] [--noise X] [--free|--speed "

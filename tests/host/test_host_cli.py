@@ -1,4 +1,5 @@
-"""The small commands: info, calibrate (run / export / import over the protocol), flash."""
+"""The small commands: info, calibrate (run / export / import over the protocol); flash is in
+test_host_flash.py."""
 
 import subprocess
 
@@ -7,8 +8,6 @@ from host_fake_device import FakeCalibLink
 from host_helpers import flaplab_cmd, subprocess_env
 
 from flaplab.calibration import export_table, import_table, run_calibration
-from flaplab.cli import main
-from flaplab.commands import flash
 from flaplab.errors import FlaplabError
 from flaplab.protocol import calib as C
 
@@ -85,11 +84,3 @@ def test_calibrate_on_the_sil_is_one_clear_line_saying_it_cannot():
     res = run_cli("calibrate", "sil://", "run")
     assert res.returncode == 2 and res.stderr.count("\n") == 1
     assert "UNSUPPORTED" in res.stderr and "no stepper" in res.stderr
-
-
-def test_flash_without_platformio_says_how_to_get_it_in_one_line(monkeypatch, capsys):
-
-    monkeypatch.setattr(flash, "find_pio", lambda: None)
-    assert main(["flash"]) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "PlatformIO" in err and "pio" in err
