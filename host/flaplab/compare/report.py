@@ -14,12 +14,15 @@ def _num(v: float | None) -> str:
     return "none" if v is None else f"{v:.5g}"
 
 
-def plain_ticks(ax) -> None:
-    """Tick labels as plain numbers ("-1", "-0.1", "0") on a symlog or log axis, not "-10^0"."""
+def plain_ticks(axis, minor: bool) -> None:
+    """Tick labels as plain numbers ("-1", "20", "0.1") on a log or symlog axis, not "-10^0" or
+    "2x10^1"; minor ticks labelled too where `minor` (a log axis spanning less than a decade
+    has no other labels)."""
     from matplotlib.ticker import FuncFormatter, NullFormatter  # noqa: PLC0415 (matplotlib is heavy)
 
-    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
-    ax.yaxis.set_minor_formatter(NullFormatter())
+    plain = FuncFormatter(lambda v, _: f"{v:g}")
+    axis.set_major_formatter(plain)
+    axis.set_minor_formatter(plain if minor else NullFormatter())
 
 
 def format_table(summary: dict[str, Any]) -> str:
@@ -94,10 +97,12 @@ def plot_summary(summary: dict[str, Any], path: Path) -> Path:
         ax.set_ylim(top=best + 0.15 * max(abs(best), 1e-3))
         if opt is not None:
             ax.axhline(opt, color="k", ls="--", lw=1, label="exact optimum")
-        plain_ticks(ax)
-    plain_ticks(axes[1])
-    axes[0].set_ylabel("noise-free reward of the recommendation")
     axes[1].set_yscale("log")
+    for ax in axes:  # after every set_yscale (it resets the formatters)
+        lo, hi = ax.get_xlim()
+        plain_ticks(ax.xaxis, minor=hi < 100 * max(lo, 1e-9))  # minor labels over < 2 decades
+        plain_ticks(ax.yaxis, minor=ax is axes[1])
+    axes[0].set_ylabel("noise-free reward of the recommendation")
     axes[1].set_ylabel("best known reward - recommendation's reward")
     axes[2].set_ylabel("best observed reward so far (noisy)")
     # the legend below the panels, never over the curves
