@@ -44,7 +44,7 @@ class PidfGains:
     ki_counts_per_rad_s: float
     kd_counts_s_per_rad: float
     d_cutoff_hz: float = 30.0
-    integral_limit_counts: float = 150.0
+    integral_limit_counts: float = 115.0  # the device default (messages.toml)
     gravity_gain_counts: float = 0.0
     effort_limit_counts: float = 115.0
 

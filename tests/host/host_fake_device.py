@@ -56,7 +56,7 @@ class FakeLink:
             ki_counts_per_rad_s=74500.0,
             kd_counts_s_per_rad=2.2,
             d_cutoff_hz=30.0,
-            integral_limit_counts=150.0,
+            integral_limit_counts=115.0,
             gravity_gain_counts=50.0,
             effort_limit_counts=115.0,
             q1_limit_rad=F32(math.pi),

@@ -76,11 +76,11 @@ CONFIG_FIELDS: tuple[ConfigField, ...] = (
         name="integral_limit_counts",
         type="f32",
         unit="count",
-        default=150.0,
-        range="[0, 10000]",
+        default=115.0,
+        range="[0, effort_max_counts]",
         fixed_scale=65536,
         host=None,
-        doc="anti-windup clamp of the integral term",
+        doc="anti-windup clamp of the integral term (default: the effort limit; more only winds up)",
     ),
     ConfigField(
         index=5,
@@ -204,7 +204,8 @@ class ControllerFields:
     # 1 - exp(-2 pi fc / rate), q16)
     d_cutoff_hz: float | None = None
 
-    # count, [0, 10000], default 150.0: anti-windup clamp of the integral term
+    # count, [0, effort_max_counts], default 115.0: anti-windup clamp of the integral term (default:
+    # the effort limit; more only winds up)
     integral_limit_counts: float | None = None
 
     # count, [-10000, 10000], default 0.0: gravity compensation gain * sin(q1); the board sets its

@@ -26,8 +26,8 @@ struct Config {
   float kd_counts_s_per_rad = 80.000048088f;
   // Hz, (0, loop_rate_hz * 0.5): derivative low-pass cutoff (ControlFx d_alpha_q16 = 1 - exp(-2 pi fc / rate), q16)
   float d_cutoff_hz = 30.0f;
-  // count, [0, 10000]: anti-windup clamp of the integral term
-  float integral_limit_counts = 150.0f;
+  // count, [0, effort_max_counts]: anti-windup clamp of the integral term (default: the effort limit; more only winds up)
+  float integral_limit_counts = 115.0f;
   // count, [-10000, 10000]: gravity compensation gain * sin(q1); the board sets its default (SIL: plant-matched)
   float gravity_gain_counts = 0.0f;
   // count, (0, effort_max_counts]: q1 effort clamp (~1 A on the Mechaduino)
@@ -81,8 +81,6 @@ static_assert(20000.0f * config_scale::kp_counts_per_rad < 2147483648.0f,
               "kp_counts_per_rad: its range must fit ControlFx::kp_q16");
 static_assert(8000000.0f * config_scale::kd_counts_s_per_rad < 2147483648.0f,
               "kd_counts_s_per_rad: value * loop_rate_hz must fit ControlFx::kd_rate_q8");
-static_assert(10000.0f * config_scale::integral_limit_counts < 2147483648.0f,
-              "integral_limit_counts: its range must fit ControlFx::integral_limit_q16");
 static_assert(10000.0f * config_scale::gravity_gain_counts < 2147483648.0f,
               "gravity_gain_counts: its range must fit ControlFx::gravity_gain_q16");
 static_assert(1000.0f * config_scale::tracking_limit_rad < 2147483648.0f,
@@ -167,7 +165,7 @@ inline int config_invalid_field(const Config& c, const BoardLimits& b) {
     return 3;
   if (!(isfinite(c.integral_limit_counts) &&
         c.integral_limit_counts >= 0.0f &&
-        c.integral_limit_counts <= 10000.0f))
+        c.integral_limit_counts <= b.effort_max_counts))
     return 4;
   if (!(isfinite(c.gravity_gain_counts) &&
         c.gravity_gain_counts >= -10000.0f &&
