@@ -1,7 +1,8 @@
 """make bench-twin: twin-assisted optimisation on rigs the code has never seen -> build/twin.json.
 
-Rigs: `flaplab_sim.identify.perturbed_rig(seed)` for RIG_SEEDS (each physical parameter of the
-placeholder, friction and drag included, times 1 +- U(0.3, 0.5); seeds no test or tuning used),
+Rigs: `flaplab_sim.identify.perturbed_rig(seed)` for the first 3 seeds from 9101 whose rig the
+board can hold (`rig_seeds`; each physical parameter of the placeholder, friction and drag
+included, times 1 +- U(0.3, 0.5); seeds no test or tuning used),
 simulated by the SIL (sil://?rig=truth.toml) with its sensor noise on (noise=1). For each rig and
 each seed (3 x 3):
 
@@ -45,6 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flaplab.errors import FlaplabError
 from flaplab.experiments import load_experiment
 from flaplab.identify import identify, twin_url, validate
 from flaplab.optim.cmaes import CMAESConfig
@@ -54,13 +56,26 @@ from flaplab_sim.rigfile import dump_rig
 
 ROOT = Path(__file__).resolve().parents[1]
 
-RIG_SEEDS = (9101, 9102, 9103)
+#: The first three seeds from FIRST_RIG_SEED whose rig the board can hold: gravity needs at most
+#: 70 % of the firmware's 115-count effort limit (perturbed_rig can draw rigs heavier than the
+#: motor can lift at 90 deg; on those the energy experiment's wing falls past the position limit).
+FIRST_RIG_SEED = 9101
+MAX_GRAVITY_COUNTS = 0.7 * 115.0
 EXPERIMENTS = {
     "energy": {"file": "energy_sil", "budget": 30, "within": 0.10},
     "ratio_2": {"file": "ratio_2", "budget": 60, "within": 0.05},
 }
 CMAES_EPISODES = 600
 IDENTIFY_EPISODES = 8
+
+
+def rig_seeds(n: int) -> list[int]:
+    out, seed = [], FIRST_RIG_SEED
+    while len(out) < n:
+        if perturbed_rig(seed).gravity_gain_counts <= MAX_GRAVITY_COUNTS:
+            out.append(seed)
+        seed += 1
+    return out
 
 
 def log(msg: str) -> None:
@@ -133,7 +148,7 @@ def main() -> int:
         Path(args.result).write_text(json.dumps(result, indent=1) + "\n")
 
     rigs = {}
-    for rig_seed in RIG_SEEDS[:n_rigs]:
+    for rig_seed in rig_seeds(n_rigs):
         rig_name = f"rig{rig_seed}"
         rdir = out / rig_name
         rdir.mkdir(exist_ok=True)
@@ -216,7 +231,11 @@ def main() -> int:
                 for method, make in methods.items():
                     run = rdir / f"{key}-{method}-s{seed}"
                     t0 = time.time()
-                    rew = ensure_run(run, make, budget)
+                    try:
+                        rew = ensure_run(run, make, budget)
+                    except FlaplabError as exc:
+                        log(f"{rig_name} s{seed} {key} {method}: FAILED ({exc}); skipped")
+                        continue
                     best[key][rig_name] = max(best[key][rig_name], max(rew))
                     runs[key].setdefault(method, {})[f"{rig_name}-s{seed}"] = {
                         "rewards": rew,

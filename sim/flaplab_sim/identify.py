@@ -386,7 +386,9 @@ PERTURBED_NOMINAL = {
 
 def perturbed_rig(seed: int, low: float = 0.3, high: float = 0.5) -> RigParams:
     """A rig the fit has never seen: each PERTURBED_NOMINAL field of the placeholder (or the
-    nominal given there) times 1 +- U(low, high), the sign and size drawn per field from `seed`."""
+    nominal given there) times 1 +- U(low, high), the sign and size drawn per field from `seed`.
+    Some draws are heavier than the motor can hold at 90 deg (gravity_gain_counts above the
+    firmware's effort limit): callers that need a workable rig check that."""
     rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x7E57])
     base = RigParams()
     changes = {}
