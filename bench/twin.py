@@ -33,6 +33,7 @@ Written after every finished unit, so an interrupted bench leaves what it measur
 again reuses every finished run in --out.
 
     python bench/twin.py [--out DIR] [--result FILE] [--rigs 3] [--seeds 3] [--quick]
+                         [--only-seed K]  (one seed: a second process)  [--summary-only]
 """
 
 from __future__ import annotations
@@ -129,6 +130,14 @@ def main() -> int:
     ap.add_argument("--rigs", type=int, default=3)
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--quick", action="store_true", help="smoke run: 1 rig, 1 seed, short budgets")
+    ap.add_argument(
+        "--only-seed", type=int, default=None, help="run only this seed index (a second process)"
+    )
+    ap.add_argument(
+        "--summary-only",
+        action="store_true",
+        help="start nothing: summarise the units already finished in --out",
+    )
     args = ap.parse_args()
 
     out = Path(args.out + ("-quick" if args.quick else ""))
@@ -171,13 +180,15 @@ def main() -> int:
             best[key][rig_name] = max(best[key].get(rig_name, -math.inf), max(r))
             log(f"{rig_name} {key}: CMA-ES best {max(r):.4g} over {len(r)} episodes")
     # seeds outside, rigs inside: an interrupted bench has every rig at its first seeds
-    for s in range(n_seeds):
+    for s in range(n_seeds) if args.only_seed is None else [args.only_seed]:
         for rig_name, (rdir, truth, truth_toml) in rigs.items():
             seed = 100 + s
             toml = rdir / f"identified-s{seed}.toml"
             ifile = rdir / f"identified-s{seed}.json"
             if ifile.is_file():
                 info = json.loads(ifile.read_text())
+            elif args.summary_only:
+                continue
             else:
                 res = identify(
                     twin_url(truth_toml, seed=seed, noise=1.0),
@@ -231,6 +242,8 @@ def main() -> int:
                 for method, make in methods.items():
                     run = rdir / f"{key}-{method}-s{seed}"
                     t0 = time.time()
+                    if args.summary_only and not complete(run):
+                        continue
                     try:
                         rew = ensure_run(run, make, budget)
                     except FlaplabError as exc:
