@@ -289,5 +289,13 @@ class ImageDevice:
         self.board = Board(self.plant, self.image_path, self.options, flash=flash)
         self._tick0 = ticks
 
+    def upload(self) -> None:
+        """A new upload of the image (bossac's write: the whole application area rewritten from
+        the ELF, the calibration area with it), then the board restarts. The plant keeps its
+        motion."""
+        ticks = self.ticks
+        self.board = Board(self.plant, self.image_path, self.options)
+        self._tick0 = ticks
+
     def close(self) -> None:
         pass
