@@ -78,6 +78,25 @@ uint64_t sil_run(sil_device* dev, uint64_t max_ticks, size_t tx_threshold,
 // Snapshot of the last tick.
 void sil_last(const sil_device* dev, sil_tick_record* out);
 
+// The loop() work alone, without a tick: parse received bytes, execute commands, queue their
+// replies and pending events. The clock does not move (the board's loop() runs many times
+// between two ticks; a command is answered at the device time it arrives).
+void sil_poll(sil_device* dev);
+
+// 1 if the device rests with nothing to do: IDLE; HOLD with nothing queued; FAULT once its soft
+// stop reached rest. A SIL whose clock is not the wall's stands still while it rests (SPEC 8.1).
+int sil_resting(const sil_device* dev);
+
+// The watchdog_ms of the device's current config.
+uint32_t sil_watchdog_ms(const sil_device* dev);
+
+// sil_run, but only while the device is not resting (checked before each tick): returns the
+// ticks run (0 if it rests now). Stops as sil_run does on tx_threshold.
+uint64_t sil_run_active(sil_device* dev, uint64_t max_ticks, size_t tx_threshold);
+
+// Free bytes in the device's receive buffer (sil_rx accepts at most this many now).
+size_t sil_rx_room(const sil_device* dev);
+
 // The firmware's own trajectory validation, for the host's agreement test and its
 // out-of-bounds decision. coeffs: a0, a1, b1, ..., per axis, n_coeffs each (<= 17), rad.
 // Uses the device's current config limits. Returns 0 if valid, else the NACK code; detail

@@ -195,6 +195,35 @@ uint64_t sil_run(sil_device* dev, uint64_t max_ticks, size_t tx_threshold, sil_t
 
 void sil_last(const sil_device* dev, sil_tick_record* out) { *out = dev->last; }
 
+void sil_poll(sil_device* dev) { dev->core.poll(); }
+
+int sil_resting(const sil_device* dev) {
+  const flaplab::Controller& c = dev->core.controller();
+  const uint8_t st = c.state();
+  if (st == flaplab::state::IDLE) return 1;
+  if (st == flaplab::state::HOLD) return c.queued() == 0 ? 1 : 0;
+  if (st == flaplab::state::FAULT) {
+    // at rest once the fault's soft stop has blended the reference to rest
+    const flaplab::TickSnapshot& s = c.last();
+    return (s.q1_ref_q16 == 0 && s.q2_cmd_q16 == 0) ? 1 : 0;
+  }
+  return 0;
+}
+
+uint32_t sil_watchdog_ms(const sil_device* dev) { return dev->core.controller().config().watchdog_ms; }
+
+uint64_t sil_run_active(sil_device* dev, uint64_t max_ticks, size_t tx_threshold) {
+  uint64_t done = 0;
+  while (done < max_ticks && !sil_resting(dev)) {
+    const uint64_t step = sil_run(dev, 1, tx_threshold, nullptr, 0);
+    done += step;
+    if (tx_threshold != 0 && dev->board.tx_pending() >= tx_threshold) break;
+  }
+  return done;
+}
+
+size_t sil_rx_room(const sil_device* dev) { return kRxCapacity - dev->board.rx_pending(); }
+
 int sil_validate_trajectory(const sil_device* dev, float frequency_hz, const float* q1_coeffs,
                             const float* q2_coeffs, size_t n_coeffs, int16_t* detail_index,
                             float* detail_value) {

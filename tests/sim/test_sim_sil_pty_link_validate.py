@@ -80,7 +80,7 @@ def test_a_whole_episode_over_the_in_process_port_with_flaplab_link():
     assert res.status == P.ResultStatus.COMPLETE and res.sample_count == 2 * 6500
     assert len(tel) == 200 and res.max_tracking_error_rad < 0.1
     assert link.counters.crc_errors == 0 and link.counters.dropped == 0
-    assert link.port.clock() > res.episode_ticks / 6500
+    assert link.port.clock() >= res.episode_ticks / 6500
 
 
 def test_link_reports_byte_faults_and_delivers_only_what_the_device_sent():

@@ -99,6 +99,11 @@ def load_library(build: bool = True) -> ctypes.CDLL:
                 ],
             ),
             "sil_last": (None, [dev_p, ctypes.POINTER(TickRecord)]),
+            "sil_poll": (None, [dev_p]),
+            "sil_resting": (ctypes.c_int, [dev_p]),
+            "sil_watchdog_ms": (ctypes.c_uint32, [dev_p]),
+            "sil_run_active": (ctypes.c_uint64, [dev_p, ctypes.c_uint64, ctypes.c_size_t]),
+            "sil_rx_room": (ctypes.c_size_t, [dev_p]),
             "sil_validate_trajectory": (
                 ctypes.c_int,
                 [
@@ -240,6 +245,29 @@ class SilDevice:
             ran = self._run(h, max_ticks, tx_threshold, trace, len(trace))
         self._ticks += ran
         return ran
+
+    def run_active(self, max_ticks: int, tx_threshold: int = 0) -> int:
+        """run(), but only while the device is not resting (sil_resting): 0 if it rests now."""
+        if max_ticks <= 0:
+            return 0
+        ran = int(self.lib.sil_run_active(self.handle, max_ticks, tx_threshold))
+        self._ticks += ran
+        return ran
+
+    def poll(self) -> None:
+        """The firmware's loop() work without a tick: commands answered, events queued."""
+        self.lib.sil_poll(self.handle)
+
+    def resting(self) -> bool:
+        """IDLE, HOLD with nothing queued, or FAULT at rest (sil_api.h sil_resting)."""
+        return bool(self.lib.sil_resting(self.handle))
+
+    def watchdog_ms(self) -> int:
+        return int(self.lib.sil_watchdog_ms(self.handle))
+
+    def rx_room(self) -> int:
+        """Bytes the device's receive buffer takes now."""
+        return int(self.lib.sil_rx_room(self.handle))
 
     def last(self) -> TickRecord:
         rec = TickRecord()

@@ -1,14 +1,25 @@
 """The SIL as a pyserial port: `serial.serial_for_url("sil://?seed=1&noise=1")`.
 
 A SilPort is a pyserial-compatible serial port (a `serial.SerialBase`) with the SIL device
-behind it instead of a USB cable. There is no wall clock in it: the device's simulated clock
-advances only while the host waits for bytes. `read(n)` with timeout t runs the device up to t
-seconds of *simulated* time and returns as soon as n bytes have arrived (pyserial semantics, so
-`read(1)` or `read(max(1, in_waiting))` return as soon as the device sent something); timeout 0
-does not advance the clock; `write` hands the bytes to the device at the current simulated time.
-`port.clock()` is the simulated time in seconds (the link runs its timeouts and keepalives on
-it, so the watchdog sees a correct host however fast the SIL runs). `port.advance(seconds)` runs
-the device without reading (its output is kept for the next read).
+behind it instead of a USB cable. There is no wall clock in it (protocol/SPEC.md 8.1):
+
+- the port's clock, `port.clock()` (seconds), advances only while the host waits for bytes:
+  `read(n)` with timeout t runs up to t seconds of *simulated* time and returns as soon as n
+  bytes have arrived (pyserial semantics); timeout 0 does not advance it. The link runs its
+  timeouts and keepalives on it, so the watchdog sees a correct host however fast the SIL runs;
+- `write` hands the bytes to the device at the current simulated time and the device's loop()
+  runs at once (as the board's loop() runs many times between two ticks): a command is answered
+  at the device time it arrives, without a tick passing;
+- the device ticks only while it does something: it **stands still while it rests** (IDLE, HOLD
+  with nothing queued, FAULT once its soft stop reached rest; `rest=run` makes it tick on like a
+  board). So the time a host spends waiting at rest (a retried command, a lost reply) changes
+  nothing the device does: the same actions give the same results whatever the link did.
+  The device's own clock (`port.ticks`, uptime_ms in PONG and STATUS) is then behind
+  `port.clock()` by the time it rested.
+
+`port.advance(seconds)` runs the device without reading, at rest or not (its output is kept for
+the next read). Bytes the device's 4 KiB receive buffer cannot take yet wait in the port (as USB
+holds them back) and none is ever dropped.
 
 URL options (all optional; sil:// alone is an ideal, fault-free rig):
 
@@ -25,6 +36,7 @@ URL options (all optional; sil:// alone is an ideal, fault-free rig):
     reset_at=S        the device is reset (power cycle: sil_reset) at simulated time S; bytes in
                       flight are lost, the plant keeps its motion
     q1=RAD            initial q1 of the plant (default 0, hanging at rest)
+    rest=freeze|run   freeze (default): the device stands still while it rests; run: it ticks on
     gravity_gain=C    the board's default gravity gain (default: the plant-matched m g r / k_t)
     rig=FILE          the plant's parameters from a rig.toml (flaplab_sim.rigfile; e.g. written
                       by `flaplab identify`); default: the placeholder rig of flaplab_sim.rig
@@ -78,12 +90,14 @@ class SilOptions:
     usb_attach: float = 0.0
     encoder_fault: str = "none"
     coils: str = "normal"
+    rest: str = "freeze"
 
     def __post_init__(self) -> None:
         choices = {
             "board": ("core", "image"),
             "encoder_fault": ("none", "parity", "error", "weak", "strong"),
             "coils": ("normal", "reversed"),
+            "rest": ("freeze", "run"),
         }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
@@ -275,6 +289,11 @@ class SilPort(SerialBase):
             None if opts.reset_at is None else int(round(opts.reset_at * self.rate_hz))
         )
         self._rx = bytearray()
+        self._to_device = bytearray()  # bytes the device's receive buffer could not take yet
+        self._now = 0  # the port's clock, ticks; the device's own ticks are <= it
+        # the core's SIL can stand still at rest; the emulated image runs its own loop()
+        self.follows_host = hasattr(self.device, "resting")
+        self._freeze = opts.rest == "freeze" and self.follows_host
         self._silent_lost = 0
         self._overflow = 0
         self._resets = 0
@@ -288,36 +307,69 @@ class SilPort(SerialBase):
 
     # ---- the simulated clock ----
     def clock(self) -> float:
-        """Simulated time, seconds since the device was created."""
-        return self.device.ticks / self.rate_hz
+        """The port's simulated time, seconds since the device was created."""
+        return self._now / self.rate_hz
 
     @property
     def ticks(self) -> int:
+        """The device's own clock (ticks it ran; behind clock() by the time it rested)."""
         return self.device.ticks
 
-    def advance(self, seconds: float) -> None:
-        """Run the device for `seconds` of simulated time, keeping its output for later reads."""
+    def backlog_to_device(self) -> int:
+        """Bytes written that the device's receive buffer has not taken yet (offered again
+        now)."""
+        if self._to_device:
+            self._deliver_to_device(b"")
+        return len(self._to_device)
+
+    def resting(self) -> bool:
+        """The device rests with nothing to do (its clock stands still, see the docstring)."""
+        return self.follows_host and not self._to_device and self.device.resting()
+
+    def poll_device(self) -> None:
+        """The device's loop() without a tick (a device that runs its own loop(): nothing)."""
+        if self.follows_host:
+            self.device.poll()
+
+    def device_watchdog_ms(self) -> int:
+        return self.device.watchdog_ms() if self.follows_host else 500
+
+    def advance(self, seconds: float, until_rest: bool = False) -> None:
+        """Run the device for `seconds` of simulated time, keeping its output for later reads;
+        until_rest: stop early once it rests (the port's clock still moves by `seconds`)."""
         if not self.is_open:
             raise PortNotOpenError()
         if not (math.isfinite(seconds) and seconds >= 0):
             raise ValueError(f"advance: seconds must be finite and >= 0, got {seconds!r}")
-        self._advance(self.device.ticks + int(round(seconds * self.rate_hz)), stop_on_bytes=False)
+        limit = self._now + int(round(seconds * self.rate_hz))
+        self._advance(limit, stop_on_bytes=False, freeze=until_rest)
 
     def _events(self, now: int) -> None:
         if self._reset_tick is not None and now >= self._reset_tick:
             self._reset_tick = None
             self._pull(now)  # what the device had already sent is on the wire ...
             self._lost_in_reset += self._to_dev.clear() + self._to_host.clear()  # ... and lost
+            self._lost_in_reset += len(self._to_device)
+            self._to_device.clear()
             self.device.reset()
+            self.poll_device()  # the boot HELLO
             self._resets += 1
-        if self._to_dev.active:
-            data = self._to_dev.pop_ready(now)
-            if data:
-                self._deliver_to_device(data)
+        data = self._to_dev.pop_ready(now) if self._to_dev.active else b""
+        if data or self._to_device:
+            self._deliver_to_device(data)
 
     def _deliver_to_device(self, data: bytes) -> None:
-        accepted = self.device.rx(data)
-        self._overflow += len(data) - accepted
+        """Bytes reach the device's receive buffer as far as it has room (the rest wait, as USB
+        holds them back), and its loop() runs: commands are answered at once."""
+        self._to_device += data
+        dev = self.device
+        while self._to_device:
+            room = dev.rx_room() if self.follows_host else len(self._to_device)
+            k = dev.rx(bytes(self._to_device[:room]))
+            del self._to_device[:k]
+            self.poll_device()
+            if k == 0:
+                break
 
     def _pull(self, now: int) -> None:
         data = self.device.tx()
@@ -329,30 +381,45 @@ class SilPort(SerialBase):
         if self._to_host.active:
             self._rx += self._to_host.pop_ready(now)
 
-    def _advance(self, limit_tick: int, stop_on_bytes: bool) -> None:
+    def _run(self, n: int, threshold: int, freeze: bool) -> int:
+        """Tick the device up to n ticks (while it does not rest, if freeze): ticks run."""
         dev = self.device
-        now = dev.ticks
+        if not freeze:
+            return dev.run(n, threshold)
+        if self._to_device or not dev.resting():
+            return dev.run_active(n, threshold)
+        return 0
+
+    def _advance(self, limit_tick: int, stop_on_bytes: bool, freeze: bool | None = None) -> None:
+        freeze = (self._freeze if freeze is None else freeze) and self.follows_host
         threshold = 1 if stop_on_bytes else 0
-        while now < limit_tick:
+        while self._now < limit_tick:
+            now = self._now
             target = limit_tick
             for ev in (self._to_dev.next_release(), self._to_host.next_release(), self._reset_tick):
                 if ev is not None and now < ev < target:
                     target = ev
-            ran = dev.run(target - now, threshold)
-            now += ran
-            self._events(now)
-            self._pull(now)
+            ran = self._run(target - now, threshold, freeze)
+            if ran == 0 and freeze:  # resting: its loop() still runs, its clock stands still
+                self.poll_device()
+                self._pull(now)
+                if stop_on_bytes and self._rx:
+                    return
+                ran = target - now
+            elif ran == 0:  # the device refused to run: do not spin
+                break
+            self._now = now + ran
+            self._events(self._now)
+            self._pull(self._now)
             if stop_on_bytes and self._rx:
                 return
-            if ran == 0 and target > now:  # the device refused to run: do not spin
-                break
 
     # ---- pyserial interface ----
     @property
     def in_waiting(self) -> int:
         if not self.is_open:
             raise PortNotOpenError()
-        self._pull(self.device.ticks)
+        self._pull(self._now)
         return len(self._rx)
 
     def read(self, size: int = 1) -> bytes:
@@ -361,45 +428,20 @@ class SilPort(SerialBase):
         if size <= 0:
             return b""
         timeout = self._timeout
-        if self._reset_tick is None and not self._to_host.active and not self._to_dev.active:
-            return self._read_direct(size, timeout)
-        self._pull(self.device.ticks)
+        self._pull(self._now)
         if len(self._rx) < size and timeout != 0:
             if timeout is None:
                 while len(self._rx) < size:
-                    self._advance(self.device.ticks + int(self.rate_hz), stop_on_bytes=True)
+                    before = (self._now, self.device.ticks)
+                    self._advance(self._now + int(self.rate_hz), stop_on_bytes=True)
+                    if self.resting() and not self._rx and before[1] == self.device.ticks:
+                        break  # at rest with nothing to say: nothing will ever come
             else:
-                limit = self.device.ticks + max(1, int(math.ceil(timeout * self.rate_hz)))
-                while len(self._rx) < size and self.device.ticks < limit:
+                limit = self._now + max(1, int(math.ceil(timeout * self.rate_hz)))
+                while len(self._rx) < size and self._now < limit:
                     self._advance(limit, stop_on_bytes=True)
         out = bytes(self._rx[:size])
         del self._rx[:size]
-        return out
-
-    def _read_direct(self, size: int, timeout) -> bytes:
-        """read() when no fault or event is pending: the device's bytes come straight through."""
-        dev = self.device
-        rx = self._rx
-        data = dev.tx()
-        if data:
-            rx += data
-        if len(rx) < size and timeout != 0:
-            step = int(self.rate_hz)
-            limit = (
-                None
-                if timeout is None
-                else dev.ticks + max(1, int(math.ceil(timeout * self.rate_hz)))
-            )
-            while len(rx) < size:
-                remaining = step if limit is None else limit - dev.ticks
-                if remaining <= 0:
-                    break
-                dev.run(remaining, 1)
-                data = dev.tx()
-                if data:
-                    rx += data
-        out = bytes(rx[:size])
-        del rx[:size]
         return out
 
     def write(self, data) -> int:
@@ -408,7 +450,7 @@ class SilPort(SerialBase):
         data = bytes(data)
         if not data:
             return 0
-        now = self.device.ticks
+        now = self._now
         if self._silent_tick is not None and now >= self._silent_tick:
             self._silent_lost += len(data)
             return len(data)
@@ -427,7 +469,7 @@ class SilPort(SerialBase):
     def reset_input_buffer(self) -> None:
         if not self.is_open:
             raise PortNotOpenError()
-        self._pull(self.device.ticks)
+        self._pull(self._now)
         self._rx.clear()
 
     def reset_output_buffer(self) -> None:
@@ -446,7 +488,8 @@ class SilPort(SerialBase):
             "to_host_corrupted": h.corrupted,
             "to_host_delayed": h.delayed,
             "silent_lost": self._silent_lost,
-            "device_rx_overflow": self._overflow,
+            "device_rx_overflow": self._overflow,  # bytes lost at the device's rx: never
+            "waiting_for_device_rx": len(self._to_device),
             "resets": self._resets,
             "lost_in_reset": self._lost_in_reset,
         }
