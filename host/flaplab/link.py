@@ -31,8 +31,11 @@ reboot HELLO) are queued in arrival order (at most `max_queued`; beyond that the
 dropped and counted). `wait_for(*types, timeout_s, where=None)` returns (and removes) the first
 queued message of those types that `where` accepts, reading meanwhile; `drain()` returns and
 clears the queue after reading what has arrived; `pump(duration_s)` just reads for that long.
-While waiting, the link sends a PING at least every watchdog_ms / 3 so the device's watchdog
-does not fire (SPEC §6.4); their PONGs are consumed.
+While waiting, the link sends a PING at least every watchdog_ms / 8 so the device's watchdog
+does not fire (SPEC §6.4) even when 7 frames in a row are lost; their PONGs are consumed. A
+device whose clock runs faster than the link's (a SIL over a pty with --free or --speed N: the
+uptime of its PONGs grows faster than the link's clock) gets the next PING as soon as the last
+one is answered (SPEC §8.1), so it never waits long for the host.
 
 Counters (`link.counters`, LinkCounters; `.as_dict()`): tx_frames, rx_frames, rx_bytes,
 crc_errors, framing_errors (COBS/length/overflow), resyncs (good frame right after bad ones),
@@ -107,7 +110,7 @@ class LinkOptions:
     hello_retry_s: float = 0.5  # GET_INFO period while waiting for HELLO
     reply_timeout_s: float = 0.25  # per try
     retries: int = 3  # tries after the first one
-    keepalive_s: float | None = None  # None: watchdog_ms / 3 from the device's CONFIG
+    keepalive_s: float | None = None  # None: watchdog_ms / 8 from the device's CONFIG
     read_config: bool = True  # GET_CONFIG at open (for watchdog_ms)
     max_queued: int = 100_000  # unsolicited messages kept
     read_slice_s: float = 0.05  # longest single blocking read
@@ -139,6 +142,10 @@ class LinkCounters:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
+#: keepalive PINGs per watchdog period: the watchdog fires only if this many frames in a row
+#: (KEEPALIVES_PER_WATCHDOG - 1 lost, and the next late) never reach the device.
+KEEPALIVES_PER_WATCHDOG = 8
+_FAST_KEEPALIVE_S = 0.001  # shortest gap between PINGs to a device faster than the link's clock
 _DUPLICATE_WINDOW = 64  # device seqs this far behind the last are late copies, not a restart
 
 
@@ -160,6 +167,9 @@ class Link:
         self._pending: int | None = None  # seq of the outstanding request
         self._reply: P.Message | None = None
         self._keepalive_seqs: set[int] = set()
+        self._ka_answered = True  # the last keepalive PING got its PONG
+        self._ka_sample: tuple[float, int] | None = None  # (link clock, uptime_ms) of a PONG
+        self.device_faster = False  # the device's clock runs faster than the link's
         self._last_tx = self.clock()
         self._foreign: tuple[int, int, bytes] | None = None  # (version, type, payload) seen
         self._handshaken = False
@@ -341,6 +351,7 @@ class Link:
         self._keepalive_seqs.add((self._seq) & 0xFFFF)
         if len(self._keepalive_seqs) > 256:
             self._keepalive_seqs.clear()
+        self._ka_answered = False
         self._write(self._next_frame(P.Ping(token=self.counters.keepalives & 0xFFFFFFFF)))
         self.counters.keepalives += 1
 
@@ -352,10 +363,26 @@ class Link:
         wd = self._watchdog_ms
         if wd is None and self.config is not None:
             wd = self.config.watchdog_ms
-        return (wd or 1000) / 1000.0 / 3.0
+        return (wd or 1000) / 1000.0 / KEEPALIVES_PER_WATCHDOG
 
     def _keepalive_due(self) -> float:
+        if self.device_faster and self._ka_answered:
+            return self._last_tx + _FAST_KEEPALIVE_S
         return self._last_tx + self.keepalive_s
+
+    def _pong(self, msg: P.Message) -> None:
+        """A keepalive's PONG: does the device's clock run faster than ours (SPEC §8.1)?"""
+        self._ka_answered = True
+        now = self.clock()
+        if self._ka_sample is not None:
+            t0, up0 = self._ka_sample
+            dev_s = ((int(msg.uptime_ms) - up0) & 0xFFFFFFFF) / 1000.0
+            link_s = now - t0
+            if dev_s + link_s >= 0.05:  # judged over at least 50 ms of either clock
+                self.device_faster = dev_s > 1.5 * link_s + 0.005
+                self._ka_sample = (now, int(msg.uptime_ms))
+        else:
+            self._ka_sample = (now, int(msg.uptime_ms))
 
     def _keepalive(self) -> None:
         if self._handshaken and self.clock() >= self._keepalive_due():
@@ -445,6 +472,7 @@ class Link:
                 self._reply = msg
             elif re_seq in self._keepalive_seqs and isinstance(msg, P.Pong):
                 self._keepalive_seqs.discard(re_seq)
+                self._pong(msg)
             else:
                 c.stale_replies += 1
             return

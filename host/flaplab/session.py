@@ -33,6 +33,16 @@ run_episode(trajectory, timing):
     into the punishment; the trajectory was not executed); anything else -> RigError naming it.
   - result COMPLETE -> Episode; FAULTED -> EpisodeFaulted (faults named); ABORTED -> RigError.
 
+Link faults are the link's, never the action's (LinkFault): a command the device does not answer
+after every retry, an EPISODE_RESULT that never comes, or a WATCHDOG the device latched because
+host frames were lost (or because the host was busy between episodes while the device held its
+trajectory) ends the attempt with LinkFault; nothing of it is recorded. recover() then brings
+the device back to rest (a latched WATCHDOG alone is cleared: its only cause is the host's
+silence, and the device soft-stopped) and the caller runs the same trajectory again under a new
+episode id. Setup clears a latched WATCHDOG alone in the same way (an earlier session's host
+went silent); any other latched fault needs clear_faults=True. Faults of the motion
+(POSITION_LIMIT, TRACKING_LIMIT, ENCODER, ...) are EpisodeFaulted, for the experiment to decide.
+
 Episode units: integrals from the wire sums, integral |u| dt = sum_abs_u_q8 / 256 / loop_rate_hz
 [counts s], integral u dt likewise, integral u^2 dt = sum_u2_q16 / 65536 / loop_rate_hz
 [counts^2 s]; telemetry arrays sample_index (ticks from the start of RECORD), q1_rad, q1_ref_rad,
@@ -89,6 +99,20 @@ class OutOfBoundsNack(RigError):
         )
 
 
+class LinkFault(RigError):
+    """The link, not the motion, ended this attempt (lost replies, a lost result, a WATCHDOG
+    from host silence). Nothing was recorded; recover() and run the trajectory again."""
+
+
+#: the faults a host's silence (lost frames) causes; everything else is the motion's or the rig's
+LINK_FAULT_BITS = 1 << int(P.FaultBit.WATCHDOG)
+
+
+def link_fault_only(bits: int) -> bool:
+    """True if `bits` holds faults and all of them are the link's (WATCHDOG)."""
+    return bits != 0 and bits & ~LINK_FAULT_BITS == 0
+
+
 class EpisodeFaulted(RigError):
     """A fault ended the episode; the device soft-stopped (or cut effort) and latched it."""
 
@@ -102,6 +126,16 @@ class EpisodeFaulted(RigError):
             f"{', '.join(self.fault_names) or 'unknown'}; "
             "inspect the rig, then continue with --clear-faults"
         )
+
+
+def id_above_stale(detail_value: float) -> int:
+    """The lowest safe episode id after NACK(EPISODE_STALE): detail_value is the device's highest
+    accepted id as an f32, rounded to nearest (exact up to 2^24, SPEC §6.2), so the id is at most
+    half an f32 step above it; one whole step above is above it for sure."""
+    v = np.float32(detail_value)
+    if not np.isfinite(v) or v < 0:
+        return 1
+    return int(float(v) + float(np.spacing(v))) + 1
 
 
 def fault_names(bits: int) -> list[str]:
@@ -196,6 +230,7 @@ class RigSession:
         self._moving = False
         self._limits_rad: tuple[float, float] | None = None
         self.cleared_faults = 0
+        self.cleared_link_faults = 0  # WATCHDOGs cleared by this session (never the motion's)
 
     # ---------------------------------------------------------------- session
     @classmethod
@@ -235,6 +270,10 @@ class RigSession:
         if state in MOVING or state == "STOPPING":
             self.link.request(P.Stop())
             status = self._wait_state(("IDLE", "FAULT"), timeout_s=self._blend_s() + 5.0)
+        if link_fault_only(int(status.faults)):
+            self.clear_faults(int(status.faults))  # a host's silence latched it: not the rig's
+            self.cleared_link_faults += 1
+            status = self.link.request(P.GetStatus())
         if status.faults:
             names = ", ".join(fault_names(status.faults))
             if not clear_faults:
@@ -408,11 +447,17 @@ class RigSession:
             except NackError as nack:
                 code = _name(nack.code)
                 if code == "EPISODE_STALE" and attempt == 0:
-                    self._next_id = int(nack.detail_value) + 1
+                    self._next_id = max(self._next_id + 1, id_above_stale(nack.detail_value))
                     continue
                 if code == "FAULT_ACTIVE":
                     status = self.link.request(P.GetStatus())
                     self._moving = False
+                    if link_fault_only(int(status.faults)):
+                        raise LinkFault(
+                            f"the device on {self.name} latched "
+                            f"{', '.join(fault_names(status.faults))} before episode {eid} "
+                            "(host frames lost, or the host silent too long)"
+                        ) from None
                     raise RigError(
                         f"the device on {self.name} has latched faults "
                         f"({', '.join(fault_names(status.faults))}); episode {eid} was not loaded; "
@@ -438,6 +483,11 @@ class RigSession:
                 if code == "FAULT_ACTIVE":
                     status = self.link.request(P.GetStatus())
                     self._stop_quietly()
+                    if link_fault_only(int(status.faults)):
+                        raise LinkFault(
+                            f"the device on {self.name} latched "
+                            f"{', '.join(fault_names(status.faults))} before episode {eid} started"
+                        ) from None
                     raise RigError(
                         f"the device on {self.name} has latched faults "
                         f"({', '.join(fault_names(status.faults))}); inspect the rig, then "
@@ -470,6 +520,12 @@ class RigSession:
         )
         if status == "FAULTED":
             self._moving = False
+            if link_fault_only(ep.fault_bits):
+                raise LinkFault(
+                    f"episode {eid} on {self.name} ended in "
+                    f"{', '.join(fault_names(ep.fault_bits))}: host frames did not reach the "
+                    "device in time (the link's fault)"
+                )
             raise EpisodeFaulted(ep, ep.fault_bits, self.name)
         if status != "COMPLETE":
             self._moving = False
@@ -487,7 +543,7 @@ class RigSession:
                 return self.link.request(msg)
             except LinkTimeout:
                 if i == attempts - 1:
-                    raise RigError(
+                    raise LinkFault(
                         f"the device on {self.name} does not answer {msg.NAME} "
                         f"({attempts} x the link's retries); is it connected and powered?"
                     ) from None
@@ -527,11 +583,11 @@ class RigSession:
             if int(status.active_episode_id) == eid and _name(status.state) in MOVING:
                 timeout = expected + 2.0  # still running (a slow clock?): wait once more
                 continue
-            raise RigError(
+            raise LinkFault(
                 f"episode {eid} on {self.name} neither finished nor runs (device state "
                 f"{_name(status.state)}, faults {', '.join(fault_names(status.faults)) or 'none'})"
             )
-        raise RigError(f"no result for episode {eid} from {self.name} after {4 * timeout:.3g} s")
+        raise LinkFault(f"no result for episode {eid} from {self.name} after {4 * timeout:.3g} s")
 
     def _rebooted(self, when: str) -> None:
         self._moving = False
@@ -549,6 +605,10 @@ class RigSession:
                 self._rebooted("between episodes")
             if isinstance(m, P.Fault):
                 self._moving = False
+                if link_fault_only(int(m.new_faults)):
+                    # the device held its trajectory while the host was busy (or its frames were
+                    # lost) and its watchdog fired: the rig is at rest, nothing was running
+                    raise LinkFault(f"the device on {self.name} latched WATCHDOG between episodes")
                 raise RigError(
                     f"the device on {self.name} reported a fault between episodes: "
                     f"{', '.join(fault_names(m.new_faults))}; inspect the rig, then continue with "
@@ -565,6 +625,37 @@ class RigSession:
             "q2_cmd_rad": np.array([m.q2_cmd_rad for m in rows], dtype=np.float32),
             "u_counts": np.array([m.u_counts for m in rows], dtype=np.float32),
         }
+
+    def recover(self) -> None:
+        """After a LinkFault: bring the device to rest with no link fault latched, ready for the
+        same trajectory again (a fresh episode id). Raises RigError if a fault of the motion or
+        the rig is latched (for the operator), LinkFault if the device still does not answer."""
+        from .link import LinkTimeout
+
+        self._moving = False
+        try:
+            status = self.link.request(P.GetStatus())
+            if _name(status.state) in MOVING or _name(status.state) == "STOPPING":
+                self.link.request(P.Stop())
+                status = self._wait_state(("IDLE", "FAULT"), timeout_s=self._blend_s() + 5.0)
+            if link_fault_only(int(status.faults)):
+                self.clear_faults(int(status.faults))
+                self.cleared_link_faults += 1
+                status = self.link.request(P.GetStatus())
+        except LinkTimeout:
+            raise LinkFault(f"the device on {self.name} does not answer GET_STATUS") from None
+        if status.faults:
+            raise RigError(
+                f"the device on {self.name} has latched faults "
+                f"({', '.join(fault_names(status.faults))}); inspect the rig, then continue with "
+                "--clear-faults"
+            )
+        self._next_id = max(
+            self._next_id,
+            int(status.active_episode_id) + 1,
+            int(status.last_result_episode_id) + 1,
+        )
+        self.link.drain()
 
     # ---------------------------------------------------------------- closing
     def stop(self) -> None:

@@ -90,13 +90,29 @@ class ShapeEvaluator:
         pass
 
 
+#: attempts of one action lost to the link in a row before the run stops ("link too bad")
+LINK_ATTEMPTS = 8
+#: episodes in a row ending in the same fault before a run with on_fault="punish" stops
+SAME_FAULT_LIMIT = 10
+
+
 class RigEvaluator:
     """A rig experiment: out-of-bounds actions get the punishment and never reach the rig; the
-    rest run one episode each (flaplab.session) and score the episode's integrals."""
+    rest run one episode each (flaplab.session) and score the episode's integrals.
+
+    A fault of the link (flaplab.session.LinkFault: lost replies or result, a WATCHDOG from host
+    silence) is never scored: the session recovers and the same trajectory runs again under a
+    new episode id, up to LINK_ATTEMPTS times in a row; then the run stops with one line saying
+    the link is too bad to use. The record's "recovery" says what it took: {"retries": frames
+    the link resent, "reruns": attempts lost to the link}. Faults of the motion follow the
+    experiment's on_fault; with "punish", SAME_FAULT_LIMIT episodes in a row ending in the same
+    faults stop the run (a run whose every reward is a punishment is not a result)."""
 
     def __init__(self, experiment: Experiment, rig):
         self.experiment = experiment
         self.rig = rig
+        self.reruns = 0  # attempts lost to the link, whole session
+        self._same_fault: tuple[tuple[str, ...], int] = ((), 0)
 
     def session(self) -> dict[str, Any]:
         return self.rig.session_record()
@@ -114,8 +130,9 @@ class RigEvaluator:
             record["punishment"] = reward
             record["timing"] = {"started_unix": started, "wall_s": time.perf_counter() - t0}
             return Outcome(reward, record)
+        retries0, reruns0 = self.rig.link.counters.retries, self.reruns
         try:
-            ep = self.rig.run_episode(traj, exp.episode_timing)
+            ep = self._run_recovering(traj)
         except OutOfBoundsNack as nack:
             # the host decides with the core's own validator, so this means the device judges
             # with other limits or another core than the session set up: it was not run
@@ -132,6 +149,7 @@ class RigEvaluator:
         except EpisodeFaulted as fault:
             if exp.on_fault != "punish":
                 raise
+            self._count_same_fault(fault)
             # the experiment file decided that faults are part of the search: clear what this
             # episode latched (its fault and any the soft stop after it added)
             self.rig.clear_faults(None)
@@ -145,7 +163,10 @@ class RigEvaluator:
             )
             record["result"] = fault.episode.result_dict() if fault.episode is not None else None
             record["timing"] = {"started_unix": started, "wall_s": time.perf_counter() - t0}
+            record["recovery"] = self._recovery(retries0, reruns0)
             return Outcome(reward, record)
+        self._same_fault = ((), 0)
+        record["recovery"] = self._recovery(retries0, reruns0)
         reward = exp.reward.reward(ep.integrals)
         record["integrals"] = ep.integrals_dict()
         record["result"] = ep.result_dict()
@@ -155,6 +176,47 @@ class RigEvaluator:
             **ep.timing_dict(),
         }
         return Outcome(reward, record, ep.telemetry_arrays())
+
+    def _run_recovering(self, traj: Trajectory):
+        """run_episode, again (a new episode id) after each fault of the link."""
+        from .session import LinkFault
+
+        for _ in range(LINK_ATTEMPTS):
+            try:
+                return self.rig.run_episode(traj, self.experiment.episode_timing)
+            except LinkFault as fault:
+                self.reruns += 1
+                last = fault
+                try:
+                    self.rig.recover()
+                except LinkFault as again:
+                    last = again
+        c = self.rig.link.counters
+        raise FlaplabError(
+            f"the link to {self.rig.name} is too bad to use: {LINK_ATTEMPTS} attempts in a row "
+            f"of the same episode were lost to it (last: {last}; {c.retries} retries, "
+            f"{c.crc_errors} CRC errors, {c.dropped} frames dropped so far); nothing was recorded "
+            "for this episode. Check the cable and port, then `flaplab resume RUN`"
+        )
+
+    def _count_same_fault(self, fault) -> None:
+        names = tuple(fault.fault_names)
+        last, n = self._same_fault
+        n = n + 1 if names == last else 1
+        self._same_fault = (names, n)
+        if n >= SAME_FAULT_LIMIT:
+            raise FlaplabError(
+                f"{n} episodes in a row ended in {', '.join(names) or 'a fault'}: the run is "
+                "stopped (every reward would be the punishment); check the rig and the "
+                "experiment's controller settings and limits, then `flaplab resume RUN "
+                "--clear-faults`"
+            )
+
+    def _recovery(self, retries0: int, reruns0: int) -> dict[str, int]:
+        return {
+            "retries": self.rig.link.counters.retries - retries0,
+            "reruns": self.reruns - reruns0,
+        }
 
     def close(self) -> None:
         self.rig.close()

@@ -9,7 +9,9 @@ u = K * q1_ref(t) so integrals are known in closed form by the tests.
 
 Injections: drop_result_of (ids whose unsolicited result is lost), fault_in (id -> fault bit, the
 episode ends FAULTED), lose_reply_of_load (ids whose LOAD is executed but whose ACK the link
-"gives up" on: LinkTimeout after execution), nack_load (id -> NackCode name).
+"gives up" on: LinkTimeout after execution), nack_load (id -> NackCode name),
+watchdog_in_hold_after (ids after whose result the device, holding, latches WATCHDOG: a host
+busy too long between episodes), dead (every request times out: a link too bad to use).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import numpy as np
 from flaplab import protocol as P
 from flaplab.action import Trajectory
 from flaplab.core_validator import DeviceLimits, validate
-from flaplab.link import LinkTimeout, NackError
+from flaplab.link import LinkCounters, LinkTimeout, NackError
 from flaplab.protocol import calib as C
 
 K_COUNTS_PER_RAD = 40.0
@@ -84,6 +86,9 @@ class FakeLink:
         self.fault_in: dict[int, int] = {}
         self.lose_reply_of_load: set[int] = set()
         self.nack_load: dict[int, str] = {}
+        self.watchdog_in_hold_after: set[int] = set()
+        self.dead = False
+        self.counters = LinkCounters()
         self.closed = False
 
     # ---- link interface
@@ -113,6 +118,9 @@ class FakeLink:
 
     def request(self, msg):
         self.commands.append(msg.NAME)
+        if self.dead:
+            self.counters.retries += 3
+            raise LinkTimeout(f"{msg.NAME} got no reply (injected: dead link)")
         handler = getattr(self, "_" + msg.NAME.lower())
         return handler(msg)
 
@@ -183,6 +191,8 @@ class FakeLink:
 
     def _load_trajectory(self, msg):
         eid = msg.episode_id
+        if self.state == "FAULT":
+            self._nack(msg, "FAULT_ACTIVE")
         if eid in self.nack_load:
             self._nack(msg, self.nack_load[eid], 0, 3.3)
         traj = Trajectory(
@@ -260,6 +270,17 @@ class FakeLink:
             self._post_result(eid, "COMPLETE", traj, rp)
             if self.queue:
                 self._start_next()
+            elif eid in self.watchdog_in_hold_after:
+                self.faults |= 1 << P.FaultBit.WATCHDOG
+                self.out.append(
+                    P.Fault(
+                        new_faults=1 << P.FaultBit.WATCHDOG,
+                        faults=self.faults,
+                        state=P.State.FAULT,
+                        detail_value=0.0,
+                    )
+                )
+                self.state = "FAULT"
             else:
                 self.state = "HOLD"
         self.t = max(self.t, t_end)

@@ -117,11 +117,19 @@ def test_a_fault_ends_the_episode_with_its_name_and_the_next_start_is_refused():
 
 
 def test_faults_latched_before_the_session_are_cleared_only_when_told():
-    with pytest.raises(RigError, match="WATCHDOG.*--clear-faults"):
-        attach(FakeLink(faults=1 << 1, state="FAULT"))
-    link, rig = attach(FakeLink(faults=1 << 1, state="FAULT"), clear_faults=True)
+    with pytest.raises(RigError, match="TRACKING_LIMIT.*--clear-faults"):
+        attach(FakeLink(faults=1 << 3, state="FAULT"))
+    link, rig = attach(FakeLink(faults=1 << 3, state="FAULT"), clear_faults=True)
     assert "CLEAR_FAULTS" in link.commands and link.faults == 0
-    assert rig.session_record()["cleared_faults"] == ["WATCHDOG"]
+    assert rig.session_record()["cleared_faults"] == ["TRACKING_LIMIT"]
+
+
+def test_a_watchdog_alone_latched_before_the_session_is_the_links_and_is_cleared():
+    # an earlier host went silent: the device soft-stopped; no motion fault to look at
+    link, rig = attach(FakeLink(faults=1 << 1, state="FAULT"))
+    assert "CLEAR_FAULTS" in link.commands and link.faults == 0
+    assert rig.cleared_link_faults == 1
+    assert rig.run_episode(COS).status == "COMPLETE"
 
 
 def test_a_device_still_moving_from_an_earlier_session_is_stopped_first():
