@@ -40,3 +40,11 @@ bench-twin: setup sil-lib
 # (trials, serial_s, ray_s, speedup, overhead_s_per_trial); several minutes on 2 cores
 bench-sweep: setup sil-lib
 	$(PY) bench/sweep.py --out $(BUILD)/sweep.json
+
+# [link] make reliability: 150-episode SIL runs with byte drop and corruption (1e-4, 1e-3, 1e-2,
+# each and both) against the same run on a perfect link, and pipelined PINGs ->
+# build/reliability.json (bench/reliability.py; a few minutes)
+.PHONY: reliability
+reliability: setup sil-lib
+	nice -n 10 $(PY) bench/reliability.py --out $(BUILD)/reliability.json
+	@echo "--- $(BUILD)/reliability.json"; cat $(BUILD)/reliability.json; echo

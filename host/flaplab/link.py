@@ -107,7 +107,7 @@ class NackError(LinkError):
 @dataclass
 class LinkOptions:
     hello_timeout_s: float = 3.0  # SPEC §8
-    hello_retry_s: float = 0.5  # GET_INFO period while waiting for HELLO
+    hello_retry_s: float = 0.1  # GET_INFO period while waiting for HELLO
     reply_timeout_s: float = 0.25  # per try
     retries: int = 3  # tries after the first one
     keepalive_s: float | None = None  # None: watchdog_ms / 8 from the device's CONFIG

@@ -62,6 +62,24 @@ REQUIRED_KEYS = ("episode", "action", "reward")
 # atomic file helpers
 
 
+#: what may differ between two runs of the same actions on the same device: when it ran, what
+#: the link took to deliver it, and the device's id for it (a rerun gets a new one) and how much
+#: telemetry reached the host. Everything else of an episode record is its outcome.
+CIRCUMSTANCE_KEYS = ("timing", "recovery")
+CIRCUMSTANCE_RESULT_KEYS = ("device_episode_id", "telemetry_received", "recovered_by_get_result")
+
+
+def outcome_fields(record: dict[str, Any]) -> dict[str, Any]:
+    """An episode record without its circumstances (CIRCUMSTANCE_KEYS): two runs of the same
+    actions on the same device must agree on this, whatever their links did."""
+    out = {k: v for k, v in record.items() if k not in CIRCUMSTANCE_KEYS}
+    if isinstance(out.get("result"), dict):
+        out["result"] = {
+            k: v for k, v in out["result"].items() if k not in CIRCUMSTANCE_RESULT_KEYS
+        }
+    return out
+
+
 def fsync_dir(path: Path) -> None:
     try:
         fd = os.open(path, os.O_RDONLY)

@@ -104,6 +104,10 @@ class LinkFault(RigError):
     from host silence). Nothing was recorded; recover() and run the trajectory again."""
 
 
+#: attempts (each of the link's 1 + retries tries) at a LOAD_TRAJECTORY before the link is the
+#: episode's fault: a 158-byte frame is the first to suffer on a bad link
+LOAD_ATTEMPTS = 8
+
 #: the faults a host's silence (lost frames) causes; everything else is the motion's or the rig's
 LINK_FAULT_BITS = 1 << int(P.FaultBit.WATCHDOG)
 
@@ -374,6 +378,16 @@ class RigSession:
             "after CLEAR_FAULTS (the cause is still present)"
         )
 
+    def clear_faults_of_episode(self) -> None:
+        """clear_faults(None) after an episode the motion faulted, retrying what the link
+        loses (the faults are the motion's; only their clearing may suffer from the link)."""
+        for attempt in range(3):
+            try:
+                return self.clear_faults(None)
+            except LinkTimeout:
+                if attempt == 2:
+                    raise
+
     def _blend_s(self) -> float:
         return float(getattr(self.config, "blend_s", 1.0) or 1.0)
 
@@ -442,13 +456,18 @@ class RigSession:
                 q2_coeffs_rad=tuple(q2),
             )
             try:
-                self._request_idempotent(load)
+                # a long frame over a bad link: more attempts (each one is 1 + retries tries)
+                self._request_idempotent(load, attempts=LOAD_ATTEMPTS)
                 break
             except NackError as nack:
                 code = _name(nack.code)
                 if code == "EPISODE_STALE" and attempt == 0:
                     self._next_id = max(self._next_id + 1, id_above_stale(nack.detail_value))
                     continue
+                if code == "BUSY":  # STOPPING: what the host knew of the device was lost
+                    raise LinkFault(
+                        f"the device on {self.name} is busy (stopping) at episode {eid}"
+                    ) from None
                 if code == "FAULT_ACTIVE":
                     status = self.link.request(P.GetStatus())
                     self._moving = False
@@ -493,6 +512,10 @@ class RigSession:
                         f"({', '.join(fault_names(status.faults))}); inspect the rig, then "
                         "continue "
                         "with --clear-faults"
+                    ) from None
+                if code == "NOTHING_LOADED":  # the load's effect was lost with the link
+                    raise LinkFault(
+                        f"the device on {self.name} holds nothing to START for episode {eid}"
                     ) from None
                 if code != "BUSY":  # BUSY: already moving, the load starts by itself
                     raise RigError(f"the device on {self.name} refused START: {code}") from None
@@ -630,20 +653,18 @@ class RigSession:
         """After a LinkFault: bring the device to rest with no link fault latched, ready for the
         same trajectory again (a fresh episode id). Raises RigError if a fault of the motion or
         the rig is latched (for the operator), LinkFault if the device still does not answer."""
-        from .link import LinkTimeout
-
         self._moving = False
         try:
-            status = self.link.request(P.GetStatus())
-            if _name(status.state) in MOVING or _name(status.state) == "STOPPING":
-                self.link.request(P.Stop())
-                status = self._wait_state(("IDLE", "FAULT"), timeout_s=self._blend_s() + 5.0)
+            # STOP in every state: a moving device soft-stops, and a load whose reply was lost
+            # leaves nothing queued behind
+            self._request_idempotent(P.Stop())
+            status = self._wait_state(("IDLE", "FAULT"), timeout_s=self._blend_s() + 5.0)
             if link_fault_only(int(status.faults)):
                 self.clear_faults(int(status.faults))
                 self.cleared_link_faults += 1
-                status = self.link.request(P.GetStatus())
+                status = self._request_idempotent(P.GetStatus())
         except LinkTimeout:
-            raise LinkFault(f"the device on {self.name} does not answer GET_STATUS") from None
+            raise LinkFault(f"the device on {self.name} does not answer") from None
         if status.faults:
             raise RigError(
                 f"the device on {self.name} has latched faults "
@@ -651,7 +672,7 @@ class RigSession:
                 "--clear-faults"
             )
         self._next_id = max(
-            self._next_id,
+            self._next_id + 1,  # the lost attempt's id may have been accepted: never reuse it
             int(status.active_episode_id) + 1,
             int(status.last_result_episode_id) + 1,
         )

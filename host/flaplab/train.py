@@ -35,10 +35,11 @@ from tqdm import tqdm
 from .action import Trajectory
 from .errors import FlaplabError
 from .experiments import Experiment
+from .link import HelloTimeout, LinkTimeout
 from .optim import REGISTRY, Optimiser
 from .paths import runs_dir
 from .runs import RunDir
-from .session import EpisodeFaulted, OutOfBoundsNack, RigSession
+from .session import EpisodeFaulted, LinkFault, OutOfBoundsNack, RigSession
 
 #: A replayed ask may differ from the recorded action by this much (float64 noise) and still match.
 REPLAY_ATOL = 1e-9
@@ -152,7 +153,7 @@ class RigEvaluator:
             self._count_same_fault(fault)
             # the experiment file decided that faults are part of the search: clear what this
             # episode latched (its fault and any the soft stop after it added)
-            self.rig.clear_faults(None)
+            self.rig.clear_faults_of_episode()
             progress, past = fault_extent(exp, fault.episode, self.rig.config)
             reward = exp.punishment.fault_reward(progress, past)
             record.update(
@@ -179,17 +180,16 @@ class RigEvaluator:
 
     def _run_recovering(self, traj: Trajectory):
         """run_episode, again (a new episode id) after each fault of the link."""
-        from .session import LinkFault
-
+        last: Exception | None = None
         for _ in range(LINK_ATTEMPTS):
             try:
                 return self.rig.run_episode(traj, self.experiment.episode_timing)
-            except LinkFault as fault:
+            except (LinkFault, LinkTimeout) as fault:
                 self.reruns += 1
                 last = fault
                 try:
                     self.rig.recover()
-                except LinkFault as again:
+                except (LinkFault, LinkTimeout) as again:
                     last = again
         c = self.rig.link.counters
         raise FlaplabError(
@@ -286,7 +286,12 @@ def open_evaluator(experiment: Experiment, url: str, clear_faults: bool = False)
     if url == "shape":
         return ShapeEvaluator(experiment)
 
-    rig = RigSession.open(url, experiment, clear_faults=clear_faults)
+    try:
+        rig = RigSession.open(url, experiment, clear_faults=clear_faults)
+    except LinkTimeout as exc:
+        if isinstance(exc, HelloTimeout):
+            raise
+        raise FlaplabError(f"the link to {url} is too bad to use (setting up: {exc})") from None
     return RigEvaluator(experiment, rig)
 
 

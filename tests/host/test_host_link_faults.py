@@ -39,7 +39,8 @@ def test_a_watchdog_that_ends_an_episode_is_rerun_and_scored_like_the_fault_free
     link = FakeLink()
     link.fault_in[1] = WATCHDOG  # host frames lost: the device's watchdog ends episode 1
     out = evaluator(link)(Z)
-    assert link.executed == [1, 2]  # the same trajectory again, under a new id
+    first, again = link.executed  # the same trajectory again, under a new id
+    assert again > first
     assert out.reward == clean.reward and out.record["integrals"] == clean.record["integrals"]
     assert out.record["punishment"] is None and "fault" not in out.record
     assert out.record["recovery"] == {"retries": 0, "reruns": 1}
@@ -52,7 +53,7 @@ def test_a_watchdog_latched_while_the_device_holds_between_episodes_is_cleared_n
     ev = evaluator(link)
     first, second = ev(Z), ev(Z)
     assert first.reward == second.reward  # the same action, the same score: nothing punished
-    assert link.faults == 0 and link.executed == [1, 2]
+    assert link.faults == 0 and len(link.executed) == 2
     assert second.record["recovery"]["reruns"] == 1
     assert ev.rig.cleared_link_faults == 1
 

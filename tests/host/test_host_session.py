@@ -258,7 +258,7 @@ def test_a_sil_run_killed_mid_run_resumes_with_every_episode_exactly_once(tmp_pa
 def test_over_a_link_that_drops_and_corrupts_bytes_every_episode_runs_exactly_once():
 
     # At 0.4 % bad bytes a 158-byte LOAD frame is lost about half the time, and three lost in a
-    # row (the link retries every watchdog/3) would trip the device's 500 ms watchdog: the safe
+    # row would trip the device's 500 ms watchdog: the safe
     # outcome, but not what this test is about. A 2 s watchdog lets it count episodes.
     exp = EXP.replace(
         controller=dataclasses.replace(load_experiment("energy_sil").controller, watchdog_ms=2000)

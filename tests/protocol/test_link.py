@@ -30,7 +30,7 @@ def test_open_checks_hello_reads_config_and_requests_get_their_replies():
     dev = FakeDevice(watchdog_ms=600)
     link = link_to(dev)
     assert link.info.schema_hash == P.SCHEMA_HASH and link.info.device_kind == P.DeviceKind.SIL
-    assert link.config.watchdog_ms == 600 and link.keepalive_s == pytest.approx(0.2)
+    assert link.config.watchdog_ms == 600 and link.keepalive_s == pytest.approx(0.6 / 8)
     pong = link.request(P.Ping(token=0xC0FFEE))
     assert isinstance(pong, P.Pong) and pong.token == 0xC0FFEE
     assert isinstance(link.request(trajectory(1)), P.Ack)
@@ -105,7 +105,7 @@ def test_a_device_that_stops_answering_gives_link_timeout_after_bounded_retries(
     ):
         link.request(P.Ping(token=1))
     assert link.counters.retries == 3 and link.counters.timeouts == 1
-    assert dev.now - t0 == pytest.approx(4 * 0.25, abs=0.05)
+    assert dev.now - t0 == pytest.approx(4 * min(0.25, link.keepalive_s), abs=0.05)
     assert len(dev.rx_times) == before  # mute device counts nothing; the frames were sent:
     assert link.counters.tx_frames >= 4
 

@@ -1,0 +1,82 @@
+"""Time on a SIL whose clock is not the wall's (SPEC §8.1): over a pty, `flaplab sil --free` and
+`--speed N` give a host the same results as the in-process sil:// port, for the same commands."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import flaplab  # noqa: F401
+from flaplab.action import ActionSpace, AxisSpec
+from flaplab.experiments import load_experiment
+from flaplab.optim.random_search import RandomSearchConfig
+from flaplab.train import start_run
+
+ROOT = Path(__file__).resolve().parents[2]
+EXP = load_experiment("energy_sil").replace(
+    name="pty_time",
+    # smaller than table 5.2's limits, so that most actions run
+    action=ActionSpace(
+        q1=AxisSpec(3, 40.0, 0.0, 180.0), q2=AxisSpec(2, 20.0, 20.0, 90.0), frequency_hz=1.0
+    ),
+    episodes=6,
+    optimiser="random",
+    optimiser_config=RandomSearchConfig(),
+)
+
+
+def _records(run_dir: Path) -> list[dict]:
+    lines = (run_dir / "episodes.jsonl").read_text().splitlines()
+    keep = ("episode", "action", "reward", "integrals", "out_of_bounds", "fault")
+    out = []
+    for line in lines:
+        rec = json.loads(line)
+        row = {k: rec.get(k) for k in keep}
+        row["result"] = None
+        if rec["result"] is not None:  # the device's own numbers (telemetry counts aside)
+            row["result"] = {
+                k: rec["result"][k]
+                for k in ("status", "sample_count", "max_tracking_error_rad", "saturated_ticks")
+            }
+        out.append(row)
+    return out
+
+
+@pytest.fixture
+def pty_sil():
+    procs = []
+
+    def start(*args: str) -> str:
+        env = dict(os.environ, FLAPLAB_ROOT=str(ROOT))
+        cmd = [sys.executable, "-m", "flaplab.cli", "sil", "--seed", "4", "--noise", "1", *args]
+        proc = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env
+        )
+        procs.append(proc)
+        return proc.stdout.readline().strip()
+
+    yield start
+    for proc in procs:
+        proc.terminate()
+        proc.wait(10)
+
+
+@pytest.mark.parametrize("pace", [("--free",), ("--speed", "20")])
+def test_a_run_over_a_fast_pty_sil_equals_the_same_run_in_process(pty_sil, tmp_path, pace):
+    ref = start_run(EXP, rig="sil", seed=4, run_dir=tmp_path / "inproc", progress=False)
+    path = pty_sil(*pace)
+    assert path.startswith("/dev/")
+    run = start_run(EXP, rig=path, seed=4, run_dir=tmp_path / "pty", progress=False)
+    a, b = _records(ref), _records(run)
+    assert sum(r["result"] is not None for r in a) >= 3, "the test needs executed episodes"
+    assert b == a
+    assert all(
+        json.loads(line)["recovery"] == {"retries": 0, "reruns": 0}
+        for line in (run / "episodes.jsonl").read_text().splitlines()
+        if json.loads(line)["result"] is not None
+    )
