@@ -207,7 +207,8 @@ def test_fault_channel_is_chunking_invariant_and_keeps_byte_order():
 
 @pytest.mark.parametrize("q1_0", [math.pi / 2, -math.pi / 2, 1.0, -2.5])
 def test_the_firmwares_gravity_compensation_alone_holds_the_rig_with_zero_pid_gains(q1_0):
-    port = serial.serial_for_url("sil://?rest=run")  # ticks at rest; boots at rest hanging: no error, the integral stays 0
+    # rest=run: it ticks at rest; it boots at rest hanging: no error, the integral stays 0
+    port = serial.serial_for_url("sil://?rest=run")
     c = PlainClient(port)
     c.wait_for(lambda m: isinstance(m, P.Hello), 0.5)
     c.configure(kp_counts_per_rad=0.0, ki_counts_per_rad_s=0.0, kd_counts_s_per_rad=0.0)
