@@ -20,9 +20,10 @@ offers one when a task needs it) runs board trials one at a time while SIL trial
 on every CPU of the cluster. Every task takes one CPU and runs torch on one thread (so a trial's
 numbers do not depend on how many run beside it).
 
-A task that raises does not stop the others: every task runs, then the failures are reported
-together as one FlaplabError (the finished trials are on disk; running the same command again
-runs only what is missing).
+A task that fails (FlaplabError, or on Ray any exception) does not stop the others: every task
+runs, then the failures are reported together as one FlaplabError (the finished trials are on
+disk; running the same command again runs only what is missing). Serially, an exception that is
+not a FlaplabError (a bug) propagates with its traceback.
 """
 
 from __future__ import annotations
@@ -157,11 +158,12 @@ def _run_on_ray(tasks, backend: Backend, results, failures, bar) -> None:
                     results[i] = ray.get(ref)
                 except ray.exceptions.RayTaskError as exc:
                     cause = exc.cause if isinstance(exc.cause, BaseException) else exc
-                    if not isinstance(cause, FlaplabError):
-                        raise FlaplabError(
-                            f"trial {tasks[i].name} crashed: {type(cause).__name__}: {cause}"
-                        ) from None
-                    failures.append(Failure(tasks[i].name, str(cause)))
+                    message = (
+                        str(cause)
+                        if isinstance(cause, FlaplabError)
+                        else f"crashed: {type(cause).__name__}: {cause}"
+                    )
+                    failures.append(Failure(tasks[i].name, message))
                 except ray.exceptions.RayError as exc:
                     failures.append(Failure(tasks[i].name, f"{type(exc).__name__}: {exc}"))
                 bar.update(1)
