@@ -1,7 +1,8 @@
 """make bench-sweep: a fixed 24-trial SIL sweep, serial and on Ray -> build/sweep.json.
 
-The sweep: ratio_2 (table 5.3 II, on the SIL with its sensor noise) x {random, cmaes} x seeds
-0-11, 250 episodes per trial, through flaplab.sweep: once with the serial backend (one process,
+The sweep: ratio_2 (table 5.3 II, on the SIL with its sensor noise) with both axes' coefficient
+limits at 20 degrees (every action in bounds and run on the SIL, none faulting, so each trial is
+the same SIL work) x {random, cmaes} x seeds 0-11, 150 episodes per trial, through flaplab.sweep: once with the serial backend (one process,
 one trial after the other) and once on an embedded Ray instance with 2 CPUs, each into a fresh
 directory. The trials are the same (seeded); the bench checks that both produced the same
 episodes.
@@ -15,7 +16,7 @@ build/sweep.json:
 
 Wall times depend on what else the machine does (the load average is recorded).
 
-    python bench/sweep.py [--out build/sweep.json] [--episodes 250] [--cpus 2]
+    python bench/sweep.py [--out build/sweep.json] [--episodes 150] [--cpus 2]
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from flaplab.sweep import SweepSpec, sweep
 ROOT = Path(__file__).resolve().parents[1]
 EXPERIMENT = "ratio_2"
 OPTIMISERS = ("random", "cmaes")
+OVERRIDES = (("action.q1.coeff_limit_deg", (20.0,)), ("action.q2.coeff_limit_deg", (20.0,)))
 SEEDS = tuple(range(12))
 
 
@@ -48,7 +50,7 @@ def _episodes(out: Path) -> dict[str, list]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=ROOT / "build" / "sweep.json")
-    ap.add_argument("--episodes", type=int, default=250)
+    ap.add_argument("--episodes", type=int, default=150)
     ap.add_argument("--cpus", type=int, default=2)
     args = ap.parse_args(argv)
     load0 = os.getloadavg()[0]
@@ -64,6 +66,7 @@ def main(argv=None) -> int:
                 seeds=SEEDS,
                 out_dir=work / name,
                 optimisers=OPTIMISERS,
+                overrides=OVERRIDES,
                 episodes=args.episodes,
             )
             t0 = time.perf_counter()

@@ -35,8 +35,8 @@ bench-optim: setup
 bench-twin: setup sil-lib
 	nice -n 10 $(PY) bench/twin.py --out $(BUILD)/bench-twin --result $(BUILD)/twin.json
 
-# [sweep] make bench-sweep: a fixed 24-trial SIL sweep (ratio_2 x random, cmaes x 12 seeds, 250
-# episodes each), serial and on an embedded Ray instance with 2 CPUs -> build/sweep.json
+# [sweep] make bench-sweep: a fixed 24-trial SIL sweep (ratio_2 at 20-degree limits x random, cmaes
+# x 12 seeds, 150 episodes each), serial and on an embedded Ray instance with 2 CPUs -> build/sweep.json
 # (trials, serial_s, ray_s, speedup, overhead_s_per_trial); several minutes on 2 cores
 bench-sweep: setup sil-lib
 	$(PY) bench/sweep.py --out $(BUILD)/sweep.json

@@ -257,7 +257,7 @@ def _label_parts(run: RunDir) -> dict[str, str]:
         "seed": f"seed {run.config.get('seed', '?')}",
     }
     for k, v in (meta.get("overrides") or {}).items():
-        parts[k] = f"{k.split('.')[-1]}={v}"
+        parts[k] = f"{k}={v}"
     return parts
 
 

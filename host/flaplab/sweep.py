@@ -182,7 +182,7 @@ def _tag(overrides: dict[str, Any]) -> str:
         s = str(v).replace(" ", "")
         return re.sub(r"[^A-Za-z0-9._=+-]", "_", s)
 
-    return "".join(f"-{k.split('.')[-1]}={clean(v)}" for k, v in overrides.items())
+    return "".join(f"-{k}={clean(v)}" for k, v in overrides.items())
 
 
 # ------------------------------------------------------------------------------------------------

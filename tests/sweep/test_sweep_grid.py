@@ -79,9 +79,9 @@ def test_the_grid_has_one_named_run_directory_per_trial_with_its_overrides_appli
     grid = trials(spec)
     assert len(grid) == 2 * 2 * 2 * 2  # experiments x optimisers x warm-up values x seeds
     names = {t.name for t in grid}
-    assert "energy_sil/ac-s3-warmup_episodes=10-coeff_limit_deg=10.0" in names
+    assert "energy_sil/ac-s3-warmup_episodes=10-action.q2.coeff_limit_deg=10.0" in names
     # warmup_episodes is the actor-critic's: the CMA-ES trials have only the other override
-    assert "square_fixed/cmaes-s0-coeff_limit_deg=10.0" in names
+    assert "square_fixed/cmaes-s0-action.q2.coeff_limit_deg=10.0" in names
     for t in grid:
         exp = t.experiment_config
         assert exp["action"]["q2"]["coeff_limit_deg"] == 10.0 and t.budget == 20
