@@ -4,8 +4,8 @@ The sweep: ratio_2 (table 5.3 II, on the SIL with its sensor noise) with both ax
 limits at 20 degrees (every action in bounds and run on the SIL, none faulting, so each trial is
 the same SIL work) x {random, cmaes} x seeds 0-11, 150 episodes per trial, through
 flaplab.sweep: once with the serial backend (one process, one trial after the other) and once
-on an embedded Ray instance with 2 CPUs, each into a fresh directory. The trials are the same (seeded); the bench checks that both produced the same
-episodes.
+on an embedded Ray instance with 2 CPUs, each into a fresh directory. The trials are the same
+(seeded); the bench checks that both produced the same episodes.
 
 build/sweep.json:
     {"trials": 24, "serial_s": wall of the serial sweep, "ray_s": wall of the Ray sweep (from
