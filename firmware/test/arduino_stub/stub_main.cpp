@@ -7,6 +7,7 @@
 
 #include <math.h>
 
+#include "board_conformance.h"
 #include "calibration.h"
 #include "flash_store.h"
 #include "mechaduino_board.h"
@@ -319,6 +320,18 @@ int main() {
     run(3);
     check(find(host_receive(), &st) && st.state == pr::State::IDLE && st.faults == 0,
           "after the run: IDLE, no fault");
+  }
+
+  // The Mechaduino board passes the checks every backend passes (board_conformance.h).
+  {
+    mechaduino::MechaduinoBoard b;
+    b.begin();
+    const flaplab_test::ConformanceProbe probe{
+        [](void*) { return static_cast<int32_t>(TCC0->CCB[0].reg + TCC1->CCB[1].reg); }, nullptr, blob,
+        static_cast<uint16_t>(n)};
+    const uint32_t primask = __get_PRIMASK();
+    flaplab_test::check_board_conforms(b, probe, check);
+    check(__get_PRIMASK() == primask, "conformance (Mechaduino): lock/unlock restore the interrupt mask");
   }
 
   printf("firmware board layer (Arduino stub): %d passed, %d failed\n", g_passed, g_failed);
