@@ -128,6 +128,29 @@ int main() {
   msgs = host_receive();
   pr::Status st;
   check(find(msgs, &st) && st.encoder_errors == 2, "two bad encoder frames counted");
+  check(g_stub.spi_last_command == 0xFFFF, "every read leaves ANGLECOM asked for the next one");
+
+  // The magnet too weak (MAGL), too strong (MAGH) or a CORDIC overflow: the read is bad; three
+  // in a row latch ENCODER (the core's filter) and cut the coils.
+  {
+    mechaduino::MechaduinoBoard b;
+    g_stub.encoder_angle14 = 321;
+    b.begin();
+    uint16_t a = 0;
+    mechaduino::As5047 enc;
+    enc.begin();
+    check(enc.read(&a) && a == 321 * 4, "a read with a good magnet: the angle");
+    bool all_bad = true;
+    for (uint16_t bit : {uint16_t{1u << 11}, uint16_t{1u << 10}, uint16_t{1u << 9}}) {
+      g_stub.encoder_diag = static_cast<uint16_t>(0x0180u | bit);
+      g_stub.encoder_angle14 = 999;
+      all_bad = all_bad && !enc.read(&a) && a == 321 * 4;
+    }
+    g_stub.encoder_diag = 0x0180;
+    check(all_bad, "MAGL, MAGH or COF in DIAAGC: a bad read, the last good angle kept");
+    check(enc.read(&a) && a == 999 * 4, "a good magnet again: good reads");
+    g_stub.encoder_angle14 = 1000;
+  }
 
   // Import an ideal table: stored, used, NO_CALIBRATION cleared.
   flaplab::CalibTable t;
