@@ -258,6 +258,9 @@ constexpr uint32_t UNRECORDED_HALF_PERIODS_MAX = 8u;
 constexpr uint32_t RECORDED_PERIODS_MIN = 1u;
 constexpr uint32_t RECORDED_PERIODS_MAX = 8u;
 
+// What the device units are (messages.toml [units]; not on the wire).
+constexpr float AMPS_PER_COUNT = 0.0086f;
+
 // Which side sends a message.
 enum class Sender : uint8_t { DEVICE = 0, HOST = 1 };
 
