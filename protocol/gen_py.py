@@ -43,6 +43,15 @@ def _comment(text: str, indent: str) -> list[str]:
     return textwrap.wrap(text, 100, initial_indent=f"{indent}# ", subsequent_indent=f"{indent}# ")
 
 
+def _str_arg(name: str, text: str, indent: str) -> list[str]:
+    """`name="text",` on one line, or as implicitly joined parts when it would be too long."""
+    one = f"{indent}{name}={_s(text)},"
+    if len(one) <= 100:
+        return [one]
+    parts = textwrap.wrap(text, 100 - len(indent) - 8, drop_whitespace=False)
+    return [f"{indent}{name}=(", *(f"{indent}    {_s(p)}" for p in parts), f"{indent}),"]
+
+
 def _py_type(c: ConfigField) -> str:
     return PYTYPE.get(c.type, "int")
 
@@ -89,7 +98,7 @@ def generate_config(schema: Schema) -> str:
         w(f"        range={_s(c.range)},")
         w(f"        fixed_scale={c.fixed_scale!r},")
         w(f"        host={_s(c.host) if c.host else None},")
-        w(f"        doc={_s(c.doc)},")
+        o.extend(_str_arg("doc", c.doc, "        "))
         w("    ),")
     w(")")
     w("CONFIG_FIELD_NAMES: tuple[str, ...] = tuple(f.name for f in CONFIG_FIELDS)")
