@@ -14,8 +14,9 @@ blend (0.2 s) and restore the board's config afterwards.
 What the protocol does not carry, and what the doctor does instead: the loop rate the board
 measures (HELLO's loop_rate_hz is the nominal rate; the doctor checks loop_overruns), an
 open-loop drive (the direction check is a closed-loop step: a motor pushing the wrong way shows
-as the step not followed, a tracking limit or a RUNAWAY), and the AS5047's DIAAGC (magnet too
-weak or strong: the doctor sees it only as noise at rest).
+as the step not followed, a tracking limit or a RUNAWAY), and the AS5047's DIAAGC (the image
+turns a magnet too weak or too strong into bad reads and ENCODER, which the doctor names; the
+field strength itself is not reported).
 """
 
 from __future__ import annotations
@@ -32,6 +33,10 @@ from .protocol import calib as C
 NOISE_LIMIT_RAD = math.radians(0.1)  # rms of q1 at rest
 STEP_RAD = 0.1
 HOLD_RAD = 0.3
+ENCODER_ADVICE = (
+    "check the magnet: centred on the shaft, 0.5-3 mm from the AS5047 (a too weak or too strong "
+    "field makes the angle noisy or bad), and the encoder's SPI wiring"
+)
 
 
 @dataclass(frozen=True)
@@ -116,6 +121,30 @@ def diagnose(link) -> list[Check]:
     )
     if faults:
         link.request(P.ClearFaults(mask=0xFFFFFFFF))
+    link.pump(0.05)  # a fault that comes back at once is the board's, not history
+    again = _faults(link)
+    if "ENCODER" in again:
+        errors = link.request(P.GetStatus()).encoder_errors
+        out.append(
+            Check(
+                "encoder",
+                False,
+                f"ENCODER latched again at once ({errors} bad frames: parity, error flag or the "
+                "AS5047's DIAAGC: magnet too weak or too strong)",
+                ENCODER_ADVICE,
+            )
+        )
+        return out
+    if again:
+        out.append(
+            Check(
+                "faults",
+                False,
+                f"faults latched again at once: {', '.join(again)}",
+                f"see `flaplab info {link.name}`; fix the cause, then run the doctor again",
+            )
+        )
+        return out
     cfg = link.request(P.GetConfig())
     saved = {k: getattr(cfg, k) for k in P.SetConfig.__dataclass_fields__}
     link.request(P.SetConfig(**{**saved, "blend_s": 0.2}))
@@ -141,8 +170,7 @@ def _motion_checks(link) -> list[Check]:
                 False,
                 f"{errors} bad frames, q1 noise at rest {math.degrees(noise):.3f} deg rms "
                 f"(limit {math.degrees(NOISE_LIMIT_RAD):.2f}); episode {res.status.name}",
-                "check the magnet: centred on the shaft, 0.5-3 mm from the AS5047 (a too weak "
-                "or too strong field makes the angle noisy)",
+                ENCODER_ADVICE,
             )
         )
         return out
