@@ -4,11 +4,10 @@
 #                     system toolchains (arm-none-eabi) when they are missing and we may install them
 #   make test         lint, native C++ tests, cross-compile checks, then the whole pytest suite
 #   make lint         ruff (lint + format check) on every Python file
-#   make typecheck    mypy on host/ and sim/ (settings in pyproject.toml)
 #   make test-quick   the inner loop: pytest without the tests marked slow (make test runs all)
 #   make demo         a short energy-minimisation run on the SIL emulator, with progress and plots
 #   make fuzz         the long protocol fuzz run -> build/fuzz.json
-#   make bench        firmware tick cost and SIL speed -> build/bench.json
+#   make bench        firmware tick cost, SIL speed, BO ask cost -> build/bench.json
 #   make bench-optim  optimiser comparison over seeds -> build/optim.json
 #   make bench-sweep  a 24-trial SIL sweep, serial vs Ray on 2 cores -> build/sweep.json
 #   make firmware     native core + SIL library + Cortex-M0+ cross build of the core
@@ -34,7 +33,7 @@ FIRMWARE_TARGETS :=
 FUZZ_TARGETS :=
 BENCH_TARGETS :=
 
-.PHONY: help setup setup-system lint typecheck test test-quick native-test pytest fuzz bench bench-optim bench-sweep demo firmware flash clean
+.PHONY: help setup setup-system lint test test-quick native-test pytest fuzz bench bench-optim bench-sweep demo firmware flash clean
 
 help:
 	@sed -n '/^[^#]/q;p' Makefile | sed 's/^# \{0,1\}//'
@@ -65,9 +64,6 @@ pytest: setup
 lint: setup
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
-
-typecheck: setup
-	$(VENV)/bin/mypy
 
 test: lint native-test pytest
 

@@ -48,3 +48,12 @@ bench-sweep: setup sil-lib
 reliability: setup sil-lib
 	nice -n 10 $(PY) bench/reliability.py --out $(BUILD)/reliability.json
 	@echo "--- $(BUILD)/reliability.json"; cat $(BUILD)/reliability.json; echo
+
+# [bo] make bench (BENCH_TARGETS) bo-bench: bench/bo.py -> build/bench.json bo_ask_s_median_at_300
+# (the CPU cost of a BO ask at 300 observations in 29 dimensions, one core; ~1 min)
+BENCH_TARGETS += bo-bench
+
+.PHONY: bo-bench
+
+bo-bench: setup
+	nice -n 10 $(PY) bench/bo.py --out $(BUILD)/bench.json

@@ -43,7 +43,11 @@ import numpy as np
 
 from .core_validator import DeviceLimits, validate
 from .errors import FlaplabError
-from .protocol import COEFFS_PER_AXIS, MAX_HARMONICS, NackCode
+from .protocol import NackCode
+
+#: Wire capacity per axis (protocol constant MAX_HARMONICS) and the coefficients it carries.
+MAX_HARMONICS = 8
+COEFFS_PER_AXIS = 1 + 2 * MAX_HARMONICS
 
 
 def _f32(values) -> np.ndarray:
@@ -180,7 +184,7 @@ class LimitCheck:
     degrees_out: float  # sum over axes of max(0, bound - limit), degrees; 0 when in bounds
     q1_bound_rad: float
     q2_bound_rad: float
-    reason: NackCode | None  # None when in bounds, else the firmware's NACK (Q1_LIMIT, ...)
+    reason: str  # "" when in bounds, else the firmware's NACK name (Q1_LIMIT, COEFF_BOUND, ...)
 
 
 @dataclass(frozen=True)
@@ -297,7 +301,7 @@ class ActionSpace:
 
         Limits: each axis' position limit as the device holds it (None: not checked), and the
         device's frequency range when given. The reason is the NACK the device would send
-        (None when it would run the trajectory). A non-finite trajectory is not "out of bounds",
+        ("" when it would run the trajectory). A non-finite trajectory is not "out of bounds",
         it is an error (never sent, never scored).
         """
         if not trajs:
@@ -323,7 +327,7 @@ class ActionSpace:
                 if ax.position_limit_deg is not None and b > ax.position_limit_rad32:
                     degrees_out += max(math.degrees(b) - ax.position_limit_deg, 0.0)
             code = int(v.code[i])
-            reason = None if code == 0 else NackCode(code)
+            reason = "" if code == 0 else NackCode(code).name
             out.append(LimitCheck(code != 0, degrees_out, bounds[0], bounds[1], reason))
         return out
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from optim_helpers import FAST_BO, drive, noisy, sphere
 
+from flaplab.errors import FlaplabError
 from flaplab.experiments import load_experiment
 from flaplab.optim.bo import BayesOpt, BOConfig
 from flaplab.optim.cmaes import CMAES, CMAESConfig
@@ -135,6 +136,34 @@ def test_bo_caps_its_training_set_at_the_points_nearest_the_trust_region_centre(
     w = 1.0 / np.asarray(opt._hyper_init["lengthscale"]).reshape(-1)
     d = np.sqrt((((U - opt._centre) * w) ** 2).sum(axis=1))
     assert np.max(d[fitted["idx"]]) <= np.min(np.delete(d, fitted["idx"])) + 1e-12
+
+
+def test_bo_refits_its_hyperparameters_every_refit_every_episodes_and_keeps_them_between():
+    cfg = dataclasses.replace(FAST_BO, refit_every=3, fresh_fit_every=3, refit_all_below=0)
+    opt = BayesOpt(cfg, dim=3, seed=10, budget=40)
+    f = noisy(sphere(np.full(3, 0.2)), sd=0.05, seed=10)
+    drive(opt, f, opt.n_init + 1)  # the first model-based ask fits from the prior's mode
+    kept = refitted = 0
+    for _ in range(7):
+        n = len(opt._Y)
+        before = {k: v.copy() for k, v in opt._hyper_init.items()}
+        z = opt.ask()
+        after = opt._fit()["hyper"]
+        same = all(np.array_equal(before[k], after[k]) for k in before)
+        if n % cfg.refit_every == 0:
+            assert not same
+            refitted += 1
+        else:
+            assert same
+            kept += 1
+        opt.tell(z, f(z))
+    assert kept and refitted
+
+
+@pytest.mark.parametrize("field", ["refit_every", "fresh_fit_every", "acq_maxiter"])
+def test_bo_refuses_a_schedule_or_budget_below_one(field):
+    with pytest.raises(FlaplabError, match=f"{field} must be >= 1"):
+        BOConfig(**{field: 0})
 
 
 def test_bo_trust_region_shrinks_after_failures_and_restarts_below_its_minimum():

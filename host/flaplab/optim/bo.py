@@ -11,9 +11,13 @@ The method, step by step (every step is BoTorch/GPyTorch except the trust-region
      Gaussian likelihood whose noise level is learnt (so noisy rewards are smoothed, and a
      noise-free objective drives the noise to `noise_floor`), and standardised outcomes.
      Hyperparameters are fitted by maximum a posteriori (L-BFGS, at most `fit_maxiter`
-     iterations, one attempt), warm-started from the previous episode's fit; every
-     `fresh_fit_every` episodes a second fit from the prior's mode competes with it (the higher
-     marginal likelihood wins), so a bad local optimum of the hyperparameters does not persist.
+     iterations, one attempt), warm-started from the previous fit; every `fresh_fit_every`
+     episodes a second fit from the prior's mode competes with it (the higher marginal
+     likelihood wins), so a bad local optimum of the hyperparameters does not persist. Below
+     `refit_all_below` observations they are refitted every episode; from there on every
+     `refit_every` episodes, and in between the GP is conditioned on the new data with the last
+     fitted hyperparameters (with hundreds of points one more point barely moves them, and the
+     fit is most of an ask's compute: this makes the typical ask several times cheaper).
   3. Acquisition: qLogNoisyExpectedImprovement (q = 1): expected improvement over the unknown
      noise-free incumbent, integrated over the joint posterior of the observed points, in log
      space so it does not vanish numerically. Optimised by `optimize_acqf` with `raw_samples`
@@ -78,6 +82,9 @@ class BOConfig(OptimiserConfig):
     max_train_points  cap on the GP's training set
     fit_maxiter       cap on L-BFGS iterations of the hyperparameter fit (one attempt, no retries)
     fresh_fit_every   every this many episodes the fit also starts from the prior's mode
+    refit_every       from refit_all_below observations on, hyperparameters are refitted every
+                      this many episodes (1: every episode); in between the last ones are kept
+    refit_all_below   below this many observations, every episode refits
     num_restarts, raw_samples, acq_maxiter   acquisition optimisation budget
     mc_samples        quasi-MC samples of qLogNEI
     baseline_points   qLogNEI's baseline: this many observed points with the best posterior means
@@ -94,9 +101,11 @@ class BOConfig(OptimiserConfig):
     max_train_points: int = 200
     fit_maxiter: int = 60
     fresh_fit_every: int = 5
+    refit_every: int = 5
+    refit_all_below: int = 100
     num_restarts: int = 3
     raw_samples: int = 256
-    acq_maxiter: int = 40
+    acq_maxiter: int = 20
     mc_samples: int = 64
     baseline_points: int = 32
     noise_floor: float = 1e-8
@@ -115,6 +124,7 @@ class BOConfig(OptimiserConfig):
         for field in (
             "fit_maxiter",
             "fresh_fit_every",
+            "refit_every",
             "num_restarts",
             "raw_samples",
             "acq_maxiter",
@@ -216,9 +226,11 @@ class BayesOpt(Optimiser):
         # warm start from the last fit; every `fresh_fit_every` episodes (and when there is no
         # warm start) also from the prior's mode, keeping the better posterior: one bad local
         # optimum of the hyperparameters cannot persist for long
+        cfg = self.config
+        refit = self._hyper_init is None or n < cfg.refit_all_below or n % cfg.refit_every == 0
         if self._hyper_init is None:
             candidates = [None]
-        elif n % self.config.fresh_fit_every == 0:
+        elif refit and n % cfg.fresh_fit_every == 0:
             candidates = [None, self._hyper_init]
         else:
             candidates = [self._hyper_init]
@@ -250,17 +262,21 @@ class BayesOpt(Optimiser):
             with torch.random.fork_rng(devices=[]), warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 torch.manual_seed(self._seed_for(n, f"fit{k}"))
-                try:
-                    fit_gpytorch_mll(
-                        mll,
-                        optimizer_kwargs={"options": {"maxiter": self.config.fit_maxiter}},
-                        max_attempts=1,
-                    )
-                except Exception:  # noqa: BLE001 - a failed fit keeps its initial values
-                    pass
+                if refit:
+                    try:
+                        fit_gpytorch_mll(
+                            mll,
+                            optimizer_kwargs={"options": {"maxiter": self.config.fit_maxiter}},
+                            max_attempts=1,
+                        )
+                    except Exception:  # noqa: BLE001 - a failed fit keeps its initial values
+                        pass
                 model.train()
-                with torch.no_grad():
-                    value = float(mll(model(*model.train_inputs), model.train_targets).sum())
+                if len(candidates) > 1:
+                    with torch.no_grad():
+                        value = float(mll(model(*model.train_inputs), model.train_targets).sum())
+                else:
+                    value = 0.0  # the only candidate: no need to score it
             if best_model is None or (math.isfinite(value) and value > best_value):
                 best_model, best_value = model, value
         model = best_model

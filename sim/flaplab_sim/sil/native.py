@@ -168,6 +168,9 @@ class SilDevice:
         self._pending = self.lib.sil_tx_pending
         self._tx = self.lib.sil_tx
         self._ticks = int(self.lib.sil_ticks(self._dev))  # mirrored: no ctypes call per query
+        # Device bytes appear only in a tick, a poll, a boot or a reset: until one of those ran
+        # since the last tx() emptied the device, tx() answers b"" without a native call.
+        self._tx_maybe = True
 
     def close(self) -> None:
         if self._dev:
@@ -205,6 +208,7 @@ class SilDevice:
         """Power-cycle the board: the core restarts, the plant keeps its physical state."""
         self.lib.sil_reset(self.handle, self.plant.q1_meas_rad)
         self._ticks = int(self.lib.sil_ticks(self._dev))
+        self._tx_maybe = True
 
     def rx(self, data: bytes) -> int:
         """Host -> device bytes; returns how many the device accepted."""
@@ -213,6 +217,8 @@ class SilDevice:
         return int(self.lib.sil_rx(self.handle, bytes(data), len(data)))
 
     def tx_pending(self) -> int:
+        if not self._tx_maybe:
+            return 0
         return int(self._pending(self.handle))
 
     def tx(self) -> bytes:
@@ -221,14 +227,18 @@ class SilDevice:
         h = self._dev
         if not h:
             raise SimError("the SIL device is closed")
+        if not self._tx_maybe:
+            return b""
         buf = self._buf
         got = self._tx(h, buf, len(buf))
         if got < len(buf):
+            self._tx_maybe = False
             return buf[:got] if got else b""
         out = bytearray(buf.raw)
         while got == len(buf):
             got = self._tx(h, buf, len(buf))
             out += buf[:got]
+        self._tx_maybe = False
         return bytes(out)
 
     def run(self, max_ticks: int, tx_threshold: int = 0, trace: ctypes.Array | None = None) -> int:
@@ -244,6 +254,7 @@ class SilDevice:
         else:
             ran = self._run(h, max_ticks, tx_threshold, trace, len(trace))
         self._ticks += ran
+        self._tx_maybe = True
         return ran
 
     def run_active(self, max_ticks: int, tx_threshold: int = 0) -> int:
@@ -252,11 +263,13 @@ class SilDevice:
             return 0
         ran = int(self.lib.sil_run_active(self.handle, max_ticks, tx_threshold))
         self._ticks += ran
+        self._tx_maybe = True
         return ran
 
     def poll(self) -> None:
         """The firmware's loop() work without a tick: commands answered, events queued."""
         self.lib.sil_poll(self.handle)
+        self._tx_maybe = True
 
     def resting(self) -> bool:
         """IDLE, HOLD with nothing queued, or FAULT at rest (sil_api.h sil_resting)."""
