@@ -4,6 +4,7 @@
 #                     system toolchains (arm-none-eabi) when they are missing and we may install them
 #   make test         lint, native C++ tests, cross-compile checks, then the whole pytest suite
 #   make lint         ruff (lint + format check) on every Python file
+#   make typecheck    mypy on host/ and sim/ (settings in pyproject.toml)
 #   make test-quick   the inner loop: pytest without the tests marked slow (make test runs all)
 #   make demo         a short energy-minimisation run on the SIL emulator, with progress and plots
 #   make fuzz         the long protocol fuzz run -> build/fuzz.json
@@ -33,7 +34,7 @@ FIRMWARE_TARGETS :=
 FUZZ_TARGETS :=
 BENCH_TARGETS :=
 
-.PHONY: help setup setup-system lint test test-quick native-test pytest fuzz bench bench-optim bench-sweep demo firmware flash clean
+.PHONY: help setup setup-system lint typecheck test test-quick native-test pytest fuzz bench bench-optim bench-sweep demo firmware flash clean
 
 help:
 	@sed -n '/^[^#]/q;p' Makefile | sed 's/^# \{0,1\}//'
@@ -64,6 +65,9 @@ pytest: setup
 lint: setup
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+
+typecheck: setup
+	$(VENV)/bin/mypy
 
 test: lint native-test pytest
 

@@ -48,7 +48,7 @@ firmware-image:
 # ---- SIL library --------------------------------------------------------------------------
 SIL_SRC := firmware/sil/sil_board.cpp
 SIL_LDFLAGS := -Wl,--version-script=firmware/sil/libflaplab_sil.map
-$(SIL_OUT)/libflaplab_sil.so: $(FW_CORE_SRC) $(FW_CORE_HDR) $(SIL_SRC) firmware/sil/sil_api.h firmware/sil/libflaplab_sil.map
+$(SIL_OUT)/libflaplab_sil.so: $(FW_CORE_SRC) $(FW_CORE_HDR) $(SIL_SRC) firmware/sil/sil_board.h firmware/sil/sil_api.h firmware/sil/libflaplab_sil.map
 	$(call fw_atomic,$@,$(FW_CXX) $(FW_WARN) -O2 -fPIC -shared -fvisibility=hidden \
 	  $(SIL_LDFLAGS) -I$(FW_CORE) -Ifirmware/sil \
 	  $(SIL_SRC) $(FW_CORE_SRC) -o $$tmp)
@@ -102,17 +102,19 @@ $(FW_ARM_OUT)/forbidden.ok: firmware/test/arm/forbidden.cpp $(FW_ARM_CHECK)
 	rm -f $$tmp; touch $@
 
 # ---- native unit tests of the core (ASan + UBSan) ---------------------------------------------
-$(FW_OUT)/test_core: firmware/test/test_core.cpp $(FW_CORE_SRC) $(FW_CORE_HDR)
+# (with the board conformance checks run on the fake board and the SIL board)
+$(FW_OUT)/test_core: firmware/test/test_core.cpp firmware/test/board_conformance.h firmware/sil/sil_board.h $(FW_CORE_SRC) $(FW_CORE_HDR)
 	$(call fw_atomic,$@,$(FW_CXX) $(FW_WARN) -O1 -g -fsanitize=address$(fw_comma)undefined \
-	  -fno-sanitize-recover=all -I$(FW_CORE) firmware/test/test_core.cpp $(FW_CORE_SRC) -o $$tmp)
+	  -fno-sanitize-recover=all -I$(FW_CORE) -Ifirmware/sil -Ifirmware/test firmware/test/test_core.cpp \
+	  $(FW_CORE_SRC) -o $$tmp)
 
 # ---- the Mechaduino board layer against the Arduino/SPI host stub -----------------------------
 FW_BOARD_SRC := $(wildcard firmware/src/*.cpp)
 FW_BOARD_HDR := $(wildcard firmware/src/*.h)
 FW_STUB := firmware/test/arduino_stub
 FW_STUB_SRC := $(FW_STUB)/stub.cpp $(FW_STUB)/stub_main.cpp
-$(FW_OUT)/board_stub_test: $(FW_BOARD_SRC) $(FW_BOARD_HDR) $(FW_STUB_SRC) $(wildcard $(FW_STUB)/*.h) $(FW_CORE_SRC) $(FW_CORE_HDR)
-	$(call fw_atomic,$@,$(FW_CXX) $(FW_WARN) $(FW_NOEXC) -O1 -DFLAPLAB_HOST_STUB -I$(FW_STUB) -I$(FW_CORE) \
+$(FW_OUT)/board_stub_test: $(FW_BOARD_SRC) $(FW_BOARD_HDR) $(FW_STUB_SRC) $(wildcard $(FW_STUB)/*.h) firmware/test/board_conformance.h $(FW_CORE_SRC) $(FW_CORE_HDR)
+	$(call fw_atomic,$@,$(FW_CXX) $(FW_WARN) $(FW_NOEXC) -O1 -DFLAPLAB_HOST_STUB -I$(FW_STUB) -I$(FW_CORE) -Ifirmware/test \
 	  -Ifirmware/src $(FW_BOARD_SRC) $(FW_STUB_SRC) $(FW_CORE_SRC) -o $$tmp)
 
 firmware-stub-build: $(FW_OUT)/board_stub_test

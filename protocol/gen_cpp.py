@@ -21,9 +21,15 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "host"))
+from schema_module import schema  # noqa: E402  (protocol/, beside this script)
 
-from flaplab.protocol.schema import Bound, ConfigField, Message, Schema, load_schema  # noqa: E402
+Bound, ConfigField, Message, Schema = (
+    schema.Bound,
+    schema.ConfigField,
+    schema.Message,
+    schema.Schema,
+)
+load_schema = schema.load_schema
 
 OUT = ROOT / "firmware/lib/flaplab_core/src/protocol/protocol_schema.h"
 CONFIG_OUT = ROOT / "firmware/lib/flaplab_core/src/config_fields.h"
@@ -195,6 +201,10 @@ def generate(schema: Schema) -> str:
     w("// Rules the device enforces (messages.toml [limits]; not on the wire).")
     for k, v in schema.limits.items():
         w(f"constexpr uint32_t {k} = {v}u;")
+    w("")
+    w("// What the device units are (messages.toml [units]; not on the wire).")
+    for k, v in schema.units.items():
+        w(f"constexpr float {k} = {v!r}f;")
     w("")
     w("// Which side sends a message.")
     w("enum class Sender : uint8_t { DEVICE = 0, HOST = 1 };")

@@ -17,9 +17,9 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "host"))
+from schema_module import schema  # noqa: E402  (protocol/, beside this script)
 
-from flaplab.protocol.schema import load_schema  # noqa: E402
+load_schema = schema.load_schema
 
 SPEC = ROOT / "protocol" / "SPEC.md"
 TOML = ROOT / "protocol" / "messages.toml"
@@ -102,6 +102,15 @@ def generate() -> str:
     w("|---|---|")
     for k, v in s.limits.items():
         w(f"| `{k}` | {v} |")
+    w("")
+    w("### Units")
+    w("")
+    w("What the device's units are on the Mechaduino; not on the wire, not in the schema hash.")
+    w("")
+    w("| name | value |")
+    w("|---|---|")
+    for k, v in s.units.items():
+        w(f"| `{k}` | {v!r} |")
     w("")
     w("### State sets")
     w("")

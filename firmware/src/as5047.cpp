@@ -13,21 +13,32 @@ void As5047::begin() {
   SPI.begin();
   // The encoder is the only SPI device: one transaction for the whole run.
   SPI.beginTransaction(SPISettings(8000000, MSBFIRST, SPI_MODE1));
-  uint16_t dummy;
-  read(&dummy);  // primes the pipeline: the first answer belongs to no command of ours
-  errors_ = 0;
+  // Primes the pipeline: this frame's answer belongs to no command of ours; its command makes
+  // the first read's first answer the angle.
+  PORT->Group[1].OUTCLR.reg = kBitEncoderCs;
+  SPI.transfer16(kReadAngleCom);
+  PORT->Group[1].OUTSET.reg = kBitEncoderCs;
 }
 
-bool As5047::read(uint16_t* angle_u16) {
+namespace {
+inline uint16_t frame(uint16_t command) {
   PORT->Group[1].OUTCLR.reg = kBitEncoderCs;  // direct port write: digitalWrite costs ~1 us
-  const uint16_t frame = SPI.transfer16(kReadAngleCom);
-  PORT->Group[1].OUTSET.reg = kBitEncoderCs;
-  if (!frame_ok(frame)) {
+  const uint16_t answer = SPI.transfer16(command);
+  PORT->Group[1].OUTSET.reg = kBitEncoderCs;  // CSn high between frames (the chip needs 350 ns)
+  return answer;
+}
+}  // namespace
+
+bool As5047::read(uint16_t* angle_u16) {
+  const uint16_t angle = frame(kReadDiaAgc);
+  const uint16_t diag = frame(kReadAngleCom);
+  diag_ = static_cast<uint16_t>(diag & 0x3FFFu);
+  if (!frame_ok(angle) || !frame_ok(diag) || !diagnostics_ok(diag_)) {
     ++errors_;
     *angle_u16 = last_good_u16_;
     return false;
   }
-  last_good_u16_ = static_cast<uint16_t>((frame & 0x3FFFu) << 2);
+  last_good_u16_ = static_cast<uint16_t>((angle & 0x3FFFu) << 2);
   *angle_u16 = last_good_u16_;
   return true;
 }

@@ -28,7 +28,7 @@ flaplab::Core g_core(g_board, kInfo);
 extern "C" void TC5_Handler() {
   mechaduino::loop_timer_ack();
   g_core.tick();
-  if (mechaduino::loop_timer_overran() && !g_board.flash_busy()) g_core.controller().note_loop_overrun();
+  if (mechaduino::loop_timer_overran() && !g_board.flash_busy()) g_core.note_loop_overrun();
 }
 
 void setup() {
@@ -43,11 +43,6 @@ void setup() {
 void loop() {
   g_core.poll();
   g_board.service();
-  uint8_t state;
-  uint32_t faults;
-  g_board.lock();
-  state = g_core.controller().state();
-  faults = g_core.controller().faults();
-  g_board.unlock();
-  g_board.show_status(state, faults, millis());
+  const flaplab::DeviceStatus st = g_core.status();
+  g_board.show_status(st.state, st.faults, millis());
 }

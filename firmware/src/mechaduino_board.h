@@ -24,6 +24,7 @@
 #include "as5047.h"
 #include "board.h"
 #include "calibration.h"
+#include "calibrator.h"
 
 namespace mechaduino {
 
@@ -31,7 +32,9 @@ namespace mechaduino {
 // tick context, no division, no 64-bit product).
 int32_t unwrapped_q1_q16(int32_t turns_acc_u16);
 
-class MechaduinoBoard final : public flaplab::Board {
+// The board's tick I/O, USB byte channel and lock (flaplab::Board) and its calibrator (the run
+// and the table in flash), sharing the encoder and the driver.
+class MechaduinoBoard final : public flaplab::Board, public flaplab::Calibrator {
  public:
   void begin();      // setup(): pins, encoder, driver, servo, stored calibration
   void service();    // loop(): servo command, calibration store, LED
@@ -47,7 +50,9 @@ class MechaduinoBoard final : public flaplab::Board {
   void lock() override;
   void unlock() override;
 
-  bool calibration_supported() const override { return true; }
+  flaplab::Calibrator* calibrator() override { return this; }
+
+  // flaplab::Calibrator
   bool calibration_valid() const override { return lookup_->valid(); }
   bool calib_begin() override;
   bool calib_tick(flaplab::CalibOutcome* out) override;

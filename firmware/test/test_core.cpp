@@ -8,9 +8,11 @@
 
 #include <vector>
 
+#include "board_conformance.h"
 #include "calibration.h"
 #include "core.h"
 #include "protocol/protocol.h"
+#include "sil_board.h"
 
 using namespace flaplab;
 namespace pr = flaplab::protocol;
@@ -835,6 +837,26 @@ TEST(hello_on_boot_and_on_get_info_and_ping_pong) {
   const pr::Pong pong = as<pr::Pong>(r.request(p));
   CHECK_EQ(pong.token, 0xABCD1234u);
   CHECK(pong.uptime_ms >= 999 && pong.uptime_ms <= 1001);
+}
+
+TEST(the_fake_board_and_the_sil_board_pass_the_board_conformance_checks) {
+  auto check = [](bool ok, const char* what) {
+    if (!ok) {
+      ++g_failures_in_test;
+      fprintf(stderr, "  CHECK failed: %s\n", what);
+    }
+  };
+  FakeBoard fake;
+  const flaplab_test::ConformanceProbe fake_probe{
+      [](void* c) { return abs_i32(static_cast<FakeBoard*>(c)->u_q8); }, &fake, nullptr, 0};
+  flaplab_test::check_board_conforms(fake, fake_probe, check);
+  CHECK(fake.calibrator() == nullptr);
+  flaplab_sil::SilBoard sil;
+  const flaplab_test::ConformanceProbe sil_probe{
+      [](void* c) { return abs_i32(static_cast<flaplab_sil::SilBoard*>(c)->u_q8_); }, &sil, nullptr,
+      0};
+  flaplab_test::check_board_conforms(sil, sil_probe, check);
+  CHECK(sil.calibrator() == nullptr);
 }
 
 TEST(calibration_commands_are_unsupported_on_a_board_without_it) {

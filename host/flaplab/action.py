@@ -43,11 +43,7 @@ import numpy as np
 
 from .core_validator import DeviceLimits, validate
 from .errors import FlaplabError
-from .protocol import NackCode
-
-#: Wire capacity per axis (protocol constant MAX_HARMONICS) and the coefficients it carries.
-MAX_HARMONICS = 8
-COEFFS_PER_AXIS = 1 + 2 * MAX_HARMONICS
+from .protocol import COEFFS_PER_AXIS, MAX_HARMONICS, NackCode
 
 
 def _f32(values) -> np.ndarray:
@@ -184,7 +180,7 @@ class LimitCheck:
     degrees_out: float  # sum over axes of max(0, bound - limit), degrees; 0 when in bounds
     q1_bound_rad: float
     q2_bound_rad: float
-    reason: str  # "" when in bounds, else the firmware's NACK name (Q1_LIMIT, COEFF_BOUND, ...)
+    reason: NackCode | None  # None when in bounds, else the firmware's NACK (Q1_LIMIT, ...)
 
 
 @dataclass(frozen=True)
@@ -301,7 +297,7 @@ class ActionSpace:
 
         Limits: each axis' position limit as the device holds it (None: not checked), and the
         device's frequency range when given. The reason is the NACK the device would send
-        ("" when it would run the trajectory). A non-finite trajectory is not "out of bounds",
+        (None when it would run the trajectory). A non-finite trajectory is not "out of bounds",
         it is an error (never sent, never scored).
         """
         if not trajs:
@@ -327,7 +323,7 @@ class ActionSpace:
                 if ax.position_limit_deg is not None and b > ax.position_limit_rad32:
                     degrees_out += max(math.degrees(b) - ax.position_limit_deg, 0.0)
             code = int(v.code[i])
-            reason = "" if code == 0 else NackCode(code).name
+            reason = None if code == 0 else NackCode(code)
             out.append(LimitCheck(code != 0, degrees_out, bounds[0], bounds[1], reason))
         return out
 

@@ -31,16 +31,11 @@ CALIB_RULES = {
 }
 
 
-def _nack_name(exc) -> str:
-    return getattr(exc.code, "name", str(exc.code))
-
-
 def _require_idle(link) -> None:
     status = link.request(P.GetStatus())
-    state = getattr(status.state, "name", str(status.state))
-    if state not in ("IDLE", "FAULT"):
+    if status.state not in (P.State.IDLE, P.State.FAULT):
         raise FlaplabError(
-            f"the device on {link.name} is {state}; calibration needs it at rest (IDLE)"
+            f"the device on {link.name} is {status.state}; calibration needs it at rest (IDLE)"
         )
 
 
@@ -51,13 +46,13 @@ def run_calibration(link, timeout_s: float = 120.0):
     try:
         link.request(P.CalibRun())
     except NackError as exc:
-        code = _nack_name(exc)
+        code = exc.code
         hint = {
-            "UNSUPPORTED": "this device cannot calibrate (the SIL has no stepper to step)",
-            "FAULT_ACTIVE": (
+            P.NackCode.UNSUPPORTED: "this device cannot calibrate (the SIL has no stepper to step)",
+            P.NackCode.FAULT_ACTIVE: (
                 "clear the latched faults first (they are shown by `flaplab info PORT`)"
             ),
-            "BUSY": "the device is moving; stop it first",
+            P.NackCode.BUSY: "the device is moving; stop it first",
         }.get(code, "")
         raise FlaplabError(
             f"the device on {link.name} refused CALIB_RUN: {code}" + (f"; {hint}" if hint else "")
@@ -66,15 +61,17 @@ def run_calibration(link, timeout_s: float = 120.0):
         done = link.wait_for(P.CalibDone, timeout_s=timeout_s)
     except LinkTimeout:
         raise FlaplabError(f"no CALIB_DONE from {link.name} within {timeout_s:g} s") from None
-    result = getattr(done.result, "name", str(done.result))
-    if result != "OK":
+    result = done.result
+    if result is not P.CalibResult.OK:
         what = {
-            "DIRECTION": (
+            P.CalibResult.DIRECTION: (
                 "one step did not increase the reading: check the motor wiring / direction"
             ),
-            "INVALID": "the measured table failed validation (steps of very unequal size)",
-            "ABORTED": "it was aborted",
-        }.get(result, result)
+            P.CalibResult.INVALID: (
+                "the measured table failed validation (steps of very unequal size)"
+            ),
+            P.CalibResult.ABORTED: "it was aborted",
+        }.get(result, str(result))
         raise FlaplabError(
             f"calibration on {link.name} failed: {result} ({what}); worst step deviation "
             f"{done.detail_value:.4g} rad over {done.steps} steps"
@@ -93,7 +90,7 @@ def export_table(link) -> bytes:
             data = link.request(P.CalibRead(chunk=i))
         except NackError as exc:
             raise FlaplabError(
-                f"the device on {link.name} refused CALIB_READ({i}): {_nack_name(exc)}"
+                f"the device on {link.name} refused CALIB_READ({i}): {exc.code}"
             ) from None
         if data.chunk != i or (chunks is not None and data.chunks != chunks) or data.chunks == 0:
             raise FlaplabError(
@@ -124,8 +121,8 @@ def import_table(link, blob: bytes, steps_per_rev: int | None = None) -> C.Calib
         try:
             link.request(P.CalibWrite(chunk=i, chunks=len(parts), data=part))
         except NackError as exc:
-            code = _nack_name(exc)
-            if code == "CALIB_INVALID":
+            code = exc.code
+            if code is P.NackCode.CALIB_INVALID:
                 rule = CALIB_RULES.get(exc.detail_index, f"rule {exc.detail_index}")
                 raise FlaplabError(
                     f"the device on {link.name} refused the table: it fails its {rule} check "

@@ -49,6 +49,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "run, export or import a board's calibration table (calibrate PORT run|export FILE|import "
         "FILE)",
     ),
+    "doctor": (
+        "flaplab.commands.doctor",
+        "bring-up checks of a new board, in order, with what to do (doctor PORT)",
+    ),
     "flash": (
         "flaplab.commands.flash",
         "upload the firmware (PlatformIO if installed, else bossac) (flash [--port PORT])",

@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from . import protocol as P
 from .action import ActionSpace, AxisSpec
 from .errors import FlaplabError
 from .optim import REGISTRY, OptimiserConfig
@@ -75,9 +76,15 @@ class EpisodeTiming:
     recorded_periods: int = 1
 
     def __post_init__(self):
-        if not 0 <= self.unrecorded_half_periods <= 8 or not 1 <= self.recorded_periods <= 8:
+        uhp_max = P.UNRECORDED_HALF_PERIODS_MAX
+        rp_min, rp_max = P.RECORDED_PERIODS_MIN, P.RECORDED_PERIODS_MAX
+        if not (
+            0 <= self.unrecorded_half_periods <= uhp_max
+            and rp_min <= self.recorded_periods <= rp_max
+        ):
             raise FlaplabError(
-                "unrecorded_half_periods must be 0..8 and recorded_periods 1..8 (rule 8)"
+                f"unrecorded_half_periods must be 0..{uhp_max} and recorded_periods "
+                f"{rp_min}..{rp_max} (rule 8)"
             )
 
 

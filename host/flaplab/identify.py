@@ -41,6 +41,7 @@ from flaplab_sim.identify import Record
 from flaplab_sim.rig import RigParams
 from flaplab_sim.rigfile import RigFileError, dump_rig, load_rig
 
+from . import protocol as P
 from .action import ActionSpace, AxisSpec, Trajectory, peak_bound_rad
 from .errors import FlaplabError
 from .experiments import (
@@ -74,8 +75,8 @@ class ExcitationOptions:
     telemetry_decimation: int = 13
 
     def __post_init__(self) -> None:
-        if not 1 <= self.harmonics <= 8:
-            raise FlaplabError(f"harmonics must be 1..8, got {self.harmonics}")
+        if not 1 <= self.harmonics <= P.MAX_HARMONICS:
+            raise FlaplabError(f"harmonics must be 1..{P.MAX_HARMONICS}, got {self.harmonics}")
         if not (0 < self.q1_peak_deg < Q1_LIMIT_DEG and 0 < self.q2_peak_deg < Q2_LIMIT_DEG):
             raise FlaplabError(
                 f"excitation peaks must be inside the limits (q1 < {Q1_LIMIT_DEG:g} deg, "

@@ -97,9 +97,8 @@ class NackError(LinkError):
         self.code = nack.code
         self.detail_index = nack.detail_index
         self.detail_value = nack.detail_value
-        name = getattr(nack.code, "name", str(nack.code))
         super().__init__(
-            f"{request.NAME} refused by the device on {port}: {name} "
+            f"{request.NAME} refused by the device on {port}: {nack.code} "
             f"(detail_index {nack.detail_index}, detail_value {nack.detail_value:g})"
         )
 

@@ -35,9 +35,7 @@ import numpy as np
 
 from .action import Trajectory
 from .errors import FlaplabError
-
-#: Coil current per Mechaduino effort count (A4954: I = VREF / (10 Rs); one 8-bit count ~ 8.6 mA).
-AMPS_PER_COUNT = 0.0086
+from .protocol import AMPS_PER_COUNT  # coil current per effort count (the protocol's [units])
 
 
 @dataclass(frozen=True)

@@ -65,8 +65,10 @@ from .link import Link, LinkTimeout, NackError
 from .rewards import Integrals
 
 #: NACK codes that mean "this trajectory is out of bounds" (rule 8) rather than a fault of ours.
-OOB_CODES = ("COEFF_BOUND", "FREQ_RANGE", "Q1_LIMIT", "Q2_LIMIT")
-MOVING = ("BLEND", "SETTLE", "RECORD", "HOLD")
+OOB_CODES = frozenset(
+    {P.NackCode.COEFF_BOUND, P.NackCode.FREQ_RANGE, P.NackCode.Q1_LIMIT, P.NackCode.Q2_LIMIT}
+)
+AT_REST = (P.State.IDLE, P.State.FAULT)
 
 
 class RigError(FlaplabError):
@@ -78,23 +80,24 @@ class OutOfBoundsNack(RigError):
 
     def __init__(
         self,
-        code_name: str,
+        code: P.NackCode | int,
         detail_index: int,
         detail_value: float,
         limit_rad: float | None,
         port: str,
     ):
-        self.code_name = code_name
+        self.code = code
+        self.code_name = str(code)  # as recorded (train.py's oob_reason)
         self.detail_index = detail_index
         self.detail_value = detail_value
         # Q1_LIMIT / Q2_LIMIT carry the firmware's bound: degrees over the limit
         self.degrees_out = (
             max(0.0, math.degrees(detail_value - limit_rad))
-            if limit_rad is not None and code_name in ("Q1_LIMIT", "Q2_LIMIT")
+            if limit_rad is not None and code in (P.NackCode.Q1_LIMIT, P.NackCode.Q2_LIMIT)
             else 0.0
         )
         super().__init__(
-            f"the device on {port} refused the trajectory as out of bounds: {code_name} "
+            f"the device on {port} refused the trajectory as out of bounds: {code} "
             f"(detail_index {detail_index}, detail_value {detail_value:g})"
         )
 
@@ -206,15 +209,11 @@ class Episode:
 def integrals_from_result(r, loop_rate_hz: float) -> Integrals:
     """EPISODE_RESULT wire sums -> integrals (SPEC §9, EPISODE_RESULT)."""
     return Integrals(
-        abs_u=r.sum_abs_u_q8 / 256.0 / loop_rate_hz,
-        u=r.sum_u_q8 / 256.0 / loop_rate_hz,
-        u2=r.sum_u2_q16 / 65536.0 / loop_rate_hz,
+        abs_u=r.sum_abs_u_q8 / P.EpisodeResult.sum_abs_u_q8_scale / loop_rate_hz,
+        u=r.sum_u_q8 / P.EpisodeResult.sum_u_q8_scale / loop_rate_hz,
+        u2=r.sum_u2_q16 / P.EpisodeResult.sum_u2_q16_scale / loop_rate_hz,
         duration_s=r.sample_count / loop_rate_hz,
     )
-
-
-def _name(v) -> str:
-    return getattr(v, "name", str(v))
 
 
 def _f32(x: float) -> float:
@@ -265,15 +264,14 @@ class RigSession:
         if experiment is not None:
             self._check_needs(experiment)
         status = self.link.request(P.GetStatus())
-        state = _name(status.state)
-        if state == "CALIBRATING":
+        if status.state is P.State.CALIBRATING:
             raise RigError(
                 f"the device on {self.name} is calibrating; wait for it to finish (or STOP it) "
                 "and retry"
             )
-        if state in MOVING or state == "STOPPING":
+        if status.state in P.MOVING_STATES or status.state is P.State.STOPPING:
             self.link.request(P.Stop())
-            status = self._wait_state(("IDLE", "FAULT"), timeout_s=self._blend_s() + 5.0)
+            status = self._wait_state(AT_REST, timeout_s=self._blend_s() + 5.0)
         if link_fault_only(int(status.faults)):
             self.clear_faults(int(status.faults))  # a host's silence latched it: not the rig's
             self.cleared_link_faults += 1
@@ -328,7 +326,7 @@ class RigSession:
         try:
             self.link.request(want)
         except Exception as exc:
-            if isinstance(exc, NackError) and _name(exc.code) == "BAD_VALUE":
+            if isinstance(exc, NackError) and exc.code is P.NackCode.BAD_VALUE:
                 names = [f.name for f in P.SetConfig.SPEC.fields]
                 field_name = (
                     names[exc.detail_index]
@@ -365,8 +363,8 @@ class RigSession:
             self.link.request(P.ClearFaults(mask=mask))
             self.cleared_faults |= mask
             # STOPPING (the fault's soft stop still blending to rest) -> IDLE; FAULT: still latched
-            status = self._wait_state(("IDLE", "FAULT"), timeout_s=self._blend_s() + 5.0)
-            if _name(status.state) == "IDLE":
+            status = self._wait_state(AT_REST, timeout_s=self._blend_s() + 5.0)
+            if status.state is P.State.IDLE:
                 self.link.drain()  # the FAULT reports of what was just cleared are dealt with
                 return
             if not every and not status.faults & mask:
@@ -391,17 +389,17 @@ class RigSession:
     def _blend_s(self) -> float:
         return float(getattr(self.config, "blend_s", 1.0) or 1.0)
 
-    def _wait_state(self, states: tuple[str, ...], timeout_s: float):
+    def _wait_state(self, states: tuple[P.State, ...], timeout_s: float):
         deadline = self.link.clock() + timeout_s
         while True:
             status = self.link.request(P.GetStatus())
-            if _name(status.state) in states:
+            if status.state in states:
                 return status
             if self.link.clock() >= deadline:
                 raise RigError(
-                    f"the device on {self.name} stays in {_name(status.state)} (waited "
+                    f"the device on {self.name} stays in {status.state} (waited "
                     f"{timeout_s:g} s "
-                    f"for {' or '.join(states)})"
+                    f"for {' or '.join(map(str, states))})"
                 )
             self.link.pump(0.05)
 
@@ -413,7 +411,7 @@ class RigSession:
                 return None
             return {
                 f.name: (
-                    _name(getattr(m, f.name))
+                    str(getattr(m, f.name))
                     if f.name in ("device_kind", "state")
                     else getattr(m, f.name)
                 )
@@ -460,15 +458,15 @@ class RigSession:
                 self._request_idempotent(load, attempts=LOAD_ATTEMPTS)
                 break
             except NackError as nack:
-                code = _name(nack.code)
-                if code == "EPISODE_STALE" and attempt == 0:
+                code = nack.code
+                if code is P.NackCode.EPISODE_STALE and attempt == 0:
                     self._next_id = max(self._next_id + 1, id_above_stale(nack.detail_value))
                     continue
-                if code == "BUSY":  # STOPPING: what the host knew of the device was lost
+                if code is P.NackCode.BUSY:  # STOPPING: what the host knew of the device was lost
                     raise LinkFault(
                         f"the device on {self.name} is busy (stopping) at episode {eid}"
                     ) from None
-                if code == "FAULT_ACTIVE":
+                if code is P.NackCode.FAULT_ACTIVE:
                     status = self.link.request(P.GetStatus())
                     self._moving = False
                     if link_fault_only(int(status.faults)):
@@ -485,7 +483,8 @@ class RigSession:
                 if code in OOB_CODES:
                     limit = None
                     if self._limits_rad is not None:
-                        limit = self._limits_rad[0] if code == "Q1_LIMIT" else self._limits_rad[1]
+                        q1 = code is P.NackCode.Q1_LIMIT
+                        limit = self._limits_rad[0] if q1 else self._limits_rad[1]
                     raise OutOfBoundsNack(
                         code, int(nack.detail_index), float(nack.detail_value), limit, self.name
                     ) from None
@@ -498,8 +497,8 @@ class RigSession:
             try:
                 self._request_idempotent(P.Start())
             except NackError as nack:
-                code = _name(nack.code)
-                if code == "FAULT_ACTIVE":
+                code = nack.code
+                if code is P.NackCode.FAULT_ACTIVE:
                     status = self.link.request(P.GetStatus())
                     self._stop_quietly()
                     if link_fault_only(int(status.faults)):
@@ -513,16 +512,16 @@ class RigSession:
                         "continue "
                         "with --clear-faults"
                     ) from None
-                if code == "NOTHING_LOADED":  # the load's effect was lost with the link
+                if code is P.NackCode.NOTHING_LOADED:  # the load's effect was lost with the link
                     raise LinkFault(
                         f"the device on {self.name} holds nothing to START for episode {eid}"
                     ) from None
-                if code != "BUSY":  # BUSY: already moving, the load starts by itself
+                if code is not P.NackCode.BUSY:  # BUSY: already moving, the load starts by itself
                     raise RigError(f"the device on {self.name} refused START: {code}") from None
             self._moving = True
         result, recovered = self._await_result(eid, trajectory.frequency_hz, uh, rp)
         telemetry = self._collect_telemetry(eid)
-        status = _name(result.status)
+        status = str(result.status)  # the name, as recorded
         ep = Episode(
             episode_id=eid,
             trajectory=trajectory,
@@ -541,7 +540,7 @@ class RigSession:
             link_s=self.link.clock() - t_link,
             recovered=recovered,
         )
-        if status == "FAULTED":
+        if result.status is P.ResultStatus.FAULTED:
             self._moving = False
             if link_fault_only(ep.fault_bits):
                 raise LinkFault(
@@ -550,7 +549,7 @@ class RigSession:
                     "device in time (the link's fault)"
                 )
             raise EpisodeFaulted(ep, ep.fault_bits, self.name)
-        if status != "COMPLETE":
+        if result.status is not P.ResultStatus.COMPLETE:
             self._moving = False
             raise RigError(
                 f"episode {eid} on {self.name} was {status} (a STOP or ESTOP from elsewhere?)"
@@ -596,19 +595,19 @@ class RigSession:
             try:
                 return self.link.request(P.GetResult(episode_id=eid)), True
             except NackError as nack:
-                if _name(nack.code) != "UNKNOWN_EPISODE":
+                if nack.code is not P.NackCode.UNKNOWN_EPISODE:
                     raise RigError(
-                        f"GET_RESULT({eid}) refused by {self.name}: {_name(nack.code)}"
+                        f"GET_RESULT({eid}) refused by {self.name}: {nack.code}"
                     ) from None
             except LinkTimeout:
                 continue
             status = self.link.request(P.GetStatus())
-            if int(status.active_episode_id) == eid and _name(status.state) in MOVING:
+            if int(status.active_episode_id) == eid and status.state in P.MOVING_STATES:
                 timeout = expected + 2.0  # still running (a slow clock?): wait once more
                 continue
             raise LinkFault(
                 f"episode {eid} on {self.name} neither finished nor runs (device state "
-                f"{_name(status.state)}, faults {', '.join(fault_names(status.faults)) or 'none'})"
+                f"{status.state}, faults {', '.join(fault_names(status.faults)) or 'none'})"
             )
         raise LinkFault(f"no result for episode {eid} from {self.name} after {4 * timeout:.3g} s")
 
@@ -658,7 +657,7 @@ class RigSession:
             # STOP in every state: a moving device soft-stops, and a load whose reply was lost
             # leaves nothing queued behind
             self._request_idempotent(P.Stop())
-            status = self._wait_state(("IDLE", "FAULT"), timeout_s=self._blend_s() + 5.0)
+            status = self._wait_state(AT_REST, timeout_s=self._blend_s() + 5.0)
             if link_fault_only(int(status.faults)):
                 self.clear_faults(int(status.faults))
                 self.cleared_link_faults += 1
@@ -683,7 +682,7 @@ class RigSession:
         """Soft stop to rest (STOP) and wait for IDLE."""
         self.link.request(P.Stop())
         self._moving = False
-        self._wait_state(("IDLE", "FAULT"), timeout_s=self._blend_s() + 5.0)
+        self._wait_state(AT_REST, timeout_s=self._blend_s() + 5.0)
 
     def _stop_quietly(self) -> None:
         try:

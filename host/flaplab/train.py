@@ -249,7 +249,7 @@ def _trajectory_fields(exp: Experiment, z, traj: Trajectory, check) -> dict[str,
         "q2_coeffs_rad": [float(v) for v in traj.q2_coeffs_rad],
         "mean_amplitude_deg": exp.action.mean_amplitude_deg(z),
         "out_of_bounds": check.out_of_bounds,
-        "oob_reason": check.reason,
+        "oob_reason": str(check.reason or ""),  # the NACK's name, as recorded
         "degrees_out": check.degrees_out,
         "peak_bound_deg": [math.degrees(check.q1_bound_rad), math.degrees(check.q2_bound_rad)],
         "punishment": None,

@@ -34,8 +34,10 @@ from cobs import cobs
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
-sys.path.insert(0, str(ROOT / "host"))
-from flaplab.protocol.schema import load_schema  # noqa: E402
+sys.path.insert(0, str(ROOT / "protocol"))
+from schema_module import schema  # noqa: E402  (the loader without the package's binding)
+
+load_schema = schema.load_schema
 
 OUT = HERE / "vectors.json"
 SCHEMA = load_schema(ROOT / "protocol" / "messages.toml")

@@ -185,7 +185,7 @@ class FakeLink:
         if self.running:
             self._post_result(self.running[0], "ABORTED", self.running[1])
             self.running = None
-        if self.state in ("BLEND", "SETTLE", "RECORD", "HOLD"):
+        if getattr(P.State, self.state) in P.MOVING_STATES:
             self.state = "IDLE"
         return self._ack(msg)
 

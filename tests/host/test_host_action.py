@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from flaplab import protocol as P
 from flaplab.action import ActionSpace, AxisSpec, Trajectory, fourier_eval
 from flaplab.errors import FlaplabError
 
@@ -121,10 +122,10 @@ def test_out_of_bounds_decision_and_degrees_at_the_limit():
         q1=AxisSpec(1, 180.0, 0.0, 180.0), q2=AxisSpec(1, 90.0, 0.0, 90.0), frequency_hz=1.0
     )
     inside = space.check(Trajectory(1.0, [0.0, math.radians(179.0), 0.0]))
-    assert not inside.out_of_bounds and inside.degrees_out == 0.0 and inside.reason == ""
+    assert not inside.out_of_bounds and inside.degrees_out == 0.0 and inside.reason is None
     # a1 = 180 deg: sampled peak is the limit, the curvature margin pushes the bound over it
     edge = space.check(Trajectory(1.0, [0.0, math.radians(180.0), 0.0]))
-    assert edge.out_of_bounds and edge.reason == "Q1_LIMIT"
+    assert edge.out_of_bounds and edge.reason is P.NackCode.Q1_LIMIT
     a1 = float(np.float32(math.pi))  # the float32 coefficient the wire carries
     assert edge.degrees_out == pytest.approx(math.degrees(a1 + H * H / 8 * a1) - 180.0, abs=5e-5)
     # both axes over: degrees add up; the NACK reason is the first rule that fails (q1)
@@ -137,15 +138,20 @@ def test_out_of_bounds_decision_and_degrees_at_the_limit():
     )
     b1 = math.degrees(peak_bound_rad([0.0, math.radians(140.0), math.radians(140.0)])) - 180.0
     b2 = math.degrees(peak_bound_rad([0.0, math.radians(70.0), math.radians(70.0)])) - 90.0
-    assert both.reason == "Q1_LIMIT" and both.degrees_out == pytest.approx(b1 + b2, rel=1e-6)
+    assert both.reason is P.NackCode.Q1_LIMIT and both.degrees_out == pytest.approx(
+        b1 + b2, rel=1e-6
+    )
 
 
 def test_coefficient_and_frequency_rules_come_before_the_peak_rules():
     space = ActionSpace(q1=AxisSpec(1, 180.0, 0.0, 180.0), frequency_hz=1.0)
-    assert space.check(Trajectory(1.0, [0.0, 0.0, math.radians(181.0)])).reason == "COEFF_BOUND"
+    assert (
+        space.check(Trajectory(1.0, [0.0, 0.0, math.radians(181.0)])).reason
+        is P.NackCode.COEFF_BOUND
+    )
     assert (
         space.check(Trajectory(6.0, [0.0, 0.1, 0.0]), device_freq_range_hz=(0.1, 5.0)).reason
-        == "FREQ_RANGE"
+        is P.NackCode.FREQ_RANGE
     )
     with pytest.raises(FlaplabError):
         space.check(Trajectory(1.0, [0.0, np.inf, 0.0]))

@@ -9,11 +9,15 @@ import math
 import numpy as np
 import pytest
 
+from flaplab import protocol as P
 from flaplab.action import ActionSpace, AxisSpec, Trajectory
 from flaplab.experiments import load_experiment
 from flaplab.validator import validate_trajectory as device_verdict
 
 DEVICE_FREQ_HZ = (0.1, 5.0)  # the core's HELLO range
+
+
+N = P.NackCode
 
 
 def spaces():
@@ -51,10 +55,10 @@ def agree(space, trajs):
     for traj, host in zip(trajs, space.check_many(trajs, DEVICE_FREQ_HZ), strict=True):
         q1, q2 = traj.wire_coeffs()
         fw = device_verdict(traj.frequency_hz, q1, q2, config=config)
-        fw_reason = "" if fw.ok else fw.code.name
-        assert host.reason == fw_reason, f"host {host.reason or 'ok'}, device {fw_reason or 'ok'}"
-        if fw_reason in ("Q1_LIMIT", "Q2_LIMIT"):  # the device's bound is the host's, bit for bit
-            b = host.q1_bound_rad if fw_reason == "Q1_LIMIT" else host.q2_bound_rad
+        fw_reason = None if fw.ok else fw.code
+        assert host.reason is fw_reason, f"host {host.reason or 'ok'}, device {fw_reason or 'ok'}"
+        if fw_reason in (N.Q1_LIMIT, N.Q2_LIMIT):  # the device's bound is the host's, bit for bit
+            b = host.q1_bound_rad if fw_reason is N.Q1_LIMIT else host.q2_bound_rad
             assert np.float32(fw.detail_value) == np.float32(b)
         verdicts[fw_reason] = verdicts.get(fw_reason, 0) + 1
     return verdicts
@@ -66,10 +70,10 @@ def test_host_and_device_agree_on_every_random_action(name, space, n, scale):
     rng = np.random.default_rng(20240611)
     verdicts = agree(space, [space.to_trajectory(z) for z in scale * space.sample(rng, n)])
     if name == "wide":  # every rule was exercised
-        assert {"", "COEFF_BOUND", "FREQ_RANGE", "Q1_LIMIT", "Q2_LIMIT"} <= set(verdicts)
+        assert {None, N.COEFF_BOUND, N.FREQ_RANGE, N.Q1_LIMIT, N.Q2_LIMIT} <= set(verdicts)
         assert min(verdicts.values()) >= 20
     if name == "energy_sil_mid":
-        assert 0.3 < verdicts.get("", 0) / n < 0.7
+        assert 0.3 < verdicts.get(None, 0) / n < 0.7
 
 
 def float64_bound(c) -> float:
@@ -98,7 +102,7 @@ def test_host_and_device_agree_within_float32_steps_of_the_limit_where_float64_w
         s = limit / float64_bound(t.q1_coeffs_rad) * (1.0 + rng.uniform(-1e-6, 1e-6))
         trajs.append(Trajectory(t.frequency_hz, t.q1_coeffs_rad * s, t.q2_coeffs_rad))
     verdicts = agree(space, trajs)
-    assert verdicts.get("", 0) > 300 and verdicts.get("Q1_LIMIT", 0) > 300
+    assert verdicts.get(None, 0) > 300 and verdicts.get(N.Q1_LIMIT, 0) > 300
     # the edge is real: a float64 decision disagrees with the device on some of these
     float64_differs = sum(
         (float64_bound(t.q1_coeffs_rad) > limit) != c.out_of_bounds

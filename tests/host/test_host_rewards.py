@@ -6,9 +6,11 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
+from flaplab import protocol as P
 from flaplab.action import Trajectory
 from flaplab.errors import FlaplabError
 from flaplab.rewards import AMPS_PER_COUNT, Energy, Integrals, Punishment, Ratio, SquareWave
+from flaplab_sim import rig
 
 A = 1.0  # rad
 SW = SquareWave(amplitude_deg=math.degrees(A), period_s=2 * math.pi)
@@ -131,3 +133,8 @@ def test_a_faulted_episode_scores_flat_as_the_report_unless_graded_is_asked_for(
 def test_an_unknown_fault_grading_is_a_clear_error():
     with pytest.raises(FlaplabError, match="fault_grading must be one of"):
         Punishment(fault_grading="gentle")
+
+
+def test_the_plant_model_uses_the_protocols_amps_per_count():
+    # flaplab_sim sits below the host and cannot import the schema: its copy is checked here
+    assert rig.COUNT_AMPS == P.AMPS_PER_COUNT == AMPS_PER_COUNT

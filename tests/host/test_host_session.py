@@ -85,7 +85,7 @@ def test_an_out_of_bounds_nack_is_an_out_of_bounds_outcome_and_nothing_runs():
         rig.run_episode(
             Trajectory(1.0, [0.0, math.pi, 0.0])
         )  # the curvature margin puts it over 180 deg
-    assert info.value.code_name == "Q1_LIMIT" and info.value.degrees_out > 0
+    assert info.value.code is P.NackCode.Q1_LIMIT and info.value.degrees_out > 0
     assert link.executed == []
 
 

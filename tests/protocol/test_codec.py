@@ -12,6 +12,8 @@ import pytest
 
 from flaplab import protocol as P
 from flaplab.paths import repo_root
+from flaplab.protocol import messages
+from flaplab.protocol.codec import bind_messages
 from flaplab.protocol.schema import SchemaError, parse_schema
 
 ROOT = repo_root()
@@ -187,3 +189,26 @@ def test_a_malformed_config_declaration_is_refused_naming_the_problem(old, new, 
     assert old in text
     with pytest.raises(SchemaError, match=says):
         parse_schema(text.replace(old, new, 1))
+
+
+@pytest.mark.parametrize(
+    ("old", "new"),
+    [
+        ('{ name = "token", type = "u32" }', '{ name = "cookie", type = "u32" }'),
+        ('{ name = "token", type = "u32" }', '{ name = "token", type = "u16" }'),
+        ('name = "CALIB_DONE"\nid = 0x0C', 'name = "CALIB_DONE"\nid = 0x0D'),
+    ],
+)
+def test_the_generated_messages_are_refused_when_the_schema_no_longer_matches(old, new):
+    text = (ROOT / "protocol/messages.toml").read_text()
+    assert old in text
+    with pytest.raises(SchemaError, match="run `make protocol-gen`"):
+        bind_messages(parse_schema(text.replace(old, new, 1)), messages)
+
+
+def test_enum_fields_hold_members_named_by_str_and_unnamed_values_stay_ints():
+    status = P.Status.from_payload(P.Status(state=P.State.RECORD).payload())
+    assert status.state is P.State.RECORD and status.state in P.MOVING_STATES
+    assert str(status.state) == "RECORD" and f"{status.state:>8}" == "  RECORD"
+    odd = P.Status.from_payload(P.Status(state=200).payload())
+    assert odd.state == 200 and not isinstance(odd.state, P.WireEnum)

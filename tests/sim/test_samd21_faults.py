@@ -109,22 +109,7 @@ def coil_current_a(board) -> float:
 
 @pytest.mark.parametrize(
     "fault",
-    [
-        "parity",
-        "error",
-        pytest.param(
-            "weak",
-            marks=pytest.mark.xfail(
-                strict=True, reason="the image never reads DIAAGC: a weak magnet goes unseen"
-            ),
-        ),
-        pytest.param(
-            "strong",
-            marks=pytest.mark.xfail(
-                strict=True, reason="the image never reads DIAAGC: a strong magnet goes unseen"
-            ),
-        ),
-    ],
+    ["parity", "error", "weak", "strong"],
 )
 def test_an_encoder_fault_latches_encoder_and_cuts_the_coil_current(fault):
     """Within the firmware's filter of 3 consecutive bad frames (kEncoderFaultTicks): the

@@ -4,6 +4,8 @@ emulated USB, exactly as the host drives a board."""
 
 from __future__ import annotations
 
+import math
+
 import pytest
 from samd21_image import ideal_calibration_blob, image_path
 from sim_plain_client import matched_config, trajectory
@@ -34,8 +36,18 @@ def calibrated_image(url: str = "sil://?board=image") -> Link:
     return link
 
 
+Q2_HELD_RAD = 0.2  # the episodes hold q2 here while q1 flaps: the servo pulse is constant
+
+
+def flap(episode_id: int, frequency_hz: float = 1.0) -> P.LoadTrajectory:
+    """q1 flapping (sim_plain_client.trajectory), q2 held at Q2_HELD_RAD."""
+    t = trajectory(episode_id, frequency_hz=frequency_hz)
+    q2 = (Q2_HELD_RAD,) + (0.0,) * 16
+    return P.LoadTrajectory(**{**t.__dict__, "q2_coeffs_rad": q2})
+
+
 def episode(link: Link, episode_id: int = 1, **traj) -> P.Message:
-    link.request(trajectory(episode_id, **traj))
+    link.request(flap(episode_id, **traj))
     link.request(P.Start())
     return link.wait_for(P.EpisodeResult, timeout_s=20.0)
 
@@ -50,7 +62,9 @@ def image_episode():
         st = board.m.cycles.state
         st.off_max = 0
         res = episode(link, frequency_hz=1.0)
+        frames = [h for start, h in board.servo_pulses() if start > board.cycles - 48_000_000]
         return {
+            "servo_frames_last_s": frames,
             "faults_before": status.faults,
             "result": res,
             "off_max_cycles": int(st.off_max),
@@ -92,3 +106,16 @@ def test_an_episode_on_the_image_agrees_with_the_sil_within_the_drives_quantisat
 def test_no_interrupts_off_section_is_longer_than_5_us_in_normal_running(image_episode):
     assert image_episode["off_sections"] > 100  # the loop's locks were seen
     assert image_episode["off_max_cycles"] <= 240, image_episode["off_max_at"]
+
+
+def test_the_servo_pulse_is_exact_under_the_control_interrupts_load(image_episode):
+    """The q2 pulse of every servo frame in the episode's last second (q1 flapping: TC5 at its
+    heaviest) against the width the command asks, 1500 us + q2 x 2000 us / 270 degrees, in
+    degrees of q2. Goal < 0.5 degree. Measured: 0.000 degree (TC3's hardware PWM, to its 1/3 us
+    count); the image before the servo fix (the Servo library's software pulse in TC4's
+    interrupt) showed 3.4 degrees at rest (pulses 1498.5 .. 1525.0 us for 1500)."""
+    frames = image_episode["servo_frames_last_s"]
+    assert len(frames) >= 40  # 45.8 frames a second
+    want_us = 1500.0 + Q2_HELD_RAD * 2000.0 / math.radians(270.0)
+    err_deg = max(abs(h / 48.0 - want_us) for h in frames) * 270.0 / 2000.0
+    assert err_deg < 0.5

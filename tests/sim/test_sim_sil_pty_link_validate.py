@@ -108,11 +108,11 @@ def test_link_reports_byte_faults_and_delivers_only_what_the_device_sent():
     "case, expect",
     [
         ("ok", None),
-        ("coeff", "COEFF_BOUND"),
-        ("freq", "FREQ_RANGE"),
-        ("nan", "NOT_FINITE"),
-        ("peak", "Q1_LIMIT"),
-        ("q2", "Q2_LIMIT"),
+        ("coeff", P.NackCode.COEFF_BOUND),
+        ("freq", P.NackCode.FREQ_RANGE),
+        ("nan", P.NackCode.NOT_FINITE),
+        ("peak", P.NackCode.Q1_LIMIT),
+        ("q2", P.NackCode.Q2_LIMIT),
     ],
 )
 def test_the_firmwares_validator_is_callable_from_python(case, expect):
@@ -131,8 +131,8 @@ def test_the_firmwares_validator_is_callable_from_python(case, expect):
     elif case == "q2":
         q2[0], q2[1] = 1.0, 1.0
     check = validate_trajectory(f, q1, q2)
-    assert (check.code.name if check.code is not None else None) == expect
-    if expect == "Q1_LIMIT":
+    assert check.code is expect
+    if expect is P.NackCode.Q1_LIMIT:
         assert check.detail_value == pytest.approx(math.hypot(2.5, 2.5), abs=0.01)
 
 

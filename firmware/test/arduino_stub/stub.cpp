@@ -62,9 +62,14 @@ SPIClass SPI;
 void SPIClass::begin() {}
 void SPIClass::beginTransaction(SPISettings s) { g_stub.spi_clock = s.clock_; g_stub.spi_mode = s.data_mode_; }
 void SPIClass::endTransaction(void) {}
+// The AS5047D's pipeline: each frame answers the previous frame's command (the register read
+// now: ANGLECOM 0x3FFF = the angle, DIAAGC 0x3FFC = the diagnostics; anything else 0).
 uint16_t SPIClass::transfer16(uint16_t data) {
+  const uint16_t asked = static_cast<uint16_t>(g_stub.spi_last_command & 0x3FFFu);
   g_stub.spi_last_command = data;
-  uint16_t f = static_cast<uint16_t>(g_stub.encoder_angle14 & 0x3FFFu);
+  uint16_t f = 0;
+  if (asked == 0x3FFFu) f = static_cast<uint16_t>(g_stub.encoder_angle14 & 0x3FFFu);
+  if (asked == 0x3FFCu) f = static_cast<uint16_t>(g_stub.encoder_diag & 0x3FFFu);
   if (g_stub.encoder_error_flag) f |= 0x4000u;
   if (__builtin_popcount(f) & 1) f |= 0x8000u;  // even parity
   if (g_stub.encoder_bad_parity) f ^= 0x8000u;

@@ -24,6 +24,7 @@ struct StubState {
   uint8_t spi_mode = 0xFF;
   uint16_t spi_last_command = 0;
   uint16_t encoder_angle14 = 0;
+  uint16_t encoder_diag = 0x0180;  // DIAAGC: LF (offset compensation done), AGC 0x80
   bool encoder_error_flag = false;
   bool encoder_bad_parity = false;
   uint32_t irq_priority[32] = {};  // NVIC_SetPriority by IRQ number

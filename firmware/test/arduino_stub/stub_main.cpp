@@ -7,6 +7,7 @@
 
 #include <math.h>
 
+#include "board_conformance.h"
 #include "calibration.h"
 #include "flash_store.h"
 #include "mechaduino_board.h"
@@ -127,6 +128,29 @@ int main() {
   msgs = host_receive();
   pr::Status st;
   check(find(msgs, &st) && st.encoder_errors == 2, "two bad encoder frames counted");
+  check(g_stub.spi_last_command == 0xFFFF, "every read leaves ANGLECOM asked for the next one");
+
+  // The magnet too weak (MAGL), too strong (MAGH) or a CORDIC overflow: the read is bad; three
+  // in a row latch ENCODER (the core's filter) and cut the coils.
+  {
+    mechaduino::MechaduinoBoard b;
+    g_stub.encoder_angle14 = 321;
+    b.begin();
+    uint16_t a = 0;
+    mechaduino::As5047 enc;
+    enc.begin();
+    check(enc.read(&a) && a == 321 * 4, "a read with a good magnet: the angle");
+    bool all_bad = true;
+    for (uint16_t bit : {uint16_t{1u << 11}, uint16_t{1u << 10}, uint16_t{1u << 9}}) {
+      g_stub.encoder_diag = static_cast<uint16_t>(0x0180u | bit);
+      g_stub.encoder_angle14 = 999;
+      all_bad = all_bad && !enc.read(&a) && a == 321 * 4;
+    }
+    g_stub.encoder_diag = 0x0180;
+    check(all_bad, "MAGL, MAGH or COF in DIAAGC: a bad read, the last good angle kept");
+    check(enc.read(&a) && a == 999 * 4, "a good magnet again: good reads");
+    g_stub.encoder_angle14 = 1000;
+  }
 
   // Import an ideal table: stored, used, NO_CALIBRATION cleared.
   flaplab::CalibTable t;
@@ -319,6 +343,18 @@ int main() {
     run(3);
     check(find(host_receive(), &st) && st.state == pr::State::IDLE && st.faults == 0,
           "after the run: IDLE, no fault");
+  }
+
+  // The Mechaduino board passes the checks every backend passes (board_conformance.h).
+  {
+    mechaduino::MechaduinoBoard b;
+    b.begin();
+    const flaplab_test::ConformanceProbe probe{
+        [](void*) { return static_cast<int32_t>(TCC0->CCB[0].reg + TCC1->CCB[1].reg); }, nullptr, blob,
+        static_cast<uint16_t>(n)};
+    const uint32_t primask = __get_PRIMASK();
+    flaplab_test::check_board_conforms(b, probe, check);
+    check(__get_PRIMASK() == primask, "conformance (Mechaduino): lock/unlock restore the interrupt mask");
   }
 
   printf("firmware board layer (Arduino stub): %d passed, %d failed\n", g_passed, g_failed);

@@ -21,8 +21,8 @@ def _fields(msg) -> list[tuple[str, object]]:
 
 
 def _fmt(name: str, value) -> str:
-    if hasattr(value, "name"):
-        return value.name
+    if isinstance(value, P.WireEnum):
+        return str(value)
     if name == "schema_hash":
         return f"0x{value:08X}"
     if name.endswith("_rad") and "_per_" not in name and isinstance(value, float):

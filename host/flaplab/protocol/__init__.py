@@ -1,11 +1,15 @@
 """flaplab.protocol: the Python codec of the wire protocol (protocol/SPEC.md).
 
-Built at import from protocol/messages.toml (found through flaplab.paths.repo_root()):
+The names come from the generated flaplab.protocol.messages (protocol/gen_py.py), bound at
+import to protocol/messages.toml (flaplab.protocol.schema.default_path()):
 
     from flaplab import protocol as P
     P.PROTOCOL_VERSION, P.SCHEMA_HASH, P.MAX_PAYLOAD, P.MAX_HARMONICS, ...   constants
+    P.RECORDED_PERIODS_MAX, ...                    the [limits] the device enforces
     P.State, P.FaultBit, P.NackCode, P.DeviceKind, P.ResultStatus, P.CalibResult, P.LogLevel
-    P.Hello, P.Ack, P.Nack, P.LoadTrajectory, ...   one frozen dataclass per message (codec.py)
+                                                   WireEnum: compare members, str() is the name
+    P.MOVING_STATES                                frozenset of State members
+    P.Hello, P.Ack, P.Nack, P.LoadTrajectory, ...   one frozen dataclass per message
     P.MESSAGES["HELLO"], P.MESSAGE_TYPES[0x01]     the classes by name and by wire id
 
     wire = P.encode(P.Ping(token=7), seq=3)        one frame: COBS(header‖payload‖crc) ‖ 0x00
@@ -18,13 +22,15 @@ Built at import from protocol/messages.toml (found through flaplab.paths.repo_ro
 
 Errors (all FlaplabError): ProtocolError > EncodeError (bad field value), FrameError (.status),
 MessageError (.code: NackCode BAD_VERSION / UNKNOWN_TYPE / BAD_LENGTH, .frame).
-SCHEMA_HASH is computed by flaplab.protocol.schema, the code protocol/gen_cpp.py uses for the
-C++ header, so both codecs agree by construction (tests check the committed header too).
+SCHEMA_HASH is computed by flaplab.protocol.schema, the code protocol/gen_cpp.py and gen_py.py use
+for the C++ header and messages.py, so both codecs agree by construction (make test checks that
+the committed files are current; importing refuses a messages.py that does not match).
 """
 
 from __future__ import annotations
 
-from .codec import Message, build_enums, build_messages, is_finite_message, to_f32
+from . import messages as _messages
+from .codec import Message, WireEnum, bind_messages, is_finite_message, to_f32
 from .errors import EncodeError, FrameError, MessageError, ProtocolError
 from .framing import (
     CRC32_CHECK_VALUE,
@@ -38,31 +44,18 @@ from .framing import (
     crc32,
 )
 from .framing import FrameDecoder as _FrameDecoder
+from .messages import *  # noqa: F403  (the generated constants, enums and message classes)
+from .messages import MESSAGE_CLASSES, PROTOCOL_VERSION, NackCode
 from .schema import Schema, SchemaError, canonical_text, load_schema
 
 SCHEMA: Schema = load_schema()
-SCHEMA_HASH: int = SCHEMA.hash
-PROTOCOL_VERSION: int = SCHEMA.version
-MAX_PAYLOAD: int = SCHEMA.max_payload
-FRAMER = Framer(MAX_PAYLOAD, PROTOCOL_VERSION)
+bind_messages(SCHEMA, _messages)  # SchemaError if messages.py is stale
+FRAMER = Framer(SCHEMA.max_payload, PROTOCOL_VERSION)
 MAX_WIRE_BYTES: int = FRAMER.max_wire_bytes
 MAX_ENCODED_BYTES: int = FRAMER.max_encoded_bytes
 
-ENUMS = build_enums(SCHEMA)
-MESSAGES: dict[str, type[Message]] = build_messages(SCHEMA, ENUMS)
-MESSAGE_TYPES: dict[int, type[Message]] = {c.TYPE: c for c in MESSAGES.values()}
-
-globals().update(SCHEMA.constants)
-globals().update({cls.__name__: cls for cls in ENUMS.values()})
-globals().update({cls.__name__: cls for cls in MESSAGES.values()})
-State = ENUMS["state"]
-FaultBit = ENUMS["fault_bit"]
-NackCode = ENUMS["nack_code"]
-DeviceKind = ENUMS["device_kind"]
-ResultStatus = ENUMS["result_status"]
-CalibResult = ENUMS["calib_result"]
-LogLevel = ENUMS["log_level"]
-RE_SEQ_UNSOLICITED: int = SCHEMA.constants["RE_SEQ_UNSOLICITED"]
+MESSAGES: dict[str, type[Message]] = {c.NAME: c for c in MESSAGE_CLASSES}
+MESSAGE_TYPES: dict[int, type[Message]] = {c.TYPE: c for c in MESSAGE_CLASSES}
 
 
 class FrameDecoder(_FrameDecoder):
@@ -126,19 +119,16 @@ __all__ = [
     "FrameStatus",
     "Framer",
     "MAX_ENCODED_BYTES",
-    "MAX_PAYLOAD",
     "MAX_WIRE_BYTES",
     "MESSAGES",
     "MESSAGE_TYPES",
     "Message",
     "MessageError",
-    "PROTOCOL_VERSION",
     "ProtocolError",
-    "RE_SEQ_UNSOLICITED",
     "SCHEMA",
-    "SCHEMA_HASH",
     "Schema",
     "SchemaError",
+    "WireEnum",
     "canonical_text",
     "check_message",
     "cobs_decode",
@@ -151,12 +141,5 @@ __all__ = [
     "is_finite_message",
     "load_schema",
     "to_f32",
-    "State",
-    "FaultBit",
-    "NackCode",
-    "DeviceKind",
-    "ResultStatus",
-    "CalibResult",
-    "LogLevel",
-    *[c.__name__ for c in MESSAGES.values()],
+    *_messages.__all__,
 ]

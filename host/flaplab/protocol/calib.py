@@ -18,11 +18,11 @@ from dataclasses import dataclass
 
 from .errors import ProtocolError
 from .framing import crc32
+from .messages import CALIB_CHUNK_BYTES, CALIB_MAGIC
 
-CALIB_MAGIC = 0x42434C46  # "FLCB"
 BLOB_VERSION = 1
 HEADER = struct.Struct("<IHHb3xI")  # magic, blob_version, steps_per_rev, direction, reserved, crc
-CHUNK_BYTES = 32
+CHUNK_BYTES = CALIB_CHUNK_BYTES
 STEP_TOLERANCE = 0.20
 TURN = 65536
 

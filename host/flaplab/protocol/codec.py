@@ -1,13 +1,14 @@
-"""Typed message objects built from the schema, and their payload codec.
+"""The base of the message classes, their payload codec, and the wire enums' base.
 
-Every message of messages.toml becomes a frozen dataclass (HELLO -> Hello, LOAD_TRAJECTORY ->
-LoadTrajectory) with the fields in wire order and class attributes TYPE (wire id), NAME,
-SENDER ("device" | "host"), REPLY (the reply class or None) and SPEC (its schema.Message).
+Every message of messages.toml is a frozen dataclass in the generated flaplab.protocol.messages
+(HELLO -> Hello, LOAD_TRAJECTORY -> LoadTrajectory) with the fields in wire order and class
+attributes TYPE (wire id), NAME, SENDER ("device" | "host"); bind_messages adds REPLY (the reply
+class or None), SPEC (its schema.Message) and the layout.
 Values are checked and normalised when the object is made, so a message that exists encodes:
 ints must fit their type, f32 values are rounded to float32 (the object holds exactly what goes
 on the wire; NaN and inf are allowed: refusing them is the device's job), arrays are tuples of
 exactly their length, a bytes tail is bytes of at most max_len, and enum fields become the
-IntEnum member when the value has a name (else they stay a plain int).
+WireEnum member when the value has a name (else they stay a plain int).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from typing import Any, ClassVar
 
 from .errors import EncodeError
 from .schema import Message as MessageSpec
-from .schema import Schema
+from .schema import Schema, SchemaError
 
 _FMT = {
     "u8": "B",
@@ -46,10 +47,6 @@ _SCALAR, _ARRAY, _BYTES = 0, 1, 2  # field kinds of a message's decode plan
 F32_MAX = 3.4028234663852886e38
 
 
-def camel(name: str) -> str:
-    return "".join(p.capitalize() for p in name.lower().split("_"))
-
-
 def to_f32(x: float) -> float:
     """x rounded to the nearest float32 (EncodeError if finite but beyond the float32 range)."""
     try:
@@ -67,8 +64,8 @@ class Message:
     REPLY: ClassVar[type[Message] | None]
     SPEC: ClassVar[MessageSpec]
     _struct: ClassVar[struct.Struct]
-    _enums: ClassVar[dict[str, type[enum.IntEnum]]]
-    _plan: ClassVar[tuple[tuple[str, int, int, type[enum.IntEnum] | None], ...]]
+    _enums: ClassVar[dict[str, type[WireEnum]]]
+    _plan: ClassVar[tuple[tuple[str, int, int, type[WireEnum] | None], ...]]
 
     def __post_init__(self) -> None:
         for f in self.SPEC.fields:
@@ -172,65 +169,54 @@ def _check(msg: str, f, v, enum_cls):
     return v
 
 
-def build_enums(schema: Schema) -> dict[str, type[enum.IntEnum]]:
-    """IntEnum per schema enum, keyed by the schema name (fault_bit -> FaultBit)."""
-    return {name: enum.IntEnum(camel(name), dict(e.members)) for name, e in schema.enums.items()}
+class WireEnum(enum.IntEnum):
+    """An enum of the wire (flaplab.protocol.messages): compare members (`s is State.IDLE`);
+    str() and format() give the member's name. A wire value with no name stays a plain int."""
+
+    def __str__(self) -> str:
+        return self.name
+
+    def __format__(self, spec: str) -> str:
+        return format(self.name, spec)
 
 
-def build_messages(
-    schema: Schema, enums: dict[str, type[enum.IntEnum]]
-) -> dict[str, type[Message]]:
-    """A frozen dataclass per message, keyed by the message NAME."""
-    classes: dict[str, type[Message]] = {}
+def bind_messages(schema: Schema, module: Any) -> None:
+    """Bind the generated message classes of `module` (flaplab.protocol.messages) to their schema
+    entries: SPEC, the struct layout, the enum of each enum field, REPLY. Raises SchemaError if
+    the module no longer matches the schema (regenerate it: `make protocol-gen`)."""
+    stale = "flaplab/protocol/messages.py does not match protocol/messages.toml"
+    if module.SCHEMA_HASH != schema.hash:
+        raise SchemaError(
+            f"{stale} (schema hash 0x{module.SCHEMA_HASH:08X}, the schema's 0x{schema.hash:08X}): "
+            "run `make protocol-gen`"
+        )
+    enums: dict[str, type[WireEnum]] = module.ENUM_CLASSES
+    classes = {cls.NAME: cls for cls in module.MESSAGE_CLASSES}
+    if set(classes) != set(schema.messages_by_name):
+        raise SchemaError(f"{stale} (messages): run `make protocol-gen`")
     for spec in schema.messages:
-        fields = []
-        for f in spec.fields:
-            if f.is_bytes:
-                fields.append((f.name, bytes, dataclasses.field(default=b"")))
-            elif f.is_array:
-                fields.append((f.name, tuple, dataclasses.field(default=(0.0,) * f.count)))
-            elif f.scalar == "f32":
-                fields.append((f.name, float, dataclasses.field(default=0.0)))
-            else:
-                default = enums[f.enum](schema.enums[f.enum].members[0][1]) if f.enum else 0
-                fields.append((f.name, int, dataclasses.field(default=default)))
+        cls = classes[spec.name]
+        names = [f.name for f in dataclasses.fields(cls)]
+        if names != [f.name for f in spec.fields] or cls.TYPE != spec.id:
+            raise SchemaError(f"{stale} ({spec.name}): run `make protocol-gen`")
         fmt = "<" + "".join(
             (f"{f.count}{_FMT[f.scalar]}" if f.is_array else _FMT[f.scalar])
             for f in spec.fields
             if not f.is_bytes
         )
-        doc = spec.doc.strip() or f"{spec.name} message (sent by the {spec.sender})."
-        cls = dataclasses.make_dataclass(
-            camel(spec.name),
-            fields,
-            bases=(Message,),
-            frozen=True,
-            namespace={
-                "TYPE": spec.id,
-                "NAME": spec.name,
-                "SENDER": spec.sender,
-                "SPEC": spec,
-                "REPLY": None,
-                "_struct": struct.Struct(fmt),
-                "_enums": {f.name: enums[f.enum] for f in spec.fields if f.enum},
-                "_plan": tuple(
-                    (
-                        f.name,
-                        _BYTES if f.is_bytes else _ARRAY if f.is_array else _SCALAR,
-                        f.count,
-                        enums[f.enum] if f.enum else None,
-                    )
-                    for f in spec.fields
-                ),
-                "__doc__": doc,
-            },
+        cls.SPEC = spec
+        cls.REPLY = classes[spec.reply] if spec.reply else None
+        cls._struct = struct.Struct(fmt)
+        cls._enums = {f.name: enums[f.enum] for f in spec.fields if f.enum}
+        cls._plan = tuple(
+            (
+                f.name,
+                _BYTES if f.is_bytes else _ARRAY if f.is_array else _SCALAR,
+                f.count,
+                enums[f.enum] if f.enum else None,
+            )
+            for f in spec.fields
         )
-        cls.__module__ = "flaplab.protocol"
-        classes[spec.name] = cls
-    for spec in schema.messages:
-        if spec.reply:
-            classes[spec.name].REPLY = classes[spec.reply]
-    return classes
 
 
 def is_finite_message(msg: Message) -> bool:

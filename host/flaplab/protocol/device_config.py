@@ -80,7 +80,7 @@ CONFIG_FIELDS: tuple[ConfigField, ...] = (
         range="[0, effort_max_counts]",
         fixed_scale=65536,
         host=None,
-        doc="anti-windup clamp of the integral term (default: the effort limit; more only winds up)",
+        doc="anti-windup clamp of the integral term (default = the effort limit)",
     ),
     ConfigField(
         index=5,
@@ -204,8 +204,8 @@ class ControllerFields:
     # 1 - exp(-2 pi fc / rate), q16)
     d_cutoff_hz: float | None = None
 
-    # count, [0, effort_max_counts], default 115.0: anti-windup clamp of the integral term (default:
-    # the effort limit; more only winds up)
+    # count, [0, effort_max_counts], default 115.0: anti-windup clamp of the integral term (default
+    # = the effort limit)
     integral_limit_counts: float | None = None
 
     # count, [-10000, 10000], default 0.0: gravity compensation gain * sin(q1); the board sets its

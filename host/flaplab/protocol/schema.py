@@ -10,10 +10,10 @@ schema hash). Everything here is data; the codec is in flaplab.protocol.codec.
 Schema hash: CRC-32/ISO-HDLC of the canonical text (`canonical_text`), UTF-8. The canonical text
 lists, one item per line and in file order, the protocol section, the constants, every enum
 member and every message with its id, sender, reply and fields (name:type[:enum][:max_len]).
-Comments, docs and formatting do not change it; any change on the wire does. The device config's
-units, ranges and defaults ([[config]]), the [limits] rules, the [state_sets] and the fields'
-`scale` (which the _qN in a field's name fixes) are not on the wire and not in the hash; a message
-that takes its fields from the config (`then = "config"`) hashes exactly as if it listed them.
+Comments, docs and formatting do not change it; any change on the wire does. Not on the wire and
+not in the hash: the device config's units, ranges and defaults ([[config]]), the [limits] rules,
+the [units], the [state_sets] and the fields' `scale` (which the _qN in a field's name fixes); a
+message that takes its fields from the config (`then = "config"`) hashes as if it listed them.
 """
 
 from __future__ import annotations
@@ -157,6 +157,7 @@ class Schema:
     config: tuple[ConfigField, ...] = ()
     limits: dict[str, int] = field(default_factory=dict)  # [limits]: rules, not hashed
     state_sets: dict[str, tuple[str, ...]] = field(default_factory=dict)  # [state_sets]
+    units: dict[str, float] = field(default_factory=dict)  # [units]: not hashed
 
 
 def default_path() -> Path:
@@ -336,6 +337,11 @@ def parse_schema(text: str, origin: str = "messages.toml") -> Schema:
     for k, v in limits.items():
         if not _NAME.match(k) or not isinstance(v, int) or isinstance(v, bool) or k in constants:
             raise SchemaError(f"{origin}: limit {k} must be an integer not named like a constant")
+    units = dict(data.get("units", {}))
+    for k, v in units.items():
+        if not _NAME.match(k) or isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise SchemaError(f"{origin}: unit {k} must be a number")
+    units = {k: float(v) for k, v in units.items()}
     enums: dict[str, Enum] = {}
     for ename, members in data.get("enums", {}).items():
         items = tuple((k, v) for k, v in members.items())
@@ -411,6 +417,7 @@ def parse_schema(text: str, origin: str = "messages.toml") -> Schema:
         config,
         limits,
         state_sets,
+        units,
     )
     object.__setattr__(schema, "hash", schema_hash(schema))
     return schema

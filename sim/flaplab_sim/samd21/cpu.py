@@ -336,22 +336,30 @@ class Machine:
         uc = self.uc
         st = self.cycles.state
         ev = self._events
+        nv = self.nvic
+        pc = uc.reg_read(A.UC_ARM_REG_PC)
         while True:
             while ev and ev[0][0] <= st.cycles:
                 _, _, fn = heapq.heappop(ev)
                 fn()
             if st.cycles >= cycle:
                 return
-            self.maybe_take_exception()
+            if nv.pending & nv.enabled or nv.sys_pending:
+                if self.maybe_take_exception():
+                    pc = st.resume_pc
+            else:
+                st.irq_pending = 0
             st.stop_at = min(cycle, ev[0][0]) if ev else cycle
             st.stopped_by = 0
-            pc = uc.reg_read(A.UC_ARM_REG_PC)
             try:
                 uc.emu_start(pc | 1, 0xFFFFFFFF)
                 if st.n_returned:
                     self._after_returns()
                 if self._flash_arm is not None:
                     self._apply_flash_arm()
+                # where to go on: the block the hook stopped before, else (a stop from a
+                # callback, an exception return) the CPU's PC
+                pc = st.resume_pc if st.stopped_by == 1 else uc.reg_read(A.UC_ARM_REG_PC)
                 if st.fault_intno:
                     intno, st.fault_intno = st.fault_intno, 0
                     raise EmulationError(

@@ -55,6 +55,7 @@ typedef struct {
   uint64_t trace_n;
   uint32_t fault_intno;     /* a CPU exception other than a return: the emulation stops */
   uint64_t fault_pc;
+  uint64_t resume_pc;       /* where to resume after a stop at a block (or an entry) */
 } cyc_state;
 
 static inline uint64_t cost_between(const cyc_state *s, uint64_t a, uint64_t b) {
@@ -73,6 +74,7 @@ void cyc_block(uc_engine *uc, uint64_t addr, uint32_t size, void *user) {
     /* A stop requested here comes before the block runs: the block is not charged, and the
        emulation resumes at its start. */
     s->stopped_by = 1;
+    s->resume_pc = addr;
     uc_emu_stop(uc);
     return;
   }
@@ -160,6 +162,7 @@ int cyc_try_enter(uc_engine *uc, cyc_state *s, uint32_t exc, uint32_t prio) {
   uc_mem_read(uc, s->vtor + 4 * exc, &handler, 4);
   handler |= 1;
   uc_reg_write(uc, UC_ARM_REG_PC, &handler);
+  s->resume_pc = handler & ~1u;
   s->active[s->depth] = exc;
   s->active_prio[s->depth] = prio;
   s->active_since[s->depth] = s->cycles;

@@ -81,6 +81,7 @@ class CycState(ctypes.Structure):
         ("trace_n", ctypes.c_uint64),
         ("fault_intno", ctypes.c_uint32),
         ("fault_pc", ctypes.c_uint64),
+        ("resume_pc", ctypes.c_uint64),
     ]
 
 

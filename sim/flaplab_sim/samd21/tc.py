@@ -39,6 +39,7 @@ class Tc(Peripheral):
         self._fell: int | None = None  # count at which WO[0] fell this frame
         self.pulses: list[tuple[int, int]] = []  # (frame start cycle, high cycles)
         self.on_match: Callable[[int], None] | None = None  # called at each MC0 (cycle)
+        self._config()
         r = self.reg
         r("CTRLA", 0x00, 2, on_read=lambda: self.ctrla, on_write=self._ctrla)
         r("READREQ", 0x02, 2, on_write=lambda v: None, on_read=lambda: 0)
@@ -66,11 +67,16 @@ class Tc(Peripheral):
 
     @property
     def presc(self) -> int:
-        return PRESCALERS[(self.ctrla >> 8) & 7]
+        return self._presc
 
     @property
     def top(self) -> int:
-        return self.cc[0] if self.wavegen in (MFRQ, MPWM) else 0xFFFF
+        return self._top
+
+    def _config(self) -> None:
+        self._presc = PRESCALERS[(self.ctrla >> 8) & 7]
+        self._top = self.cc[0] if self.wavegen in (MFRQ, MPWM) else 0xFFFF
+        self._next_event = -1  # recomputed by the next sync
 
     def period_cycles(self) -> int:
         return (self.top + 1) * self.presc
@@ -85,6 +91,7 @@ class Tc(Peripheral):
         was = self.enabled
         self._sync(now)
         self.ctrla = v & 0x3F6F
+        self._config()
         if self.enabled and not was:
             self.t0, self.c0 = now, 0
             self._synced = now
@@ -96,11 +103,13 @@ class Tc(Peripheral):
         self._sync(now)
         self.c0 = self.count(now)
         self.t0 = now
+        self._next_event = -1
 
     def _count_w(self, v: int) -> None:
         now = self.m.now
         self._sync(now)
         self.c0, self.t0 = v & 0xFFFF, now
+        self._config()
         self._schedule()
 
     def _cc_w(self, i: int, v: int) -> None:
@@ -110,6 +119,7 @@ class Tc(Peripheral):
             if i == 0 and self.wavegen == NPWM and self._fell is None and self.c0 >= self.cc[0]:
                 self._fell = self.cc[0]  # the old compare already passed: the edge happened
         self.cc[i] = v & 0xFFFF
+        self._config()
         self._schedule()
 
     def _intenset(self, v: int) -> None:
@@ -147,14 +157,15 @@ class Tc(Peripheral):
 
     def _next_hit(self, v: int, after: int) -> int:
         """First cycle > after at which the count becomes v."""
-        p = self.top + 1
-        if v > self.top:
+        top = self._top
+        if v > top:
             return 1 << 62
-        n0 = (v - self.c0) % p
-        base = self.t0 + n0 * self.presc
+        presc = self._presc
+        p = top + 1
+        base = self.t0 + ((v - self.c0) % p) * presc
         if base > after:
             return base
-        span = p * self.presc
+        span = p * presc
         return base + ((after - base) // span + 1) * span
 
     def _sync(self, now: int) -> None:
@@ -162,6 +173,10 @@ class Tc(Peripheral):
         if not self.enabled or now <= self._synced:
             return
         last = self._synced
+        nxt = self._next_event
+        if 0 <= nxt and now < nxt:  # nothing happened since the last sync
+            self._synced = now
+            return
         ovf = self._next_hit(0, last)
         while ovf <= now:  # frames end (few per sync: the servo frame is 21.8 ms)
             self.flags |= OVF
@@ -178,11 +193,16 @@ class Tc(Peripheral):
             if self.period_cycles() > now - ovf:
                 break
             ovf = self._next_hit(0, ovf)
-        if self._next_hit(self.cc[0], last) <= now:
+        m0 = self._next_hit(self.cc[0], last)
+        if m0 <= now:
             self.flags |= MC0
-        if self._next_hit(self.cc[1], last) <= now:
+        m1 = self._next_hit(self.cc[1], last)
+        if m1 <= now:
             self.flags |= MC1
         self._synced = now
+        self._next_event = min(
+            self._next_hit(0, now), self._next_hit(self.cc[0], now), self._next_hit(self.cc[1], now)
+        )
 
     def _schedule(self, after: int | None = None) -> None:
         """Schedule the next enabled match/overflow after `after` (default now; a fired event

@@ -1,18 +1,19 @@
 """A USB host (a PC's host controller and its CDC-ACM driver) for the emulated USB device.
 
-It enumerates the device as an operating system does, one transaction at a time on the
-emulator's clock: bus reset, GET_DESCRIPTOR(device, 64), SET_ADDRESS, GET_DESCRIPTOR(device),
+It enumerates the device as an operating system does, one transaction at a time on the emulator's
+clock: bus reset, GET_DESCRIPTOR(device, 64), SET_ADDRESS, GET_DESCRIPTOR(device),
 GET_DESCRIPTOR(configuration, 9) then the whole configuration, the language and product strings,
 SET_CONFIGURATION(1), and the CDC class requests SET_LINE_CODING (115200 8N1) and
 SET_CONTROL_LINE_STATE (DTR | RTS) on the communication interface it found in the configuration.
-Each stage is retried while the device NAKs (its interrupt handler prepares the answer); a STALL
-or a malformed descriptor stops the emulation with what went wrong.
+Each stage is retried while the device NAKs (its interrupt handler prepares the answer); a STALL or
+a malformed descriptor stops the emulation with what went wrong.
 
-Then it moves bytes: `write(data)` queues host-to-device bytes sent as bulk OUT packets of 64
-bytes (retried while the device's bank is full); bulk IN is polled and what arrives is
-`read()`. A start of frame every 1 ms. Test knobs: `attach_at` (the cycle at which a host is
-plugged in: until then the device is powered but never reset nor configured) and `reading`
-(False: the host stops reading, as when no program has the port open or it hangs).
+Then it moves bytes: `write(data)` queues host-to-device bytes sent as bulk OUT packets of 64 bytes
+(retried every 40 us while the device's bank is full); bulk IN is polled, again at once after a
+packet and in the next frame after a NAK, and what arrives is `read()`. A start of frame every 1
+ms. Test knobs: `attach_at` (the cycle at which a host is plugged in: until then the device is
+powered but never reset nor configured) and `reading` (False: the host stops reading, as when no
+program has the port open or it hangs).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from .usb import UsbDevice
 CPU_HZ = 48_000_000
 FRAME = CPU_HZ // 1000  # 1 ms
 TRANSACTION = 48 * 20  # 20 us between transactions of one transfer
-POLL_NAK = 48 * 125  # a NAKed bulk endpoint is polled again after 125 us
+POLL_NAK = FRAME  # a NAKed bulk IN is polled again in the next frame (as a host's 1 ms URBs)
 BULK_GAP = 48 * 45  # one 64-byte full-speed packet on the bus
 
 
@@ -51,6 +52,7 @@ class UsbHost:
         self.in_packets = 0
         self.out_packets = 0
         self._script = None
+        self._out_idle = False
         self.m.at(max(attach_at, 0), self._frame)
 
     # ---- the frame clock ----
@@ -73,7 +75,8 @@ class UsbHost:
         except StopIteration:
             self.state = "configured"
             self.m.at(self.m.now + TRANSACTION, self._bulk_in)
-            self.m.at(self.m.now + TRANSACTION, self._bulk_out)
+            self._out_idle = True
+            self._wake_out()
             return
         self.m.at(self.m.now + delay, self._step)
 
@@ -179,10 +182,15 @@ class UsbHost:
         else:
             self.m.at(now + POLL_NAK, self._bulk_in)
 
+    def _wake_out(self) -> None:
+        if self._out_idle and self.tx and self.state == "configured":
+            self._out_idle = False
+            self.m.at(self.m.now + TRANSACTION, self._bulk_out)
+
     def _bulk_out(self) -> None:
         now = self.m.now
         if not self.tx:
-            self.m.at(now + POLL_NAK, self._bulk_out)
+            self._out_idle = True  # woken by write()
             return
         pkt = self.tx[0][:64]
         st = self.dev.out(self.address, self.ep_out, pkt)
@@ -195,7 +203,7 @@ class UsbHost:
             self.out_packets += 1
             self.m.at(now + BULK_GAP, self._bulk_out)
         else:
-            self.m.at(now + POLL_NAK, self._bulk_out)
+            self.m.at(now + 2 * TRANSACTION, self._bulk_out)  # the device's bank is still full
 
     # ---- the application's side (the serial port) ----
     @property
@@ -205,6 +213,7 @@ class UsbHost:
     def write(self, data: bytes) -> int:
         if data:
             self.tx.append(bytes(data))
+            self._wake_out()
         return len(data)
 
     def read(self) -> bytes:

@@ -26,7 +26,7 @@ struct Config {
   float kd_counts_s_per_rad = 80.000048088f;
   // Hz, (0, loop_rate_hz * 0.5): derivative low-pass cutoff (ControlFx d_alpha_q16 = 1 - exp(-2 pi fc / rate), q16)
   float d_cutoff_hz = 30.0f;
-  // count, [0, effort_max_counts]: anti-windup clamp of the integral term (default: the effort limit; more only winds up)
+  // count, [0, effort_max_counts]: anti-windup clamp of the integral term (default = the effort limit)
   float integral_limit_counts = 115.0f;
   // count, [-10000, 10000]: gravity compensation gain * sin(q1); the board sets its default (SIL: plant-matched)
   float gravity_gain_counts = 0.0f;

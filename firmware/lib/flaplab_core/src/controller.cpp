@@ -139,7 +139,7 @@ void Controller::begin_rest_blend(uint8_t new_state) {
 // The board stops the run; CALIB_DONE(ABORTED) is posted; the device is IDLE (latch() then
 // moves it to FAULT when a fault caused the abort).
 void Controller::abort_calibration() {
-  board_->calib_abort();
+  if (Calibrator* cal = board_->calibrator()) cal->calib_abort();
   calib_outcome_ = CalibOutcome{calib_result::ABORTED, 0, 0.0f};
   calib_done_pending_ = true;
   state_ = state::IDLE;
@@ -235,7 +235,9 @@ void Controller::tick() {
 // A calibration run owns the motor: the board steps it until it reports the outcome.
 void Controller::calibration_step() {
   CalibOutcome o;
-  if (!board_->calib_tick(&o)) return;
+  Calibrator* cal = board_->calibrator();  // CALIBRATING only with one (calib_run)
+  if (cal && !cal->calib_tick(&o)) return;
+  if (!cal) o = CalibOutcome{calib_result::ABORTED, 0, 0.0f};
   calib_outcome_ = o;
   calib_done_pending_ = true;
   // A valid new table clears NO_CALIBRATION (Core, when it sends CALIB_DONE); any other
@@ -537,13 +539,14 @@ CommandReply Controller::apply_config(const Config& cfg, const ControlFx& fx) {
 
 CommandReply Controller::calib_run() {
   CommandReply r;
-  if (!board_->calibration_supported()) {
+  Calibrator* cal = board_->calibrator();
+  if (cal == nullptr) {
     r.nack = nack::UNSUPPORTED;
   } else if (faults_ & ~fault::NO_CALIBRATION) {
     r.nack = nack::FAULT_ACTIVE;
   } else if (state_ != state::IDLE && state_ != state::FAULT) {
     r.nack = nack::BUSY;
-  } else if (!board_->calib_begin()) {
+  } else if (!cal->calib_begin()) {
     r.nack = nack::BUSY;
   } else {
     state_ = state::CALIBRATING;

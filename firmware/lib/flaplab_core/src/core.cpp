@@ -100,7 +100,8 @@ pr::Hello Core::make_hello(uint16_t re_seq) const {
   h.effort_max_counts = info_.limits.effort_max_counts;
   h.max_payload = static_cast<uint16_t>(pr::MAX_PAYLOAD);
   h.queue_capacity = static_cast<uint8_t>(kQueueCapacity);
-  h.flags = board_.calibration_valid() ? kHelloCalibrationValid : 0;
+  const Calibrator* cal = board_.calibrator();
+  h.flags = (cal == nullptr || cal->calibration_valid()) ? kHelloCalibrationValid : 0;
   return h;
 }
 
@@ -228,14 +229,19 @@ CommandReply Core::locked(CommandReply (Controller::*command)()) {
   return (ctl_.*command)();
 }
 
+DeviceStatus Core::status() const {
+  Lock lock(board_);
+  return DeviceStatus{ctl_.state(), ctl_.faults()};
+}
+
 uint8_t Core::locked_state() const {
   Lock lock(board_);
   return ctl_.state();
 }
 
 void Core::latch_missing_calibration() {
-  if (board_.calibration_supported() && !board_.calibration_valid())
-    ctl_.latch_from_loop(fault::NO_CALIBRATION);
+  const Calibrator* cal = board_.calibrator();
+  if (cal && !cal->calibration_valid()) ctl_.latch_from_loop(fault::NO_CALIBRATION);
 }
 
 void Core::clear_no_calibration() {
@@ -348,14 +354,15 @@ void Core::on_get_result(const pr::GetResult& m) {
 }
 
 void Core::on_calib_read(const pr::CalibRead& m) {
-  const uint16_t size = board_.calib_blob_size();
-  const uint16_t chunks =
-      static_cast<uint16_t>((size + pr::CALIB_CHUNK_BYTES - 1) / pr::CALIB_CHUNK_BYTES);
-  if (!board_.calibration_supported()) {
+  const Calibrator* cal = board_.calibrator();
+  if (cal == nullptr) {
     reply_nack(nack::UNSUPPORTED);
     return;
   }
-  if (size == 0 || !board_.calibration_valid()) {
+  const uint16_t size = cal->calib_blob_size();
+  const uint16_t chunks =
+      static_cast<uint16_t>((size + pr::CALIB_CHUNK_BYTES - 1) / pr::CALIB_CHUNK_BYTES);
+  if (size == 0 || !cal->calibration_valid()) {
     reply_nack(nack::CALIB_INVALID);
     return;
   }
@@ -371,7 +378,7 @@ void Core::on_calib_read(const pr::CalibRead& m) {
   const uint16_t n = static_cast<uint16_t>(
       static_cast<uint32_t>(size - off) < pr::CALIB_CHUNK_BYTES ? size - off : pr::CALIB_CHUNK_BYTES);
   d.data_len = static_cast<uint8_t>(n);
-  if (!board_.calib_blob_read(d.data, off, n)) {
+  if (!cal->calib_blob_read(d.data, off, n)) {
     reply_nack(nack::CALIB_INVALID);
     return;
   }
@@ -379,7 +386,8 @@ void Core::on_calib_read(const pr::CalibRead& m) {
 }
 
 void Core::on_calib_write(const pr::CalibWrite& m) {
-  if (!board_.calibration_supported()) {
+  Calibrator* cal = board_.calibrator();
+  if (cal == nullptr) {
     reply_nack(nack::UNSUPPORTED);
     return;
   }
@@ -413,7 +421,7 @@ void Core::on_calib_write(const pr::CalibWrite& m) {
   const uint16_t total = static_cast<uint16_t>(m.chunk * pr::CALIB_CHUNK_BYTES + m.data_len);
   calib_next_chunk_ = 0;
   calib_chunks_ = 0;
-  const int rule = board_.calib_blob_write(calib_blob_, total);
+  const int rule = cal->calib_blob_write(calib_blob_, total);
   if (rule >= 0) {
     reply_nack(nack::CALIB_INVALID, static_cast<int16_t>(rule));
     return;

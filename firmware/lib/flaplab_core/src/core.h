@@ -34,6 +34,12 @@ constexpr size_t kTxBufferBytes = 1536;
 constexpr size_t kTelemetryReserveBytes = 512;   // tx room kept free for replies
 constexpr size_t kCalibBlobMaxBytes = 1024;
 
+// The device state and latched faults, as a board shows them (an LED).
+struct DeviceStatus {
+  uint8_t state;    // protocol enum state
+  uint32_t faults;  // the sticky fault word
+};
+
 struct DeviceInfo {
   uint8_t device_kind;           // protocol enum device_kind
   BoardLimits limits;            // loop rate (the board's true timer rate) and hard limits
@@ -48,6 +54,11 @@ class Core {
   void boot();
   void tick() { ctl_.tick(); }
   void poll();
+  // Tick context, after tick(): the board found this tick late (its timer had already fired
+  // again); counted, and LOOP_OVERRUN latched at the next tick.
+  void note_loop_overrun() { ctl_.note_loop_overrun(); }
+  // Loop context: state and faults, read under the board lock.
+  DeviceStatus status() const;
 
   // The board's defaults (Config{} with this board's gravity gain).
   Config default_config() const;

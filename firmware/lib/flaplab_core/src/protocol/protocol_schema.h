@@ -258,6 +258,9 @@ constexpr uint32_t UNRECORDED_HALF_PERIODS_MAX = 8u;
 constexpr uint32_t RECORDED_PERIODS_MIN = 1u;
 constexpr uint32_t RECORDED_PERIODS_MAX = 8u;
 
+// What the device units are (messages.toml [units]; not on the wire).
+constexpr float AMPS_PER_COUNT = 0.0086f;
+
 // Which side sends a message.
 enum class Sender : uint8_t { DEVICE = 0, HOST = 1 };
 
@@ -699,7 +702,7 @@ struct Config {
   float ki_counts_per_rad_s = 0;  // integral gain
   float kd_counts_s_per_rad = 0;  // derivative gain, on the measurement
   float d_cutoff_hz = 0;  // derivative low-pass cutoff (ControlFx d_alpha_q16 = 1 - exp(-2 pi fc / rate), q16)
-  float integral_limit_counts = 0;  // anti-windup clamp of the integral term (default: the effort limit; more only winds up)
+  float integral_limit_counts = 0;  // anti-windup clamp of the integral term (default = the effort limit)
   float gravity_gain_counts = 0;  // gravity compensation gain * sin(q1); the board sets its default (SIL: plant-matched)
   float effort_limit_counts = 0;  // q1 effort clamp (~1 A on the Mechaduino)
   float q1_limit_rad = 0;  // q1 position limit (+-180 deg): POSITION_LIMIT fault, trajectory bound
@@ -1294,7 +1297,7 @@ struct SetConfig {
   float ki_counts_per_rad_s = 0;  // integral gain
   float kd_counts_s_per_rad = 0;  // derivative gain, on the measurement
   float d_cutoff_hz = 0;  // derivative low-pass cutoff (ControlFx d_alpha_q16 = 1 - exp(-2 pi fc / rate), q16)
-  float integral_limit_counts = 0;  // anti-windup clamp of the integral term (default: the effort limit; more only winds up)
+  float integral_limit_counts = 0;  // anti-windup clamp of the integral term (default = the effort limit)
   float gravity_gain_counts = 0;  // gravity compensation gain * sin(q1); the board sets its default (SIL: plant-matched)
   float effort_limit_counts = 0;  // q1 effort clamp (~1 A on the Mechaduino)
   float q1_limit_rad = 0;  // q1 position limit (+-180 deg): POSITION_LIMIT fault, trajectory bound

@@ -1,0 +1,76 @@
+// The SIL's board: the Mechaduino's part played on the PC (sil_board.cpp runs the core with it
+// in lockstep with a plant): measured q1 in, effort and q2 out, serial bytes through bounded
+// buffers like the board's USB endpoint. No calibrator (the SIL has no stepper table). PC code:
+// heap and double allowed. In a header so the board conformance test runs on it too.
+#ifndef FLAPLAB_SIL_BOARD_H
+#define FLAPLAB_SIL_BOARD_H
+
+#include <math.h>
+#include <string.h>
+
+#include <vector>
+
+#include "board.h"
+
+namespace flaplab_sil {
+
+constexpr size_t kRxCapacity = 4096;       // the device's receive buffer
+constexpr size_t kTxCapacity = 1 << 20;    // bytes the "USB link" holds before the core must wait
+constexpr double kQ16 = 65536.0;
+
+class SilBoard final : public flaplab::Board {
+ public:
+  bool read_q1(int32_t* q1_q16) override {
+    double v = q1_meas_rad * kQ16;
+    if (!(v == v)) v = 0.0;  // NaN from a broken plant: report as a bad frame below
+    if (v > 2.0e9) v = 2.0e9;
+    if (v < -2.0e9) v = -2.0e9;
+    const bool ok = isfinite(q1_meas_rad);
+    if (ok) last_good_q16 = static_cast<int32_t>(lround(v));
+    *q1_q16 = last_good_q16;
+    return ok;
+  }
+  void write_q1_effort(int32_t u_q8) override { u_q8_ = u_q8; }
+  void write_q2_angle(int32_t q2_q16) override { q2_q16_ = q2_q16; }
+
+  size_t serial_read(uint8_t* buf, size_t cap) override {
+    const size_t avail = rx.size() - rx_head;
+    const size_t n = avail < cap ? avail : cap;
+    if (n) {
+      memcpy(buf, rx.data() + rx_head, n);
+      rx_head += n;
+      if (rx_head == rx.size()) {
+        rx.clear();
+        rx_head = 0;
+      }
+    }
+    return n;
+  }
+  size_t serial_write(const uint8_t* buf, size_t n) override {
+    const size_t room = kTxCapacity - tx_pending();
+    const size_t k = n < room ? n : room;
+    tx.insert(tx.end(), buf, buf + k);
+    return k;
+  }
+  size_t rx_pending() const { return rx.size() - rx_head; }
+  size_t tx_pending() const { return tx.size() - tx_head; }
+  void clear_io() {
+    rx.clear();
+    rx_head = 0;
+    tx.clear();
+    tx_head = 0;
+  }
+
+  double q1_meas_rad = 0.0;
+  int32_t last_good_q16 = 0;
+  int32_t u_q8_ = 0;
+  int32_t q2_q16_ = 0;
+  std::vector<uint8_t> rx;
+  size_t rx_head = 0;
+  std::vector<uint8_t> tx;
+  size_t tx_head = 0;
+};
+
+}  // namespace flaplab_sil
+
+#endif  // FLAPLAB_SIL_BOARD_H
