@@ -483,8 +483,8 @@ class RigSession:
                 if code in OOB_CODES:
                     limit = None
                     if self._limits_rad is not None:
-                        q1 = code is P.NackCode.Q1_LIMIT
-                        limit = self._limits_rad[0] if q1 else self._limits_rad[1]
+                        on_q1 = code is P.NackCode.Q1_LIMIT
+                        limit = self._limits_rad[0] if on_q1 else self._limits_rad[1]
                     raise OutOfBoundsNack(
                         code, int(nack.detail_index), float(nack.detail_value), limit, self.name
                     ) from None

@@ -359,7 +359,7 @@ def parse_schema(text: str, origin: str = "messages.toml") -> Schema:
         if bad:
             raise SchemaError(f"{origin}: state set {sname} names unknown states {bad}")
         state_sets[sname] = tuple(members)
-    hello = next((m for m in data.get("message", []) if m.get("name") == "HELLO"), {})
+    hello: dict = next((m for m in data.get("message", []) if m.get("name") == "HELLO"), {})
     refs = {f.get("name") for f in hello.get("fields", []) if f.get("type") == "f32"}
     config = _parse_config(origin, data.get("config", []), refs)
     config_wire = tuple(Field(c.name, c.type, c.type, 1, None, c.doc) for c in config)
