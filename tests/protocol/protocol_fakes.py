@@ -123,7 +123,7 @@ class FakeDevice:
         if isinstance(msg, P.GetStatus):
             return P.Status(re_seq=seq, state=P.State.IDLE, queued=len(self.queued))
         if isinstance(msg, P.LoadTrajectory):
-            if not 1 <= msg.recorded_periods <= 8:
+            if not P.RECORDED_PERIODS_MIN <= msg.recorded_periods <= P.RECORDED_PERIODS_MAX:
                 return P.Nack(
                     re_seq=seq,
                     re_type=msg.TYPE,
