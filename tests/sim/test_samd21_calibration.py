@@ -73,7 +73,7 @@ def test_a_calibration_run_completes_valid_and_survives_export_upload_import(tmp
             abs(((a - b + 32768) % 65536) - 32768) for a, b in zip(table.points, ideal, strict=True)
         ]
         assert max(err) < 65536 / 200 / 10
-        configure(link, gravity_gain_counts=0.0)
+        configure(link, gravity_gain_counts=0.0, blend_s=0.2)
         before = rest_q1(link, 1)
         device = link.port.device
         device.upload()  # a new upload erases the table
@@ -82,7 +82,7 @@ def test_a_calibration_run_completes_valid_and_survives_export_upload_import(tmp
         import_table(link, blob)
         assert link.request(P.GetStatus()).faults == 0
         assert export_table(link) == blob  # the table comes back
-        configure(link, gravity_gain_counts=0.0)
+        configure(link, gravity_gain_counts=0.0, blend_s=0.2)
         after = rest_q1(link, 2)
     assert before and after
     assert max(abs(a - b) for a, b in zip(before, after, strict=False)) < 1e-3  # same angle

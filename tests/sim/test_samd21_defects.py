@@ -34,7 +34,7 @@ def test_a_motor_pushing_the_wrong_way_is_a_runaway_that_cuts_the_current():
     saturates with a growing error: RUNAWAY, and the coils carry nothing."""
     with Link.open("sil://?board=image&coils=reversed") as link:
         import_table(link, ideal_calibration_blob())
-        configure(link, tracking_limit_rad=0.2)
+        configure(link, tracking_limit_rad=0.2, blend_s=0.2)
         board = link.port.device.board
         link.request(flap(1))
         link.request(P.Start())

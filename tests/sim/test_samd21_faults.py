@@ -81,12 +81,12 @@ def test_usb_not_configured_at_boot_leaves_loop_and_control_interrupt_running_an
 
 
 def test_a_host_that_stops_reading_blocks_neither_the_loop_nor_the_control_interrupt():
-    with calibrated_image() as link:
+    with calibrated_image(blend_s=0.2) as link:
         board = link.port.device.board
         loops = LoopCounter(board)
         link.request(trajectory(1, frequency_hz=1.0))
-        link.request(P.Start())  # telemetry streams from the record on
-        link.pump(1.6)
+        link.request(P.Start())  # telemetry streams from the record on (0.7 s)
+        link.pump(0.8)
         st = board.m.cycles.state
         tc5_0, loops_0 = st.isr_count[TC5_EXC], loops.n
         board.host.reading = False  # nothing is read for 0.6 s (the link still sends keepalives)
@@ -114,11 +114,11 @@ def coil_current_a(board) -> float:
 def test_an_encoder_fault_latches_encoder_and_cuts_the_coil_current(fault):
     """Within the firmware's filter of 3 consecutive bad frames (kEncoderFaultTicks): the
     issue asks for one tick; the core latches on the third bad frame by design."""
-    with calibrated_image() as link:
+    with calibrated_image(blend_s=0.2) as link:
         board = link.port.device.board
         link.request(trajectory(1, frequency_hz=1.0))
         link.request(P.Start())
-        link.pump(0.3)  # blending: the coils carry the effort
+        link.pump(0.1)  # blending: the coils carry the effort
         assert coil_current_a(board) > 0
         board.encoder.set_fault(fault)
         cut_after = None

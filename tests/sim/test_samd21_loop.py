@@ -29,10 +29,10 @@ def configure(link: Link, **extra) -> None:
     link.request(P.SetConfig(**values))
 
 
-def calibrated_image(url: str = "sil://?board=image") -> Link:
+def calibrated_image(url: str = "sil://?board=image", **config) -> Link:
     link = Link.open(url)
     import_table(link, ideal_calibration_blob())
-    configure(link)
+    configure(link, **config)
     return link
 
 
