@@ -57,3 +57,12 @@ BENCH_TARGETS += bo-bench
 
 bo-bench: setup
 	nice -n 10 $(PY) bench/bo.py --out $(BUILD)/bench.json
+
+# [rl] make bench (BENCH_TARGETS) ddpg-bench: bench/ddpg.py -> build/bench.json ddpg_steps_per_s,
+# ddpg_limit_steps_per_s (chapter 4's DDPG per CPU second, and its networks' own passes alone)
+BENCH_TARGETS += ddpg-bench
+
+.PHONY: ddpg-bench
+
+ddpg-bench: setup
+	nice -n 10 $(PY) bench/ddpg.py --out $(BUILD)/bench.json
