@@ -41,8 +41,9 @@ from flaplab_sim.identify import Record
 from flaplab_sim.rig import RigParams
 from flaplab_sim.rigfile import RigFileError, dump_rig, load_rig
 
+from . import core_validator
 from . import protocol as P
-from .action import ActionSpace, AxisSpec, Trajectory, peak_bound_rad
+from .action import ActionSpace, AxisSpec, Trajectory
 from .errors import FlaplabError
 from .experiments import (
     Q1_LIMIT_DEG,
@@ -146,6 +147,16 @@ class ExcitationOptions:
         q1 = axis(self.q1_peak_deg, 0.0)
         q2 = axis(self.q2_peak_deg, rng.uniform(-self.q2_dc_deg, self.q2_dc_deg))
         return Trajectory(self.frequency_hz, q1, q2)
+
+
+def peak_bound_rad(coeffs) -> float:
+    """Rule 12's whole-period bound on |q| of one axis's coefficients (a0, a1, b1, ...), as the
+    firmware core computes it (flaplab.core_validator), so a scaled excitation is accepted."""
+    c = np.asarray(coeffs, dtype=np.float64)
+    v = core_validator.validate(
+        core_validator.DeviceLimits(), [1.0], c[None, :], np.zeros((1, len(c)))
+    )
+    return float(v.q1_bound_rad[0])
 
 
 def _open_session(url: str, experiment: Experiment, clear_faults: bool = False):
