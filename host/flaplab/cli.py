@@ -84,8 +84,15 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors in one line (what is wrong, where the help is), exit status 2."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="flaplab", description="Learn energy-efficient flapping motions on a 2-DoF wing rig."
     )
     parser.add_argument("--version", action="version", version=f"flaplab {__version__}")
@@ -108,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0 if argv else 2
     name = argv[0]
     module = importlib.import_module(COMMANDS[name][0])
-    parser = argparse.ArgumentParser(prog=f"flaplab {name}", description=module.HELP)
+    parser = _Parser(prog=f"flaplab {name}", description=module.HELP)
     module.add_arguments(parser)
     args = parser.parse_args(argv[1:])
     try:

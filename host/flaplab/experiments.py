@@ -109,6 +109,7 @@ class Experiment:
     notes: str = ""
 
     def __post_init__(self):
+        self._check_types()
         if self.on_fault not in ("stop", "punish"):
             raise FlaplabError(
                 f"experiment {self.name}: on_fault must be 'stop' or 'punish', got "
@@ -160,6 +161,42 @@ class Experiment:
                 raise FlaplabError(
                     f"experiment {self.name}: a rig experiment needs position limits on both axes"
                 )
+
+    def _check_types(self) -> None:
+        """Each setting has the type its field names (a clear error instead of a TypeError deep
+        in the run); seed is an integer in [0, 2**32)."""
+        expected: dict[str, tuple[type, ...]] = {
+            "name": (str,),
+            "source": (str,),
+            "action": (ActionSpace,),
+            "reward": tuple(REWARDS.values()),
+            "optimiser": (str,),
+            "optimiser_config": (OptimiserConfig,),
+            "episodes": (int,),
+            "seed": (int,),
+            "punishment": (Punishment, type(None)),
+            "rig": (str,),
+            "sil_options": (str,),
+            "controller": (ControllerSettings,),
+            "episode_timing": (EpisodeTiming,),
+            "checkpoint_every": (int,),
+            "on_fault": (str,),
+            "twin": (str, type(None)),
+            "notes": (str,),
+        }
+        name = self.name if isinstance(self.name, str) else "?"
+        for key, types in expected.items():
+            value = getattr(self, key)
+            if not isinstance(value, types) or (isinstance(value, bool) and bool not in types):
+                want = " or ".join("None" if t is type(None) else t.__name__ for t in types)
+                raise FlaplabError(
+                    f"experiment {name}: {key} must be {want}, got {type(value).__name__} "
+                    f"{value!r:.60}"
+                )
+        if not 0 <= self.seed < 2**32:
+            raise FlaplabError(
+                f"experiment {name}: seed must be an integer in [0, 2**32), got {self.seed}"
+            )
 
     @property
     def needs_rig(self) -> bool:
@@ -267,7 +304,11 @@ def list_experiments() -> list[str]:
 
 
 def load_experiment(name_or_path: str) -> Experiment:
-    """An experiment by name (flaplab/experiment_files/<name>.py) or by the path of a .py file."""
+    """An experiment by name (flaplab/experiment_files/<name>.py) or by the path of a .py file.
+
+    Anything wrong with the file -- not a .py file, a syntax error, an import that fails, a
+    setting of the wrong type, an exception while it runs -- is one FlaplabError naming the file
+    and, where there is one, its line."""
     p = Path(name_or_path)
     if p.suffix == ".py" or p.exists():
         path = p
@@ -276,16 +317,51 @@ def load_experiment(name_or_path: str) -> Experiment:
     if not path.is_file():
         known = ", ".join(list_experiments())
         raise FlaplabError(f"no experiment {name_or_path!r} (known: {known})")
+    if path.suffix != ".py":
+        hint = (
+            "; a run's config.json continues with `flaplab resume RUN_DIR`"
+            if path.suffix == ".json"
+            else ""
+        )
+        raise FlaplabError(
+            f"{path} is not an experiment file (a .py file defining EXPERIMENT){hint}"
+        )
     spec = importlib.util.spec_from_file_location(f"flaplab_experiment_{path.stem}", path)
-    module = importlib.util.module_from_spec(spec)  # type: ignore[arg-type]
+    if spec is None or spec.loader is None:
+        raise FlaplabError(f"{path} cannot be loaded as a Python file")
+    module = importlib.util.module_from_spec(spec)
     try:
-        spec.loader.exec_module(module)  # type: ignore[union-attr]
+        spec.loader.exec_module(module)
     except FlaplabError as exc:
-        raise FlaplabError(f"experiment file {path}: {exc}") from None
+        raise FlaplabError(f"experiment file {path}{_line_in(exc, path)}: {exc}") from None
+    except SyntaxError as exc:
+        raise FlaplabError(
+            f"experiment file {path}, line {exc.lineno}: syntax error: {exc.msg}"
+        ) from None
+    except ImportError as exc:
+        raise FlaplabError(
+            f"experiment file {path}{_line_in(exc, path)}: cannot import: {exc}"
+        ) from None
+    except Exception as exc:  # noqa: BLE001 - a user's file: any error is reported, not raised
+        raise FlaplabError(
+            f"experiment file {path}{_line_in(exc, path)}: {type(exc).__name__}: {exc}"
+        ) from None
     exp = getattr(module, "EXPERIMENT", None)
     if not isinstance(exp, Experiment):
         raise FlaplabError(f"experiment file {path} defines no EXPERIMENT = Experiment(...)")
     return exp
+
+
+def _line_in(exc: BaseException, path: Path) -> str:
+    """', line N' of the last traceback frame in the experiment file itself ('' if none)."""
+    line = None
+    tb = exc.__traceback__
+    target = str(path.resolve())
+    while tb is not None:
+        if str(Path(tb.tb_frame.f_code.co_filename).resolve()) == target:
+            line = tb.tb_lineno
+        tb = tb.tb_next
+    return f", line {line}" if line is not None else ""
 
 
 # ------------------------------------------------------------------------------------------------

@@ -9,6 +9,7 @@ import time
 from ..errors import FlaplabError
 from ..experiments import load_experiment
 from ..paths import runs_dir
+from .argtypes import positive_int
 
 HELP = (
     "compare optimisers over seeds on one experiment "
@@ -43,10 +44,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="comma-separated optimiser names (default: %(default)s)",
     )
     p.add_argument(
-        "--seeds", type=int, default=5, help="seeds 0..K-1 per optimiser (default: %(default)s)"
+        "--seeds",
+        type=positive_int,
+        default=5,
+        help="seeds 0..K-1 per optimiser (default: %(default)s)",
     )
     p.add_argument(
-        "--episodes", type=int, help="episodes per run (default: the experiment's own budget)"
+        "--episodes",
+        type=positive_int,
+        help="episodes per run (default: the experiment's own budget)",
     )
     p.add_argument(
         "--episodes-for", metavar="NAME=N,...", help="per-optimiser episodes, e.g. bo=300,ac=6000"

@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 from ..identify import identify, validate
+from .argtypes import positive_int, seed
 
 HELP = (
     "identify the rig model from telemetry (--out rig.toml) or validate one (--validate rig.toml)"
@@ -29,9 +30,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--validate", metavar="FILE", help="replay held-out trajectories on the rig and its twin"
     )
     p.add_argument(
-        "--episodes", type=int, default=None, help="episodes (default 8 to identify, 2 to validate)"
+        "--episodes",
+        type=positive_int,
+        default=None,
+        help="episodes (default 8 to identify, 2 to validate)",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of the excitation's phases")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the excitation's phases")
     p.add_argument("--plot", metavar="PNG", help="validation plot (default: <rig>.validate.png)")
     p.add_argument("--json", action="store_true", help="last line: one JSON object of the figures")
     p.add_argument(

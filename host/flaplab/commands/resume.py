@@ -7,6 +7,7 @@ import sys
 
 from .. import live
 from ..train import resume_run
+from .argtypes import positive_int
 
 HELP = "continue a stopped or killed run (or extend a finished one with --episodes)"
 
@@ -14,7 +15,9 @@ HELP = "continue a stopped or killed run (or extend a finished one with --episod
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("run", metavar="DIR", help="the run directory")
     p.add_argument(
-        "--episodes", type=int, help="total episodes the run should reach (default: its target)"
+        "--episodes",
+        type=positive_int,
+        help="total episodes the run should reach (default: its target)",
     )
     p.add_argument("--rig", help="another rig than the run's own (e.g. the board's new port)")
     p.add_argument(

@@ -14,6 +14,7 @@ import datetime as _dt
 from pathlib import Path
 
 from ..paths import runs_dir
+from .argtypes import positive_int, seed
 
 HELP = (
     "chapter 4: train DDPG on the pendulum with the ratio reward (rl train --punishment end|step)"
@@ -32,11 +33,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     train.add_argument(
         "--steps",
-        type=_positive_int,
+        type=positive_int,
         default=100_000,
         help="environment steps of 0.02 s (default 100000, table 4.1)",
     )
-    train.add_argument("--seed", type=_seed, default=0, help="seed of the whole run (default 0)")
+    train.add_argument("--seed", type=seed, default=0, help="seed of the whole run (default 0)")
     train.add_argument(
         "--run",
         type=Path,
@@ -45,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     train.add_argument(
         "--checkpoint-every",
-        type=_positive_int,
+        type=positive_int,
         default=10_000,
         metavar="N",
         help="save the model every N steps (default 10000)",
@@ -83,17 +84,3 @@ def run(args: argparse.Namespace) -> int:
         for path in plot_run(result.run_dir):
             print(f"flaplab rl train: plot {path}")
     return 0 if result.status == "completed" else 130
-
-
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
-
-
-def _seed(text: str) -> int:
-    value = int(text)
-    if not 0 <= value < 2**32:
-        raise argparse.ArgumentTypeError(f"must be in [0, 2**32), got {value}")
-    return value

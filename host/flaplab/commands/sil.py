@@ -24,15 +24,16 @@ from flaplab_sim.rigfile import RigFileError, load_rig
 from flaplab_sim.sil.pty import PtyServer
 
 from ..errors import FlaplabError
+from .argtypes import nonnegative_float, probability, seed, speed
 
 HELP = "serve the SIL emulator on a pseudo-terminal and print its path"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--seed", type=int, default=0, help="seed of sensor noise and faults")
+    parser.add_argument("--seed", type=seed, default=0, help="seed of sensor noise and faults")
     parser.add_argument(
         "--noise",
-        type=float,
+        type=nonnegative_float,
         default=0.0,
         help="sensor: 0 ideal, X > 0 14-bit quantisation + X x default noise",
     )
@@ -48,11 +49,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="run the real Mechaduino image (make firmware-image) on the emulated SAMD21 "
         "instead of the core built for the PC (HELLO says BOARD; slower than real time)",
     )
-    parser.add_argument("--drop", type=float, default=0.0, help="probability a byte is lost")
-    parser.add_argument("--corrupt", type=float, default=0.0, help="probability a byte is altered")
+    parser.add_argument("--drop", type=probability, default=0.0, help="probability a byte is lost")
+    parser.add_argument(
+        "--corrupt", type=probability, default=0.0, help="probability a byte is altered"
+    )
     parser.add_argument(
         "--delay",
-        type=float,
+        type=probability,
         default=0.0,
         help="probability per byte that the stream stalls for --delay-ms",
     )
@@ -74,9 +77,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     pace = parser.add_mutually_exclusive_group()
     pace.add_argument(
         "--speed",
-        type=float,
+        type=speed,
         default=1.0,
-        help="simulated seconds per wall second (default 1: real time)",
+        help="simulated seconds per wall second, > 0 (default 1: real time; --free: no pacing)",
     )
     pace.add_argument("--free", action="store_true", help="free-running (as fast as possible)")
     parser.add_argument(
@@ -114,27 +117,36 @@ def url_of(args: argparse.Namespace) -> str:
 
 def run(args: argparse.Namespace) -> int:
 
-    speed = 0.0 if args.free else args.speed
-    if not speed >= 0:
-        raise FlaplabError(f"--speed must be >= 0, got {args.speed}")
+    pacing = 0.0 if args.free else args.speed
     url = url_of(args)
+    link = args.symlink
+    if link:  # a clear error before any pty exists
+        if os.path.lexists(link):
+            raise FlaplabError(f"--symlink {link} already exists")
+        where = os.path.dirname(os.path.abspath(link))
+        if not os.path.isdir(where):
+            raise FlaplabError(f"--symlink {link}: the directory {where} does not exist")
+        if not os.access(where, os.W_OK):
+            raise FlaplabError(f"--symlink {link}: the directory {where} is not writable")
     if args.rig is not None:
         try:
             load_rig(args.rig)  # a clear error before any pty exists
         except RigFileError as exc:
             raise FlaplabError(str(exc)) from None
     try:
-        server = PtyServer(url, speed=speed)
+        server = PtyServer(url, speed=pacing)
     except (ValueError, OSError) as exc:
         raise FlaplabError(f"cannot start the SIL ({url}): {exc}") from None
-    link = args.symlink
+    made_link = False
     try:
         if link:
-            if os.path.lexists(link):
-                raise FlaplabError(f"--symlink {link} already exists")
-            os.symlink(server.path, link)
+            try:
+                os.symlink(server.path, link)
+            except OSError as exc:
+                raise FlaplabError(f"--symlink {link}: {exc.strerror}") from None
+            made_link = True
         print(server.path, flush=True)
-        pace = "free-running" if speed == 0 else f"{speed:g}x real time"
+        pace = "free-running" if pacing == 0 else f"{pacing:g}x real time"
         print(
             f"flaplab sil: {url} on {server.path} ({pace}); Ctrl-C to stop",
             file=sys.stderr,
@@ -144,7 +156,7 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         pass
     finally:
-        if link and os.path.islink(link):
+        if made_link and os.path.islink(link):
             os.unlink(link)
         server.close()
     return 0

@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from .. import live
 from ..errors import FlaplabError
 from ..experiments import list_experiments, load_experiment
 from ..train import default_run_dir, start_run
+from .argtypes import positive_int, seed
 
 HELP = "run an experiment (square wave: no rig; energy/ratio: --rig sil or a board's PORT)"
 
@@ -27,10 +29,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "(default: the experiment's rig)",
     )
     p.add_argument(
-        "--episodes", type=int, help="episodes to run (default: the experiment's budget)"
+        "--episodes", type=positive_int, help="episodes to run (default: the experiment's budget)"
     )
     p.add_argument(
-        "--seed", type=int, help="seed of the optimiser and the SIL (default: the experiment's)"
+        "--seed", type=seed, help="seed of the optimiser and the SIL (default: the experiment's)"
     )
     p.add_argument(
         "--run", metavar="DIR", help="run directory (default: runs/<experiment>-s<seed>-<time>)"
@@ -65,15 +67,15 @@ def run(args: argparse.Namespace) -> int:
     if not args.experiment:
         raise FlaplabError("name an experiment (flaplab train --list shows them)")
     exp = load_experiment(args.experiment)
-    seed = exp.seed if args.seed is None else args.seed
-    run_dir = args.run or default_run_dir(exp, seed)
+    seed_ = exp.seed if args.seed is None else args.seed
+    run_dir = args.run or default_run_dir(exp, seed_)
     try:
         with live.following(run_dir, args):
             path = start_run(
                 exp,
                 rig=args.rig,
                 episodes=args.episodes,
-                seed=seed,
+                seed=seed_,
                 run_dir=run_dir,
                 progress=not args.no_progress,
                 clear_faults=args.clear_faults,
@@ -81,11 +83,18 @@ def run(args: argparse.Namespace) -> int:
                 refit_every=args.refit_every,
             )
     except KeyboardInterrupt:
-        print(
-            "flaplab train: interrupted; every finished episode is recorded: flaplab resume "
-            f"{run_dir}",
-            file=sys.stderr,
-        )
+        if (Path(run_dir) / "config.json").is_file():
+            print(
+                "flaplab train: interrupted; every finished episode is recorded: flaplab resume "
+                f"{run_dir}",
+                file=sys.stderr,
+            )
+        else:
+            print(
+                "flaplab train: interrupted while starting, before the run directory was made: "
+                "nothing to resume",
+                file=sys.stderr,
+            )
         return 130
     print(f"run: {path}")
     print(f"plot it: flaplab plot {path}")
