@@ -38,7 +38,7 @@ from .experiments import Experiment
 from .link import HelloTimeout, LinkTimeout
 from .optim import REGISTRY, Optimiser
 from .paths import runs_dir
-from .runs import RunDir
+from .runs import LOCK, RunDir, lock_differences
 from .session import EpisodeFaulted, LinkFault, OutOfBoundsNack, RigSession
 
 #: A replayed ask may differ from the recorded action by this much (float64 noise) and still match.
@@ -87,6 +87,9 @@ class ShapeEvaluator:
         record["timing"] = {"started_unix": started, "wall_s": time.perf_counter() - t0}
         return Outcome(reward, record)
 
+    def before_episode(self, episode: int) -> None:
+        """Nothing to prepare: the shape reward has no state."""
+
     def close(self) -> None:
         pass
 
@@ -107,13 +110,77 @@ class RigEvaluator:
     the link is too bad to use. The record's "recovery" says what it took: {"retries": frames
     the link resent, "reruns": attempts lost to the link}. Faults of the motion follow the
     experiment's on_fault; with "punish", SAME_FAULT_LIMIT episodes in a row ending in the same
-    faults stop the run (a run whose every reward is a punishment is not a result)."""
+    faults stop the run (a run whose every reward is a punishment is not a result).
 
-    def __init__(self, experiment: Experiment, rig):
+    On the in-process SIL (a sil:// URL given as `url`) the run is cut into segments of
+    `checkpoint_every` episodes, and each segment runs on a fresh SIL opened for its first
+    episode E (`sil://...&episode=E`: its sensor noise and fault draws are keyed by the run's
+    seed and E, its plant starts at rest). So what the SIL does in episode e depends only on the
+    run's seed and the episodes of e's segment, never on how long a process has lived: a resumed
+    run opens the SIL of its segment, `fast_forward`s through the segment's recorded episodes,
+    and continues exactly as the uninterrupted run did, bit for bit.
+    """
+
+    def __init__(
+        self,
+        experiment: Experiment,
+        rig,
+        url: str | None = None,
+        clear_faults: bool = False,
+        segment_start: int = 0,
+    ):
         self.experiment = experiment
         self.rig = rig
         self.reruns = 0  # attempts lost to the link, whole session
         self._same_fault: tuple[tuple[str, ...], int] = ((), 0)
+        self.url = url
+        self.clear_faults = clear_faults
+        self.segment_start = segment_start
+        self.segment_episodes = experiment.checkpoint_every if is_inprocess_sil(url) else None
+
+    def before_episode(self, episode: int) -> None:
+        """Called by the run loop before episode `episode`: on the in-process SIL, the first
+        episode of a segment gets its fresh SIL."""
+        n = self.segment_episodes
+        if n is None or episode == self.segment_start or episode % n:
+            return
+        self.rig.close()
+        self.rig = open_session(sil_url_at(self.url, episode), self.experiment, self.clear_faults)
+        self.segment_start = episode
+
+    def fast_forward(self, records: list[dict[str, Any]], say: Callable[[str], None]) -> int:
+        """Run the recorded episodes of the current segment again on its SIL (nothing recorded,
+        nothing told), so the SIL is where the uninterrupted run left it. Each must earn its
+        recorded reward bit for bit; returns how many did not (said once: a run recorded by an
+        older flaplab or resumed before keyed SILs existed continues, but not bit-identically)."""
+        differ = 0
+        for rec in records:
+            reward = float(self(np.asarray(rec["action"], dtype=np.float64)).reward)
+            if reward != float(rec["reward"]):
+                if not differ:
+                    say(
+                        f"warning: the SIL does not reproduce episode {rec['episode']}'s recorded "
+                        f"reward ({reward!r}, recorded {rec['reward']!r}): the run was recorded "
+                        "differently (an older flaplab, or resumed before); it continues, but not "
+                        "bit for bit as one uninterrupted run"
+                    )
+                differ += 1
+        return differ
+
+    def restore_fault_streak(self, records: list[dict[str, Any]]) -> None:
+        """The same-fault streak as the uninterrupted run had it after `records` (a resumed
+        run's evaluator is new; out-of-bounds records never ran, so they neither count nor
+        break the streak)."""
+        names: tuple[str, ...] = ()
+        n = 0
+        for rec in reversed(records):
+            if rec.get("out_of_bounds"):
+                continue
+            fault = tuple(rec.get("fault") or ())
+            if not fault or (n and fault != names):
+                break
+            names, n = fault, n + 1
+        self._same_fault = (names, n)
 
     def session(self) -> dict[str, Any]:
         return self.rig.session_record()
@@ -282,17 +349,43 @@ def rig_url(experiment: Experiment, rig: str | None, seed: int) -> str:
     return rig
 
 
-def open_evaluator(experiment: Experiment, url: str, clear_faults: bool = False):
+def is_inprocess_sil(url: str | None) -> bool:
+    return bool(url) and str(url).startswith("sil://")
+
+
+def sil_url_at(url: str, episode: int) -> str:
+    """The in-process SIL URL for the segment starting at `episode` (its `episode=` option keys
+    the SIL's random streams by the run's seed and that episode; see RigEvaluator)."""
+    base, _, query = url.partition("?")
+    keep = [kv for kv in query.split("&") if kv and not kv.startswith("episode=")]
+    if episode:
+        keep.append(f"episode={int(episode)}")
+    return f"{base}?{'&'.join(keep)}" if keep else base
+
+
+def open_evaluator(
+    experiment: Experiment, url: str, clear_faults: bool = False, first_episode: int = 0
+):
+    """The evaluator of a run at `first_episode`. On the in-process SIL it is opened on the SIL of
+    that episode's segment (RigEvaluator): a caller starting mid-segment fast-forwards through
+    the segment's recorded episodes first."""
     if url == "shape":
         return ShapeEvaluator(experiment)
+    if not is_inprocess_sil(url):
+        return RigEvaluator(experiment, open_session(url, experiment, clear_faults))
+    start = first_episode - first_episode % experiment.checkpoint_every
+    rig = open_session(sil_url_at(url, start), experiment, clear_faults)
+    return RigEvaluator(experiment, rig, url, clear_faults, start)
 
+
+def open_session(url: str, experiment: Experiment, clear_faults: bool) -> RigSession:
+    """RigSession.open, with a link too bad to even set up as one clear line."""
     try:
-        rig = RigSession.open(url, experiment, clear_faults=clear_faults)
+        return RigSession.open(url, experiment, clear_faults=clear_faults)
     except LinkTimeout as exc:
         if isinstance(exc, HelloTimeout):
             raise
         raise FlaplabError(f"the link to {url} is too bad to use (setting up: {exc})") from None
-    return RigEvaluator(experiment, rig)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -420,6 +513,16 @@ def resume_run(
         raise FlaplabError(
             f"{run.path} already holds {done} episodes; --episodes must be >= {done}"
         )
+    lock = run.path / LOCK
+    if lock.is_file():
+        changed = lock_differences(lock.read_text())
+        if changed:
+            more = ", ..." if len(changed) > 4 else ""
+            say(
+                f"warning: {run.path} was made with other library versions than this environment "
+                f"has ({len(changed)} differ: {', '.join(changed[:4])}{more}); a replay may then "
+                f"ask other actions. `pip install -c {lock} ...` restores them"
+            )
     # restore + replay before touching anything on disk or any rig
     optimiser = build_optimiser(experiment, seed, budget)
     covered, state = run.load_checkpoint()
@@ -451,13 +554,17 @@ def resume_run(
     # the run's own rig unless told otherwise; a sil:// URL gives a fresh simulated device
     url = rig_url(experiment, rig, seed) if rig is not None else run.config["rig"]
     try:
-        evaluator = open_evaluator(experiment, url, clear_faults)
+        evaluator = open_evaluator(experiment, url, clear_faults, first_episode=done)
     except BaseException:
         if runner is not None:
             runner.finish()
         raise
     session_holder.append(evaluator)
     try:
+        if isinstance(evaluator, RigEvaluator):
+            if evaluator.segment_start < done:
+                evaluator.fast_forward(run.episodes[evaluator.segment_start : done], say)
+            evaluator.restore_fault_streak(run.episodes[:done])
         run.add_session(
             {
                 "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
@@ -536,6 +643,7 @@ def _loop(
         bar.set_postfix(best=f"{best:.4g}", refresh=False)
     try:
         for e in range(start, target):
+            evaluator.before_episode(e)
             z = optimiser.ask()
             outcome = evaluator(z)
             reward = float(outcome.reward)

@@ -24,6 +24,10 @@ holds them back) and none is ever dropped.
 URL options (all optional; sil:// alone is an ideal, fault-free rig):
 
     seed=INT          plant sensor noise and every fault draw (default 0); same seed, same run
+    episode=INT       the run's episode this SIL starts at (default 0): with seed it keys every
+                      random stream (sensor noise, fault draws), so the SIL a run opens for its
+                      episode E is the same whenever, and however often, it is opened (a resumed
+                      run's SIL is the uninterrupted run's); episode 0 is seed's own streams
     noise=X           sensor: 0 ideal (default); X > 0 = AS5047 14-bit quantisation and X times
                       the default encoder noise (flaplab_sim.rig.ENCODER_NOISE_RAD, 0.01 deg rms)
     drop=P            probability that a byte is lost, per byte, each direction
@@ -76,6 +80,7 @@ class SilOptions:
     """The options of a sil:// URL (see the module docstring)."""
 
     seed: int = 0
+    episode: int = 0
     noise: float = 0.0
     drop: float = 0.0
     corrupt: float = 0.0
@@ -109,6 +114,8 @@ class SilOptions:
             for name in image_only:
                 if getattr(self, name) != getattr(SilOptions, name):
                     raise ValueError(f"sil:// option {name}= needs board=image")
+        if self.episode < 0:
+            raise ValueError(f"sil:// option episode={self.episode!r}: an episode number >= 0")
         for name in ("drop", "corrupt", "delay"):
             v = getattr(self, name)
             if not (math.isfinite(v) and 0.0 <= v <= 1.0):
@@ -143,10 +150,19 @@ class SilOptions:
                 values[key] = raw
                 continue
             try:
-                values[key] = int(raw, 0) if key == "seed" else float(raw)
+                values[key] = int(raw, 0) if key in ("seed", "episode") else float(raw)
             except ValueError:
                 raise ValueError(f"sil:// option {key}={raw!r} is not a number") from None
         return cls(**values)
+
+    @property
+    def stream_seed(self) -> int:
+        """The seed of this SIL's random streams: `seed` itself at episode 0, else one drawn
+        from (seed, episode) -- never from how long a process has run."""
+        if self.episode == 0:
+            return self.seed
+        entropy = [self.seed & 0xFFFFFFFFFFFFFFFF, self.episode]
+        return int(np.random.SeedSequence(entropy).generate_state(1, np.uint64)[0])
 
     @property
     def faulty(self) -> bool:
@@ -261,7 +277,8 @@ class SilPort(SerialBase):
             params = rig.RigParams() if opts.rig is None else load_rig(opts.rig)
         except RigFileError as exc:
             raise serial.SerialException(str(exc)) from None
-        self.plant = rig.RigPlant(params.with_sensor(opts.noise), seed=opts.seed, q1_rad=opts.q1)
+        seed = opts.stream_seed
+        self.plant = rig.RigPlant(params.with_sensor(opts.noise), seed=seed, q1_rad=opts.q1)
         if opts.board == "image":
             from ..samd21.board import BoardOptions, ImageDevice  # noqa: PLC0415 (unicorn: only here)
 
@@ -271,13 +288,13 @@ class SilPort(SerialBase):
                     usb_attach_s=opts.usb_attach,
                     encoder_fault=opts.encoder_fault,
                     reversed_coils=opts.coils == "reversed",
-                    seed=opts.seed,
+                    seed=seed,
                 ),
             )
         else:
             self.device = SilDevice(self.plant, opts.gravity_gain)
         self.rate_hz = self.device.loop_rate_hz
-        ss = np.random.SeedSequence([int(opts.seed) & 0xFFFFFFFF, 0x51F])
+        ss = np.random.SeedSequence([int(seed) & 0xFFFFFFFF, 0x51F])
         to_dev_ss, to_host_ss = ss.spawn(2)
         delay_ticks = int(round(opts.delay_ms * 1e-3 * self.rate_hz))
         self._to_dev = _Channel(to_dev_ss, opts.drop, opts.corrupt, opts.delay, delay_ticks)
