@@ -1,7 +1,9 @@
 # flaplab — the entry points. `make demo` and `make test` set themselves up on a fresh machine.
 #
 #   make setup        venv in .venv with the pinned CPU torch and the project (editable), plus the
-#                     system toolchains (arm-none-eabi) when they are missing and we may install them
+#                     system toolchains (arm-none-eabi) when they are missing and we may install them;
+#                     every other library at the version requirements.lock pins
+#   make lock         rewrite requirements.lock from the current .venv (after changing a dependency)
 #   make test         lint, native C++ tests, cross-compile checks, then the whole pytest suite
 #   make lint         ruff (lint + format check) on every Python file
 #   make typecheck    mypy on host/ and sim/ (settings in pyproject.toml)
@@ -34,7 +36,7 @@ FIRMWARE_TARGETS :=
 FUZZ_TARGETS :=
 BENCH_TARGETS :=
 
-.PHONY: help setup setup-system lint typecheck test test-quick native-test pytest fuzz bench bench-optim bench-sweep demo firmware flash clean
+.PHONY: help setup setup-system lock lint typecheck test test-quick native-test pytest fuzz bench bench-optim bench-sweep demo firmware flash clean
 
 help:
 	@sed -n '/^[^#]/q;p' Makefile | sed 's/^# \{0,1\}//'
@@ -44,11 +46,19 @@ setup: setup-system $(VENV)/.installed
 setup-system:
 	@scripts/setup-system.sh
 
-$(VENV)/.installed: pyproject.toml constraints.txt
+# requirements.lock: the versions the project's results were made with (torch, pip and setuptools
+# are pinned elsewhere: constraints.txt and the lines above). A run directory holds the lock of
+# the environment that made it.
+lock: $(VENV)/.installed
+	$(PY) -c "from flaplab.runs import environment_lock; print(environment_lock(), end='')" \
+	  | grep -v -i -E '^(torch|pip|setuptools|wheel)==' > requirements.lock.tmp
+	mv -f requirements.lock.tmp requirements.lock
+
+$(VENV)/.installed: pyproject.toml constraints.txt requirements.lock
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PIP) install -q --upgrade pip
 	$(PIP) install -q torch==2.13.0
-	$(PIP) install -q -c constraints.txt -e '.[dev]'
+	$(PIP) install -q -c constraints.txt -c requirements.lock -e '.[dev]'
 	@touch $@
 
 include protocol/protocol.mk

@@ -2,9 +2,14 @@
 
     <run>/config.json      what was run: {"kind": "fourier", "experiment": {...}, "seed", "budget",
                            "rig": URL or "shape", "created"}; written once, never changed
-    <run>/versions.json    git commit (+ dirty flag), protocol schema hash, flaplab/python/torch/
-                           numpy versions, and the device HELLO of each session (appended per
-                           session: {"sessions": [...]})
+    <run>/versions.json    git commit (+ dirty flag), protocol schema hash, flaplab and python
+                           versions, the version of every library the results depend on
+                           ("libraries": numpy, scipy, numba, torch, cma, botorch, gpytorch,
+                           gymnasium, stable-baselines3, ...), and per session (appended:
+                           {"sessions": [...]}) the device HELLO and config and the libraries
+                           that session ran with
+    <run>/requirements.lock  the whole environment the run was made with, `name==version` a line
+                           (`pip install -c requirements.lock ...` rebuilds it)
     <run>/episodes.jsonl   one JSON object per episode, in order, episode counting from 0;
                            appended, flushed and fsync'ed as each episode ends
     <run>/telemetry/NNNNNN.npz   the episode's decimated telemetry (written before its line)
@@ -27,6 +32,7 @@ their own files; `flaplab plot` dispatches on it.
 from __future__ import annotations
 
 import dataclasses
+import importlib.metadata
 import io
 import json
 import math
@@ -34,7 +40,6 @@ import os
 import pickle
 import platform
 import subprocess
-import sys
 import time
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -52,6 +57,7 @@ VERSIONS = "versions.json"
 EPISODES = "episodes.jsonl"
 CHECKPOINT = "checkpoint.pt"
 STATE = "state.json"
+LOCK = "requirements.lock"
 TELEMETRY = "telemetry"
 
 #: Keys every episode line has.
@@ -156,6 +162,71 @@ def git_version(root: Path) -> dict[str, Any]:
         return {"git_commit": None, "git_dirty": None}
 
 
+#: The libraries a run's results depend on (versions.json names each; the run's
+#: requirements.lock pins the whole environment).
+RESULT_LIBRARIES = (
+    "numpy",
+    "scipy",
+    "numba",
+    "torch",
+    "cma",
+    "botorch",
+    "gpytorch",
+    "gymnasium",
+    "stable-baselines3",
+    "pyserial",
+    "cobs",
+    "matplotlib",
+    "ray",
+    "pyarrow",
+    "tqdm",
+)
+
+
+def library_versions() -> dict[str, str | None]:
+    """The installed version of each of RESULT_LIBRARIES (None: not installed)."""
+    out: dict[str, str | None] = {}
+    for name in RESULT_LIBRARIES:
+        try:
+            out[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def environment_lock() -> str:
+    """Every distribution of this environment as `name==version`, one a line, sorted: the text of
+    a run's requirements.lock (and of the project's, `make lock`). flaplab itself is left out
+    (its git commit is in versions.json)."""
+    pins: dict[str, str] = {}
+    for dist in importlib.metadata.distributions():
+        name = dist.metadata["Name"]
+        if not name or name.lower() == "flaplab":
+            continue
+        pins.setdefault(name.lower().replace("_", "-"), f"{name}=={dist.version}")
+    lines = [pins[k] for k in sorted(pins)]
+    head = f"# python {platform.python_version()}; pip install -c requirements.lock ...\n"
+    return head + "\n".join(lines) + "\n"
+
+
+def lock_differences(lock_text: str) -> list[str]:
+    """'name recorded -> now' for each pinned distribution whose installed version differs."""
+    now = {}
+    for line in environment_lock().splitlines():
+        if "==" in line and not line.startswith("#"):
+            name, version = line.split("==", 1)
+            now[name.lower().replace("_", "-")] = version
+    out = []
+    for line in lock_text.splitlines():
+        if "==" not in line or line.startswith("#"):
+            continue
+        name, version = line.split("==", 1)
+        current = now.get(name.lower().replace("_", "-"))
+        if current != version:
+            out.append(f"{name} {version} -> {current or 'not installed'}")
+    return out
+
+
 def software_versions() -> dict[str, Any]:
 
     out: dict[str, Any] = {
@@ -171,8 +242,8 @@ def software_versions() -> dict[str, Any]:
     except Exception as exc:  # the codec is another area's; a run without it still records why
         out["schema_hash"] = None
         out["schema_error"] = f"{type(exc).__name__}: {exc}"
-    if "torch" in sys.modules:
-        out["torch"] = sys.modules["torch"].__version__
+    out["libraries"] = library_versions()
+    out["torch"] = out["libraries"]["torch"]
     return out
 
 
@@ -259,6 +330,7 @@ class RunDir:
         config.setdefault("created", time.strftime("%Y-%m-%dT%H:%M:%S%z"))
         atomic_write_json(path / CONFIG, config)
         atomic_write_json(path / VERSIONS, {"software": software_versions(), "sessions": []})
+        atomic_write_bytes(path / LOCK, environment_lock().encode())
         state = {"target_episodes": int(target_episodes), "completed": False}
         atomic_write_json(path / STATE, state)
         (path / EPISODES).touch()
@@ -372,7 +444,7 @@ class RunDir:
             if p.exists()
             else {"software": software_versions(), "sessions": []}
         )
-        v.setdefault("sessions", []).append(session)
+        v.setdefault("sessions", []).append({**session, "libraries": library_versions()})
         atomic_write_json(p, v)
 
     def close(self) -> None:

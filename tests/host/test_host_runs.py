@@ -1,6 +1,7 @@
 """Run directories and the run loop: every episode on disk as it ends, exact resume, clear
 errors."""
 
+import importlib.metadata
 import json
 import shutil
 import subprocess
@@ -11,7 +12,7 @@ from host_helpers import flaplab_cmd, subprocess_env, train_and_kill, tree_diges
 
 from flaplab.errors import FlaplabError
 from flaplab.experiments import Experiment, load_experiment
-from flaplab.runs import RunDir
+from flaplab.runs import RunDir, lock_differences
 from flaplab.train import build_optimiser, resume_run, start_run
 
 
@@ -245,3 +246,21 @@ def test_plot_hands_chapter_4_runs_to_the_rl_plotting(tmp_path, monkeypatch):
     )
     assert plot_run(tmp_path, tmp_path / "o") == [tmp_path / "x.png"]
     assert calls == [(tmp_path, tmp_path / "o")]
+
+
+def test_a_run_records_every_library_its_results_depend_on_and_the_lock_of_its_environment(
+    tmp_path,
+):
+    run = RunDir.create(tmp_path / "r", {"kind": "fourier"}, target_episodes=1)
+    run.add_session({"rig": "shape"})
+    versions = json.loads((run.path / "versions.json").read_text())
+    libs = versions["software"]["libraries"]
+    for name in ("cma", "botorch", "gpytorch", "scipy", "numba", "stable-baselines3",
+                 "gymnasium", "torch", "numpy"):  # fmt: skip
+        assert libs[name] == importlib.metadata.version(name)
+    assert versions["sessions"][0]["libraries"] == libs
+    lock = (run.path / "requirements.lock").read_text()
+    assert f"cma=={libs['cma']}" in lock.splitlines()
+    assert lock_differences(lock) == []
+    older = lock.replace(f"cma=={libs['cma']}", "cma==0.0.1")
+    assert lock_differences(older) == [f"cma 0.0.1 -> {libs['cma']}"]
