@@ -4,6 +4,8 @@ carries what an installed flaplab needs without its checkout,
     flaplab/protocol/messages.toml       the protocol schema (read at import; protocol/ is its
                                          one source in the repository)
     flaplab_sim/sil/libflaplab_sil.so    the SIL library, built here by `make sil-lib` (g++)
+    flaplab/libflaplab_validator.so      the firmware core's trajectory validator, with which the
+                                         host decides out of bounds (`make validator-lib`)
 
 An editable install (`make setup`) builds and reads both from the checkout instead. The wheel is
 platform-specific because of the library."""
@@ -23,9 +25,10 @@ class BuildPyWithNative(build_py):
         super().run()
         if getattr(self, "editable_mode", False):
             return
-        subprocess.run(["make", "-s", "-C", str(ROOT), "sil-lib"], check=True)
+        subprocess.run(["make", "-s", "-C", str(ROOT), "sil-lib", "validator-lib"], check=True)
         out = Path(self.build_lib)
         shutil.copy2(ROOT / "build" / "sil" / "libflaplab_sil.so", out / "flaplab_sim" / "sil")
+        shutil.copy2(ROOT / "build" / "host" / "libflaplab_validator.so", out / "flaplab")
         shutil.copy2(ROOT / "protocol" / "messages.toml", out / "flaplab" / "protocol")
 
 

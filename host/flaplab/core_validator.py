@@ -8,9 +8,9 @@
 This is not a copy of the firmware's rule: it *is* the firmware's rule. `validate` runs
 firmware/lib/flaplab_core/src/validate.cpp (LOAD_TRAJECTORY's checks, SPEC rule 8 in its order,
 float32 as on the board), built natively as build/host/libflaplab_validator.so by
-`make validator-lib` (firmware/host/validator_api.h). The library is built through make the
-first time a process needs it (make decides whether it is stale), so a changed core is what the
-host asks.
+`make validator-lib` (firmware/host/validator_api.h). In a checkout the library is built through
+make the first time a process needs it (make decides whether it is stale), so a changed core is
+what the host asks; an installed flaplab carries it in its package (setup.py).
 
 Arrays: frequency_hz shape (n,); q1 and q2 coefficients shape (n, 17) in the wire layout
 (a0, a1, b1, ..., a8, b8; shorter rows are zero-padded), radians. Everything is rounded to
@@ -24,11 +24,12 @@ import math
 import subprocess
 import threading
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from .errors import FlaplabError
-from .paths import build_dir, repo_root
+from .paths import PACKAGE_DIR, checkout_root
 
 #: Coefficients per axis on the wire (a0 + 8 harmonic pairs).
 COEFFS_PER_AXIS = 17
@@ -80,31 +81,41 @@ class Verdicts:
     q2_bound_rad: np.ndarray  # float32
 
 
-def library_path():
-    return build_dir() / "host" / "libflaplab_validator.so"
+#: Where a wheel of flaplab carries the library (setup.py builds and copies it there).
+PACKAGED_LIBRARY = PACKAGE_DIR / "libflaplab_validator.so"
+
+
+def library_path() -> Path:
+    """build/host/ of the checkout, or the packaged copy of an installed flaplab."""
+    root = checkout_root()
+    return PACKAGED_LIBRARY if root is None else root / "build" / "host" / PACKAGED_LIBRARY.name
 
 
 def load_library() -> ctypes.CDLL:
-    """The validator library, built through make first (once per process)."""
+    """The validator library, built through make first (once per process) in a checkout."""
     global _lib
     with _lock:
         if _lib is not None:
             return _lib
-        root = repo_root()
-        try:
-            proc = subprocess.run(
-                ["make", "-s", "-C", str(root), "validator-lib"], capture_output=True, text=True
-            )
-        except OSError as exc:
-            raise FlaplabError(
-                f"cannot build the firmware's trajectory validator (make: {exc}); "
-                "run `make validator-lib` in the checkout"
-            ) from None
-        if proc.returncode != 0:
-            raise FlaplabError(
-                f"cannot build the firmware's trajectory validator (make -C {root} validator-lib "
-                "failed): " + (proc.stderr or proc.stdout).strip().splitlines()[-1][-300:]
-            )
+        root = checkout_root()
+        if root is not None:
+            try:
+                proc = subprocess.run(
+                    ["make", "-s", "-C", str(root), "validator-lib"],
+                    capture_output=True,
+                    text=True,
+                )
+            except OSError as exc:
+                raise FlaplabError(
+                    f"cannot build the firmware's trajectory validator (make: {exc}); "
+                    "run `make validator-lib` in the checkout"
+                ) from None
+            if proc.returncode != 0:
+                raise FlaplabError(
+                    f"cannot build the firmware's trajectory validator (make -C {root} "
+                    "validator-lib failed): "
+                    + (proc.stderr or proc.stdout).strip().splitlines()[-1][-300:]
+                )
         path = library_path()
         if not path.is_file():
             raise FlaplabError(f"{path} does not exist (run `make validator-lib`)")
