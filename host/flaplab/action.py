@@ -305,8 +305,12 @@ class ActionSpace:
         for t in trajs:
             if not t.is_finite():
                 raise FlaplabError("trajectory has a non-finite coefficient or frequency")
+        q1_limit, q2_limit = (
+            None if a.position_limit_deg is None else a.position_limit_rad32 for a in self.axes
+        )
         limits = DeviceLimits(
-            *(None if a.position_limit_deg is None else a.position_limit_rad32 for a in self.axes),
+            q1_limit_rad=q1_limit,
+            q2_limit_rad=q2_limit,
             freq_range_hz=device_freq_range_hz,
             harmonics_capacity=MAX_HARMONICS,
         )
