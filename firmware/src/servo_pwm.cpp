@@ -8,6 +8,7 @@ namespace mechaduino {
 
 namespace {
 volatile uint16_t g_pending_counts = 0;  // posted by loop(), taken by the overflow interrupt
+volatile uint16_t g_cc_counts = 0;       // what CC0 holds (a TC's CC reads need a read sync)
 
 void tc3_sync() {
   while (TC3->COUNT16.STATUS.bit.SYNCBUSY) {
@@ -31,6 +32,7 @@ void servo_pwm_begin(uint16_t pulse_counts) {
   tc3_sync();
   TC3->COUNT16.CC[0].reg = c;
   tc3_sync();
+  g_cc_counts = c;
   TC3->COUNT16.INTENSET.reg = TC_INTENSET_OVF;
   NVIC_SetPriority(TC3_IRQn, kIrqPriorityServo);
   NVIC_EnableIRQ(TC3_IRQn);
@@ -41,7 +43,7 @@ void servo_pwm_begin(uint16_t pulse_counts) {
 
 void servo_pwm_set(uint16_t pulse_counts) { g_pending_counts = clamp_counts(pulse_counts); }
 
-uint16_t servo_pwm_counts() { return TC3->COUNT16.CC[0].reg; }
+uint16_t servo_pwm_counts() { return g_cc_counts; }
 
 }  // namespace mechaduino
 
@@ -53,10 +55,11 @@ extern "C" void TC3_Handler() {
   namespace m = mechaduino;
   TC3->COUNT16.INTFLAG.reg = TC_INTFLAG_OVF;
   const uint16_t c = m::g_pending_counts;
-  if (TC3->COUNT16.CC[0].reg == c) return;
+  if (m::g_cc_counts == c) return;
   TC3->COUNT16.READREQ.reg = TC_READREQ_RREQ | TC_READREQ_ADDR(0x10);  // COUNT
   m::tc3_sync();
   if (TC3->COUNT16.COUNT.reg >= m::kServoMinCounts - m::kServoWriteMarginCounts) return;
   TC3->COUNT16.CC[0].reg = c;
   m::tc3_sync();
+  m::g_cc_counts = c;
 }

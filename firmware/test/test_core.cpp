@@ -591,6 +591,17 @@ TEST(an_effort_saturated_for_two_seconds_at_rest_is_a_stall_and_cut) {
   CHECK_EQ(r.board.u_q8, 0);
 }
 
+TEST(a_shaft_turned_by_hand_on_a_board_without_a_calibration_table_is_no_runaway) {
+  Rig r;
+  r.ctl().latch_from_loop(fault::NO_CALIBRATION);  // as Core does at boot without a table
+  r.board.follow = false;
+  r.board.q1_q16 = static_cast<int32_t>(0.5 * 65536);  // turned away and held
+  r.run(static_cast<uint32_t>(kStallS * 6500.0f) + 1000);
+  r.board.q1_q16 = static_cast<int32_t>(4.0 * 65536);  // past the hard limit
+  r.run(10);
+  CHECK_EQ(r.ctl().faults() & fault::RUNAWAY, 0);
+}
+
 TEST(a_saturated_effort_that_closes_the_error_is_not_a_runaway) {
   Rig r;
   r.board.follow = false;

@@ -365,6 +365,13 @@ void Controller::check_limits(int32_t y, int32_t error_q16) {
 // pushes it; a loop braking a swing decelerates it); or saturated for kStallS without a break.
 // Latched (cutting the effort) next tick.
 void Controller::check_runaway(int32_t y, const PidfOut& o) {
+  // Without a calibration table the board drives nothing (and q1 is the raw encoder angle): a
+  // shaft turned by hand while calibrating the bare motor is no runaway.
+  if (faults_ & fault::NO_CALIBRATION) {
+    saturated_run_ticks_ = 0;
+    stall_ticks_ = 0;
+    return;
+  }
   if (abs_i32(y) > q1_hard_limit_q16_) {
     limit_pending_ |= fault::RUNAWAY;  // with POSITION_LIMIT (q1_limit <= the hard limit)
     limit_detail_q16_ = y;
