@@ -24,6 +24,10 @@ reward so far (under the residual GP) is at least `min_gain_fraction` of the rew
 the twin searches another round first (at most `max_rounds` rounds per rig episode; then the best
 candidate goes to the rig anyway, since the loop asks for one).
 
+The twin's sensor: ideal by default (`twin_noise` 0: deterministic, noise-free rewards); X > 0
+gives it the SIL's AS5047 model (14-bit quantisation, X x 0.01 deg rms) -- the rig's effort
+carries its encoder's noise, which the ratio reward (integral u / integral u^2) feels strongly.
+
 Refit (`refit_every` N > 0): after every N rig episodes the twin is refitted from the recorded
 rig episodes' telemetry together with the identification episodes beside rig.toml
 (flaplab_sim.identify.fit), written as <run>/twin/rig-<n>.toml, and the twin reopened on it; the
@@ -80,6 +84,7 @@ class TwinConfig(OptimiserConfig):
     beta: float = 1.0
     min_gain_fraction: float = 0.002
     refit_every: int = 0
+    twin_noise: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("twin_init_episodes", "twin_round_episodes", "max_rounds"):
@@ -89,6 +94,8 @@ class TwinConfig(OptimiserConfig):
             raise FlaplabError(f"refit_every must be >= 0, got {self.refit_every!r}")
         if not (0 < self.sigma_init <= 1 and 0 < self.sigma_round <= 1):
             raise FlaplabError("sigma_init and sigma_round must be in (0, 1]")
+        if not (math.isfinite(self.twin_noise) and self.twin_noise >= 0):
+            raise FlaplabError(f"twin_noise must be finite and >= 0, got {self.twin_noise!r}")
         if not (self.beta >= 0 and self.min_gain_fraction >= 0):
             raise FlaplabError("beta and min_gain_fraction must be >= 0")
 
@@ -97,7 +104,8 @@ class TwinRunner:
     """Runs twin episodes, records them in <run>/twin/episodes/, serves recorded ones back on
     resume. rig_config: a callable returning the rig's CONFIG (its session opens after replay)."""
 
-    def __init__(self, run_dir: Path, experiment, rig_config, twin_toml: Path):
+    def __init__(self, run_dir: Path, experiment, rig_config, twin_toml: Path, noise: float = 0.0):
+        self.noise = float(noise)
         self.run_dir = Path(run_dir)
         self.path = self.run_dir / TWIN_DIR / "episodes"
         self.experiment = experiment
@@ -123,7 +131,7 @@ class TwinRunner:
             ctl = controller_of(self.rig_config())
             ctl = ctl.__class__(**{**ctl.overrides(), "telemetry_decimation": 0})
             exp = self.experiment.replace(controller=ctl, on_fault="punish")
-            session = RigSession.open(twin_url(self.current_toml), exp)
+            session = RigSession.open(twin_url(self.current_toml, noise=self.noise), exp)
             self._evaluator = RigEvaluator(exp, session)
         return self._evaluator
 
@@ -408,7 +416,9 @@ def check_twin_file(path: str | Path) -> None:
 def attach_twin(optimiser, run, experiment, rig_config, log=None) -> TwinRunner:
     """Give a TwinAssisted optimiser its twin (the run's copy of rig.toml) and its refit."""
     twin_toml = Path(run.path) / TWIN_DIR / TWIN_TOML
-    runner = TwinRunner(run.path, experiment, rig_config, twin_toml)
+    runner = TwinRunner(
+        run.path, experiment, rig_config, twin_toml, noise=optimiser.config.twin_noise
+    )
 
     def refit(n_rig: int) -> Path | None:
         return refit_twin(run, twin_toml, n_rig, log)
