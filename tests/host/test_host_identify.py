@@ -88,7 +88,6 @@ def test_the_twin_predicts_the_held_out_effort_of_the_rig(identified, capsys):
     [
         (["--validate", "/no/such/rig.toml"], "does not exist"),
         (["--out", "/no/such/dir/rig.toml"], "does not exist"),
-        (["--out", "x.toml", "--episodes", "0"], "--episodes must be >= 1"),
     ],
 )
 def test_bad_identify_input_is_one_clear_line_and_writes_nothing(args, message, capsys, tmp_path):
@@ -108,3 +107,11 @@ def test_flaplab_sil_with_a_bad_rig_file_is_one_clear_line(args, message, capsys
     assert main(["sil", *args, "--duration", "0"]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
+
+
+def test_identify_refuses_zero_episodes_before_touching_the_rig(capsys, tmp_path):
+    with pytest.raises(SystemExit) as exit_:
+        main(["identify", "sil://?seed=1", "--out", str(tmp_path / "x.toml"), "--episodes", "0"])
+    assert exit_.value.code == 2
+    assert "must be >= 1" in capsys.readouterr().err
+    assert not (tmp_path / "x.toml").exists()
