@@ -12,7 +12,8 @@ build/sweep.json:
      ray.init to ray.shutdown: start-up included), "speedup": serial_s / ray_s,
      "overhead_s_per_trial": (ray_s - serial_s / cpus) * cpus / trials -- the CPU-seconds each
      trial costs beyond its share of the serial run (Ray start-up, scheduling, worker imports),
-     plus "cpus", "episodes_per_trial", "same_episodes", "load_average_start_end", "updated"}
+     plus "cpus", "episodes_per_trial", "same_episodes" (and the "differing_trials"),
+     "load_average_start_end", "updated"}
 
 Wall times depend on what else the machine does (the load average is recorded).
 
@@ -88,6 +89,9 @@ def main(argv=None) -> int:
         "episodes_per_trial": args.episodes,
         "experiment": EXPERIMENT,
         "same_episodes": got["serial"] == got["ray"],
+        "differing_trials": sorted(
+            k for k in got["serial"] if got["serial"][k] != got["ray"].get(k)
+        ),
         "load_average_start_end": [load0, os.getloadavg()[0]],
         "updated": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
