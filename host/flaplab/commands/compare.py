@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 from ..errors import FlaplabError
 from ..experiments import load_experiment
@@ -106,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
             f"--budgets: expected comma-separated integers, got {args.budgets!r}"
         ) from None
     exp = load_experiment(args.experiment)
-    out = args.out or str(runs_dir() / f"compare-{exp.name}-{time.strftime('%Y%m%d-%H%M%S')}")
+    out = Path(args.out or runs_dir() / f"compare-{exp.name}-{time.strftime('%Y%m%d-%H%M%S')}")
     spec = CompareSpec(
         experiment=args.experiment,
         optimisers=names,
