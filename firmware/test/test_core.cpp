@@ -602,6 +602,31 @@ TEST(a_shaft_turned_by_hand_on_a_board_without_a_calibration_table_is_no_runaway
   CHECK_EQ(r.ctl().faults() & fault::RUNAWAY, 0);
 }
 
+// The load's copy runs outside the lock (Core::on_load_trajectory): a fault that clears the queue
+// between the check and the publish must not leave a hole or a stale slot.
+TEST(a_load_whose_queue_was_cleared_between_check_and_publish_is_queued_once_in_a_free_slot) {
+  Rig r;
+  CompiledTrajectory t;
+  t.period_ticks = 1300;
+  t.record_ticks = 1300;
+  t.episode_id = 1;
+  CHECK(!r.ctl().load(t).nack);  // queued: loaded 1
+  t.episode_id = 2;
+  Controller::LoadTicket ticket;
+  CHECK(!r.ctl().load_check(2, &ticket).nack);
+  r.ctl().latch_from_loop(fault::WATCHDOG);  // as a tick's fault would: the queue is cleared
+  r.ctl().load_fill(ticket, t);
+  const CommandReply pub = r.ctl().load_publish(ticket, t);
+  CHECK(!pub.nack && !pub.duplicate);
+  Controller::LoadTicket probe;
+  CHECK(r.ctl().load_check(2, &probe).duplicate);   // queued ...
+  CHECK(!r.ctl().load_check(1, &probe).duplicate);  // ... and the cleared one is gone
+  t.episode_id = 3;
+  CHECK(!r.ctl().load(t).nack);
+  t.episode_id = 4;
+  CHECK_EQ(r.ctl().load(t).nack, nack::QUEUE_FULL);  // exactly two queued: 2 and 3
+}
+
 TEST(a_saturated_effort_that_closes_the_error_is_not_a_runaway) {
   Rig r;
   r.board.follow = false;

@@ -100,8 +100,9 @@ def test_an_episode_on_the_image_agrees_with_the_sil_within_the_drives_quantisat
 
 @pytest.mark.xfail(
     strict=True,
-    reason="measured on the image: Core::on_load_trajectory holds interrupts off ~493 cycles "
-    "(10 us) and Core::locked ~319, over the 240-cycle (5 us) budget (issue 11 §3)",
+    reason="measured on the image: Core::locked (START/STOP/ESTOP) holds interrupts off ~315 "
+    "cycles (6.6 us), over the 240-cycle (5 us) budget (issue 11 §3); on_load_trajectory's "
+    "~493 went when its copy left the lock",
 )
 def test_no_interrupts_off_section_is_longer_than_5_us_in_normal_running(image_episode):
     assert image_episode["off_sections"] > 100  # the loop's locks were seen

@@ -449,8 +449,32 @@ void Controller::advance_timeline() {
 // Commands (loop context, lock held)
 
 CommandReply Controller::load(const CompiledTrajectory& traj) {
+  LoadTicket ticket;
+  const CommandReply r = load_check(traj.episode_id, &ticket);
+  if (r.nack || r.duplicate) return r;
+  load_fill(ticket, traj);
+  return load_publish(ticket, traj);
+}
+
+void Controller::load_fill(const LoadTicket& ticket, const CompiledTrajectory& traj) {
+  Slot& s = slots_[ticket.slot];
+  s.traj = traj;
+  s.phase_bam = 0;
+}
+
+CommandReply Controller::load_publish(const LoadTicket& ticket, const CompiledTrajectory& traj) {
+  LoadTicket now;
+  const CommandReply r = load_check(traj.episode_id, &now);
+  if (r.nack || r.duplicate) return r;
+  if (now.loaded != ticket.loaded || now.slot != ticket.slot) load_fill(now, traj);
+  ++loaded_;  // published: the tick sees the slot only now
+  any_accepted_ = true;
+  highest_accepted_ = traj.episode_id;
+  return r;
+}
+
+CommandReply Controller::load_check(uint32_t id, LoadTicket* ticket) const {
   CommandReply r;
-  const uint32_t id = traj.episode_id;
   for (uint32_t n = started_; n != loaded_; ++n) {
     if (slots_[slot_of(n)].traj.episode_id == id) {
       r.duplicate = true;
@@ -474,12 +498,8 @@ CommandReply Controller::load(const CompiledTrajectory& traj) {
     r.nack = nack::QUEUE_FULL;
     return r;
   }
-  Slot& s = slots_[slot_of(loaded_)];
-  s.traj = traj;
-  s.phase_bam = 0;
-  ++loaded_;  // published: the tick sees the slot only now
-  any_accepted_ = true;
-  highest_accepted_ = id;
+  ticket->loaded = loaded_;
+  ticket->slot = slot_of(loaded_);
   return r;
 }
 

@@ -118,6 +118,19 @@ class Controller {
   // ---- loop context, board lock held ----
   // The trajectory is already validated and compiled (outside the lock).
   CommandReply load(const CompiledTrajectory& traj);
+  // load() in three steps, so the ~160-byte copy runs with interrupts on: load_check (lock
+  // held) answers what load() would without changing anything, and on acceptance names the
+  // free slot; load_fill (no lock) writes it (a slot outside the queue, the running trajectory
+  // and the blend source: the tick does not read it); load_publish (lock held) publishes it if
+  // the queue is as load_check saw it, else does the whole load() (a fault cleared the queue in
+  // between).
+  struct LoadTicket {
+    uint32_t loaded;  // the queue end load_check saw
+    int8_t slot;
+  };
+  CommandReply load_check(uint32_t episode_id, LoadTicket* ticket) const;
+  void load_fill(const LoadTicket& ticket, const CompiledTrajectory& traj);
+  CommandReply load_publish(const LoadTicket& ticket, const CompiledTrajectory& traj);
   CommandReply start();
   CommandReply stop();
   CommandReply estop();

@@ -299,10 +299,17 @@ void Core::on_load_trajectory(const pr::LoadTrajectory& m) {
   }
   CompiledTrajectory t;
   compile_trajectory(spec, info_.limits.loop_rate_hz, &t);
+  // Checked and published with the tick held; the copy into the free slot in between is not.
+  Controller::LoadTicket ticket;
   CommandReply r;
   {
     Lock lock(board_);
-    r = ctl_.load(t);
+    r = ctl_.load_check(t.episode_id, &ticket);
+  }
+  if (!r.nack && !r.duplicate) {
+    ctl_.load_fill(ticket, t);
+    Lock lock(board_);
+    r = ctl_.load_publish(ticket, t);
   }
   reply_command(r);
 }
