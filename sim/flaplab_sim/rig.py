@@ -339,7 +339,14 @@ CTX_PARAMS = 0
 (X_Q1, X_Q2, X_Q1D, X_Q2D, X_RNG_HI, X_RNG_LO, X_TIME, X_U, X_MEAS, X_SPARE, X_HAVE_SPARE) = range(
     N_PARAMS, N_PARAMS + 11
 )
-CTX_LEN = N_PARAMS + 11
+# sin q1, cos q1, sin q2, cos q2 of the current state, carried from step to step, and the steps
+# left before they are taken from libm again (0: at the next step; RigPlant.reset sets 0)
+(X_S1, X_C1, X_S2, X_C2, X_TRIG_LEFT) = range(N_PARAMS + 11, N_PARAMS + 16)
+CTX_LEN = N_PARAMS + 16
+#: plant_step takes sin/cos of the state from libm every this many steps; in between it turns
+#: the previous ones by the step's angle increments (angle addition, as inside a step), so a step
+#: calls no trigonometric function. The carried values stay within ~1e-14 of libm's.
+TRIG_RESYNC_STEPS = 64
 
 
 # ------------------------------------------------------------------------------------------------
@@ -499,13 +506,28 @@ def _sincos_shift(x, s, c, d):
     return s * cd + c * sd, c * cd - s * sd
 
 
-@_jit_inline
+@_jit
 def rk4_step(q1, q2, q1d, q2d, u_counts, q2_cmd, dt, p):
     """One classical RK4 step of length dt (s), inputs held. Returns the new (q1, q2, q1', q2')."""
-    s1 = math.sin(q1)
-    c1 = math.cos(q1)
-    s2 = math.sin(q2)
-    c2 = math.cos(q2)
+    return _rk4_step_sc(
+        q1,
+        q2,
+        q1d,
+        q2d,
+        math.sin(q1),
+        math.cos(q1),
+        math.sin(q2),
+        math.cos(q2),
+        u_counts,
+        q2_cmd,
+        dt,
+        p,
+    )
+
+
+@_jit_inline
+def _rk4_step_sc(q1, q2, q1d, q2d, s1, c1, s2, c2, u_counts, q2_cmd, dt, p):
+    """rk4_step on the state's sines and cosines, given."""
     h = 0.5 * dt
     k1c, k1d = _rhs_sc(s1, s2, c2, q2, q1d, q2d, u_counts, q2_cmd, p)
     k1a, k1b = q1d, q2d
@@ -584,11 +606,20 @@ def measure_q1(ctx):
 @_jit
 def plant_step(ctx, u_counts, q2_cmd_rad, dt_s):
     """Advance the plant in ctx one step (RK4, inputs held) and return the new q1 measurement."""
-    q1, q2, q1d, q2d = rk4_step(
-        ctx[X_Q1], ctx[X_Q2], ctx[X_Q1D], ctx[X_Q2D], u_counts, q2_cmd_rad, dt_s, ctx
+    q1, q2 = ctx[X_Q1], ctx[X_Q2]
+    if ctx[X_TRIG_LEFT] <= 0.0:
+        s1, c1, s2, c2 = math.sin(q1), math.cos(q1), math.sin(q2), math.cos(q2)
+        ctx[X_TRIG_LEFT] = TRIG_RESYNC_STEPS
+    else:
+        s1, c1, s2, c2 = ctx[X_S1], ctx[X_C1], ctx[X_S2], ctx[X_C2]
+    q1n, q2n, q1d, q2d = _rk4_step_sc(
+        q1, q2, ctx[X_Q1D], ctx[X_Q2D], s1, c1, s2, c2, u_counts, q2_cmd_rad, dt_s, ctx
     )
-    ctx[X_Q1] = q1
-    ctx[X_Q2] = q2
+    ctx[X_S1], ctx[X_C1] = _sincos_shift(q1, s1, c1, q1n - q1)
+    ctx[X_S2], ctx[X_C2] = _sincos_shift(q2, s2, c2, q2n - q2)
+    ctx[X_TRIG_LEFT] -= 1.0
+    ctx[X_Q1] = q1n
+    ctx[X_Q2] = q2n
     ctx[X_Q1D] = q1d
     ctx[X_Q2D] = q2d
     ctx[X_TIME] += dt_s
@@ -678,6 +709,7 @@ class RigPlant:
         self.ctx[X_U] = 0.0
         self.ctx[X_SPARE] = 0.0
         self.ctx[X_HAVE_SPARE] = 0.0
+        self.ctx[X_TRIG_LEFT] = 0.0  # sin/cos of the new state from libm at the next step
         self.ctx[X_MEAS] = measure_q1(self.ctx)
 
     @property
