@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+from pathlib import Path
 
 from .. import live
 from ..train import resume_run
@@ -36,6 +38,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
 
+    if _kind(args.run) == "rl":
+        return _resume_rl(args)
     try:
         with live.following(args.run, args):
             path = resume_run(
@@ -55,3 +59,34 @@ def run(args: argparse.Namespace) -> int:
         return 130
     print(f"run: {path}")
     return 0
+
+
+def _kind(run_dir: str) -> str | None:
+    try:
+        meta = json.loads((Path(run_dir) / "config.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return meta.get("kind") if isinstance(meta, dict) else None
+
+
+def _resume_rl(args: argparse.Namespace) -> int:
+    """A chapter 4 run: continue it from its resume point (flaplab.rl.train.resume)."""
+    from ..errors import FlaplabError  # noqa: PLC0415 (the rl stack loads only for rl runs)
+    from ..rl.train import resume  # noqa: PLC0415
+
+    if args.episodes is not None or args.rig is not None or args.force:
+        raise FlaplabError(
+            "a chapter 4 (rl) run resumes to its own --steps; --episodes, --rig and --force are "
+            "for Fourier runs"
+        )
+    try:
+        result = resume(Path(args.run), progress=not args.no_progress, say=_err)
+    except KeyboardInterrupt:
+        _err(f"flaplab resume: interrupted; flaplab resume {args.run} continues it")
+        return 130
+    print(f"run: {result.run_dir}")
+    return 0 if result.status == "completed" else 130
+
+
+def _err(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)

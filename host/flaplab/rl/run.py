@@ -9,6 +9,9 @@
                              "wall_s" (since the run started)
     <run>/checkpoints/step_<N>.zip   the SB3 model every checkpoint_every_steps steps
     <run>/model.zip          the model at the end (also written when the run is interrupted)
+    <run>/resume.pkl         the resume point (every checkpoint_every_steps steps, atomic): the
+                             agent with its replay buffer, noise and environment state, and the
+                             generators; `flaplab resume RUN` continues from it exactly
     <run>/summary.json       written last: steps, episodes, wall time, reward statistics, status
     <run>/plots/             `flaplab.rl.plots.plot_run`
 
@@ -33,6 +36,7 @@ KIND = "rl"
 CONFIG = "config.json"
 EPISODES = "episodes.jsonl"
 SUMMARY = "summary.json"
+RESUME = "resume.pkl"
 
 
 def versions() -> dict[str, Any]:
@@ -94,6 +98,25 @@ class RunWriter:
         atomic_write_json(self.dir / CONFIG, meta)
         self._episodes = open(self.dir / EPISODES, "a", encoding="utf-8")
         self.episodes_written = 0
+
+    @classmethod
+    def reopen(cls, run_dir: Path, keep_episodes: int) -> RunWriter:
+        """An existing run, its episodes.jsonl cut to its first `keep_episodes` lines (a cut-off
+        last line and the episodes after a resume point go), for appending again."""
+        self = cls.__new__(cls)
+        self.dir = Path(run_dir)
+        path = self.dir / EPISODES
+        data = path.read_bytes()
+        end = 0
+        for _ in range(keep_episodes):
+            end = data.index(b"\n", end) + 1
+        with open(path, "r+b") as f:
+            f.truncate(end)
+            f.flush()
+            os.fsync(f.fileno())
+        self._episodes = open(path, "a", encoding="utf-8")
+        self.episodes_written = keep_episodes
+        return self
 
     def append_episode(self, record: dict[str, Any]) -> None:
         record = {"episode": self.episodes_written, **record}
