@@ -40,6 +40,7 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 
 from .core_validator import DeviceLimits, validate
 from .errors import FlaplabError
@@ -235,12 +236,14 @@ class ActionSpace:
         return out
 
     def frequency_range_hz(self) -> tuple[float, float]:
-        if self.free_frequency:
-            return tuple(self.frequency_bounds_hz)  # type: ignore[return-value]
-        return (self.frequency_hz, self.frequency_hz)  # type: ignore[return-value]
+        if self.frequency_bounds_hz is not None:
+            lo, hi = self.frequency_bounds_hz
+            return (lo, hi)
+        assert self.frequency_hz is not None  # __post_init__: exactly one of the two is given
+        return (self.frequency_hz, self.frequency_hz)
 
     # ---- z <-> trajectory
-    def to_trajectory(self, z: Sequence[float]) -> Trajectory:
+    def to_trajectory(self, z: npt.ArrayLike) -> Trajectory:
         """Coefficients = z * limits (deg -> rad). z must be finite and inside [-1, 1]."""
         z = np.asarray(z, dtype=np.float64)
         if z.shape != (self.dim,):
