@@ -38,6 +38,7 @@ from .experiments import Experiment
 from .link import HelloTimeout, LinkTimeout
 from .optim import REGISTRY, Optimiser
 from .paths import runs_dir
+from .rewards import SquareWave
 from .runs import LOCK, RunDir, lock_differences
 from .session import EpisodeFaulted, LinkFault, OutOfBoundsNack, RigSession
 
@@ -83,6 +84,7 @@ class ShapeEvaluator:
             reward = exp.punishment.reward(check.degrees_out) if exp.punishment else -math.inf
             record["punishment"] = reward
         else:
+            assert isinstance(exp.reward, SquareWave)  # Experiment: rig "shape" <=> SquareWave
             reward = exp.reward.reward(traj)
         record["timing"] = {"started_unix": started, "wall_s": time.perf_counter() - t0}
         return Outcome(reward, record)
@@ -188,6 +190,7 @@ class RigEvaluator:
     def __call__(self, z: np.ndarray) -> Outcome:
 
         exp = self.experiment
+        assert exp.punishment is not None  # Experiment: a rig experiment has a punishment
         t0 = time.perf_counter()
         started = time.time()
         traj = exp.action.to_trajectory(z)
@@ -473,7 +476,9 @@ def with_twin(
 
     if twin is None and experiment.twin is None:
         raise FlaplabError("--refit-every needs a twin (--twin rig.toml)")
-    cfg = experiment.optimiser_config if experiment.optimiser == "twin" else TwinConfig()
+    cfg = experiment.optimiser_config
+    if not isinstance(cfg, TwinConfig):  # optimiser_config is for experiment.optimiser
+        cfg = TwinConfig()
     if refit_every is not None:
         if refit_every < 0:
             raise FlaplabError("--refit-every must be >= 0")
