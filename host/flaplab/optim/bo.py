@@ -228,6 +228,7 @@ class BayesOpt(Optimiser):
         # optimum of the hyperparameters cannot persist for long
         cfg = self.config
         refit = self._hyper_init is None or n < cfg.refit_all_below or n % cfg.refit_every == 0
+        candidates: list[dict[str, np.ndarray] | None]
         if self._hyper_init is None:
             candidates = [None]
         elif refit and n % cfg.fresh_fit_every == 0:
@@ -279,6 +280,7 @@ class BayesOpt(Optimiser):
                     value = 0.0  # the only candidate: no need to score it
             if best_model is None or (math.isfinite(value) and value > best_value):
                 best_model, best_value = model, value
+        assert best_model is not None  # candidates is never empty
         model = best_model
         model.eval()
         with torch.no_grad():
@@ -354,6 +356,7 @@ class BayesOpt(Optimiser):
             )
         u = cand.detach().numpy().reshape(-1).astype(np.float64)
         if not np.all(np.isfinite(u)):  # never hand out a non-finite action
+            assert self._centre is not None  # set by _prepare_model_step
             u = self._centre.copy()
         return np.clip(u, bounds[0], bounds[1])
 

@@ -158,7 +158,8 @@ class CMAES(Optimiser):
                 warnings.simplefilter("ignore")  # cma's chatter (flat fitness, ...) is not an error
                 yield
         finally:
-            self._rng_state = np.random.get_state()
+            # numpy's stubs type get_state() as the dict; legacy=True (the default) is the tuple
+            self._rng_state = np.random.get_state()  # type: ignore[assignment]
             np.random.set_state(saved)
 
     def _draw_x0(self, first: bool) -> np.ndarray:
@@ -401,4 +402,5 @@ def _checked_action(z: np.ndarray, dim: int) -> np.ndarray:
 
 def _fresh_global_state(seq: np.random.SeedSequence) -> tuple:
     """A numpy legacy (MT19937) state seeded from seq, in get_state() form."""
-    return np.random.RandomState(seq.generate_state(1)[0]).get_state()
+    # numpy's stubs type get_state() as the dict; legacy=True (the default) is the tuple
+    return np.random.RandomState(seq.generate_state(1)[0]).get_state()  # type: ignore[return-value]

@@ -30,6 +30,7 @@ class RandomSearchConfig(OptimiserConfig):
 class RandomSearch(Optimiser):
     def __init__(self, config: RandomSearchConfig, dim: int, seed: int, budget: int):
         super().__init__(config, dim, seed, budget)
+        self.config: RandomSearchConfig = config
         if config.reevaluate_every < 0 or config.keep_best < 1:
             raise ValueError("random search: reevaluate_every >= 0 and keep_best >= 1")
         self._rng = np.random.default_rng(self.seed)
