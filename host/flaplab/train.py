@@ -98,8 +98,11 @@ class ShapeEvaluator:
 
 #: attempts of one action lost to the link in a row before the run stops ("link too bad")
 LINK_ATTEMPTS = 8
-#: episodes in a row ending in the same fault before a run with on_fault="punish" stops
-SAME_FAULT_LIMIT = 10
+#: episodes in a row ending in the same fault before a run with on_fault="punish" stops. An
+#: optimiser exploring near the limits faults in streaks (the demo's random warm-up and the
+#: report's actor-critic do, out-of-bounds actions between them neither counting nor breaking
+#: a streak), so only a streak this long says the rig no longer runs its motions.
+SAME_FAULT_LIMIT = 100
 
 
 class RigEvaluator:

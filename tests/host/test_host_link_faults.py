@@ -83,12 +83,17 @@ def test_episodes_that_keep_faulting_the_same_way_stop_the_run_never_exit_with_p
 
     def fake_open(cls, url, experiment=None, clear_faults=False, options=None):
         links.append(FakeLink(name=url))
-        links[-1].fault_in.update({i: 3 for i in range(1, 100)})  # TRACKING_LIMIT, always
+        links[-1].fault_in.update({i: 3 for i in range(1, 2 * SAME_FAULT_LIMIT)})  # always
         return RigSession.attach(links[-1], experiment, clear_faults)
 
     monkeypatch.setattr(RigSession, "open", classmethod(fake_open))
     with pytest.raises(FlaplabError, match=f"{SAME_FAULT_LIMIT} episodes in a row .*TRACKING"):
-        start_run(EXP.replace(episodes=40), rig="fake://", run_dir=tmp_path / "r", progress=False)
+        start_run(
+            EXP.replace(episodes=SAME_FAULT_LIMIT + 20),
+            rig="fake://",
+            run_dir=tmp_path / "r",
+            progress=False,
+        )
     lines = (tmp_path / "r" / "episodes.jsonl").read_text().splitlines()
     assert len(lines) == SAME_FAULT_LIMIT - 1  # the last one is not recorded: resume reruns it
     assert all(json.loads(line)["fault"] == ["TRACKING_LIMIT"] for line in lines)
