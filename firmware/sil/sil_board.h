@@ -1,6 +1,7 @@
 // The SIL's board: the Mechaduino's part played on the PC (sil_board.cpp runs the core with it
 // in lockstep with a plant): measured q1 in, effort and q2 out, serial bytes through bounded
-// buffers like the board's USB endpoint. No calibrator (the SIL has no stepper table). PC code:
+// buffers like the board's USB endpoint. Its calibrator keeps a table as a board keeps one in
+// flash (export and import work), but runs no calibration (CALIB_RUN: UNSUPPORTED). PC code:
 // heap and double allowed. In a header so the board conformance test runs on it too.
 #ifndef FLAPLAB_SIL_BOARD_H
 #define FLAPLAB_SIL_BOARD_H
@@ -11,12 +12,55 @@
 #include <vector>
 
 #include "board.h"
+#include "calibration.h"
 
 namespace flaplab_sil {
 
 constexpr size_t kRxCapacity = 4096;       // the device's receive buffer
 constexpr size_t kTxCapacity = 1 << 20;    // bytes the "USB link" holds before the core must wait
 constexpr double kQ16 = 65536.0;
+constexpr uint16_t kStepsPerRev = 200;     // the SIL's motor: a 1.8 degree stepper
+
+// The SIL's calibration table: the plant measures q1 directly and needs none, but the table is
+// kept (across sil_reset, like flash), validated on import with the board's rules, exported as
+// stored. It starts as the ideal table of a 200-step motor.
+class SilCalibrator final : public flaplab::Calibrator {
+ public:
+  SilCalibrator() {
+    flaplab::CalibTable t;
+    t.steps_per_rev = kStepsPerRev;
+    t.direction = 1;
+    for (uint16_t i = 0; i < kStepsPerRev; ++i)
+      t.points[i] = static_cast<uint16_t>((static_cast<uint32_t>(i) * 65536u) / kStepsPerRev);
+    blob_len_ = static_cast<uint16_t>(flaplab::calib_write_blob(t, blob_, sizeof blob_));
+  }
+  bool calibration_valid() const override { return blob_len_ > 0; }
+  bool calib_run_supported() const override { return false; }
+  bool calib_begin() override { return false; }
+  bool calib_tick(flaplab::CalibOutcome* out) override {
+    *out = flaplab::CalibOutcome{3, 0, 0.0f};  // ABORTED: never begun
+    return true;
+  }
+  void calib_abort() override {}
+  uint16_t calib_blob_size() const override { return blob_len_; }
+  bool calib_blob_read(uint8_t* out, uint16_t offset, uint16_t n) const override {
+    if (static_cast<size_t>(offset) + n > blob_len_) return false;
+    memcpy(out, blob_ + offset, n);
+    return true;
+  }
+  int calib_blob_write(const uint8_t* data, uint16_t n) override {
+    flaplab::CalibTable t;
+    const int rule = flaplab::calib_parse_blob(data, n, kStepsPerRev, &t);
+    if (rule >= 0) return rule;
+    memcpy(blob_, data, n);
+    blob_len_ = n;
+    return -1;
+  }
+
+ private:
+  uint8_t blob_[flaplab::calib_blob_bytes(flaplab::kCalibMaxSteps)] = {};
+  uint16_t blob_len_ = 0;
+};
 
 class SilBoard final : public flaplab::Board {
  public:
@@ -32,6 +76,7 @@ class SilBoard final : public flaplab::Board {
   }
   void write_q1_effort(int32_t u_q8) override { u_q8_ = u_q8; }
   void write_q2_angle(int32_t q2_q16) override { q2_q16_ = q2_q16; }
+  flaplab::Calibrator* calibrator() override { return &calib; }
 
   size_t serial_read(uint8_t* buf, size_t cap) override {
     const size_t avail = rx.size() - rx_head;
@@ -69,6 +114,7 @@ class SilBoard final : public flaplab::Board {
   size_t rx_head = 0;
   std::vector<uint8_t> tx;
   size_t tx_head = 0;
+  SilCalibrator calib;
 };
 
 }  // namespace flaplab_sil

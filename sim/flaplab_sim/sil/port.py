@@ -410,6 +410,7 @@ class SilPort(SerialBase):
     def _advance(self, limit_tick: int, stop_on_bytes: bool, freeze: bool | None = None) -> None:
         freeze = (self._freeze if freeze is None else freeze) and self.follows_host
         threshold = 1 if stop_on_bytes else 0
+        had = len(self._rx)
         while self._now < limit_tick:
             now = self._now
             target = limit_tick
@@ -420,7 +421,7 @@ class SilPort(SerialBase):
             if ran == 0 and freeze:  # resting: its loop() still runs, its clock stands still
                 self.poll_device()
                 self._pull(now)
-                if stop_on_bytes and self._rx:
+                if stop_on_bytes and len(self._rx) > had:
                     return
                 ran = target - now
             elif ran == 0:  # the device refused to run: do not spin

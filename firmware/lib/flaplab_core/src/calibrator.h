@@ -18,6 +18,9 @@ class Calibrator {
  public:
   // A valid table is in use (HELLO flag; NO_CALIBRATION latched at boot otherwise).
   virtual bool calibration_valid() const = 0;
+  // A calibrator that keeps a table but cannot run a calibration (the SIL): CALIB_RUN is
+  // UNSUPPORTED, CALIB_READ / CALIB_WRITE work.
+  virtual bool calib_run_supported() const { return true; }
   // Loop context, under lock: begin a run (the core is in CALIBRATING from now on). false: refused.
   virtual bool calib_begin() = 0;
   // Tick context while CALIBRATING (instead of the controller): the board drives the motor.

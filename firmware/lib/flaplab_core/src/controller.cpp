@@ -567,7 +567,7 @@ CommandReply Controller::apply_config(const Config& cfg, const ControlFx& fx) {
 CommandReply Controller::calib_run() {
   CommandReply r;
   Calibrator* cal = board_->calibrator();
-  if (cal == nullptr) {
+  if (cal == nullptr || !cal->calib_run_supported()) {
     r.nack = nack::UNSUPPORTED;
   } else if (faults_ & ~fault::NO_CALIBRATION) {
     r.nack = nack::FAULT_ACTIVE;

@@ -181,7 +181,7 @@ void Core::handle_frame(const pr::FrameView& f) {
   uint8_t hdr[pr::HEADER_BYTES] = {f.header.version, type, static_cast<uint8_t>(seq),
                                    static_cast<uint8_t>(seq >> 8)};
   const uint32_t crc = pr::crc32(f.payload, f.payload_len, pr::crc32(hdr, sizeof hdr));
-  if (have_last_ && seq == last_seq_ && crc == last_crc_) {
+  if (have_last_ && seq == last_seq_ && crc == last_crc_ && !is_query(type)) {
     uint8_t p[pr::MAX_PAYLOAD];
     memcpy(p, reply_payload_, reply_len_);
     if (reply_type_ == pr::MsgType::ACK && reply_len_ >= pr::Ack::FIXED_BYTES) p[3] |= kAckDuplicate;
@@ -519,14 +519,31 @@ void Core::send_pending_events() {
 }
 
 void Core::poll() {
+  // The boot HELLO is the device's frame 0, before the reply to anything (SPEC 5).
+  if (hello_pending_ && queue(make_hello(static_cast<uint16_t>(pr::RE_SEQ_UNSOLICITED)))) hello_pending_ = false;
+  // Back-pressure (SPEC 5): read commands only while the reply of every frame the read can
+  // complete fits the tx buffer; a read of n bytes completes at most 1 + (n - 1) / 10 frames
+  // (a frame that gets a reply is >= 10 bytes on the wire). The rest waits in the board's
+  // receive buffer (on USB the host is held back) and no reply is ever dropped.
   uint8_t buf[64];
   for (;;) {
-    const size_t n = board_.serial_read(buf, sizeof buf);
+    size_t room = tx_free() / kReplyWireMax;
+    if (room == 0) {
+      flush();
+      room = tx_free() / kReplyWireMax;
+      if (room == 0) {
+        ++rx_held_polls_;
+        break;
+      }
+    }
+    size_t cap = 1 + (room - 1) * kMinReplyFrameWire;
+    if (cap > sizeof buf) cap = sizeof buf;
+    const size_t n = board_.serial_read(buf, cap);
     for (size_t i = 0; i < n; ++i) {
       const pr::DecodeStatus s = dec_.push(buf[i]);
       if (s == pr::DecodeStatus::FRAME_READY) handle_frame(dec_.frame());
     }
-    if (n < sizeof buf) break;
+    if (n < cap) break;
   }
   send_pending_events();
   flush();

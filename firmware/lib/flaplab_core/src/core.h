@@ -11,8 +11,12 @@
 // spare for replies; otherwise it stays in the tick's ring, which drops (and counts) the newest
 // samples when full, so neither side ever blocks. Replies and results are never dropped here.
 //
-// Duplicates (rule 3): the seq and CRC of the last executed command and its reply are kept; the
+// Duplicates (SPEC 5): the seq and CRC of the last executed command and its reply are kept; the
 // same frame again is not executed, the reply is re-sent (ACK with flags bit0) as a new frame.
+// Queries (is_query: GET_INFO, PING, GET_CONFIG, GET_STATUS, GET_RESULT, CALIB_READ) change
+// nothing and are answered afresh when retried, so no stale data reply is ever re-sent.
+// Back-pressure (poll): commands are read only while their replies fit the tx buffer, the boot
+// HELLO goes first, so every command gets exactly one reply and none is dropped.
 #ifndef FLAPLAB_CORE_H
 #define FLAPLAB_CORE_H
 
@@ -32,6 +36,11 @@ constexpr float kFreqMinHz = 0.1f;
 constexpr float kFreqMaxHz = 5.0f;
 constexpr size_t kTxBufferBytes = 1536;
 constexpr size_t kTelemetryReserveBytes = 512;   // tx room kept free for replies
+// Any device frame on the wire (a reply of any type fits), and the smallest host frame that gets
+// a reply (8 bytes before COBS -> 9 encoded + the delimiter): poll()'s back-pressure.
+constexpr size_t kReplyWireMax = protocol::wire_bytes_max(protocol::MAX_PAYLOAD);
+constexpr size_t kMinReplyFrameWire = 10;
+static_assert(kTxBufferBytes >= kTelemetryReserveBytes + kReplyWireMax, "room for a reply");
 constexpr size_t kCalibBlobMaxBytes = 1024;
 
 // The device state and latched faults, as a board shows them (an LED).
@@ -67,6 +76,23 @@ class Core {
   const Controller& controller() const { return ctl_; }
   const protocol::DecoderCounters& rx_counters() const { return dec_.counters(); }
   uint32_t tx_frames() const { return tx_frames_; }
+  // polls that left host bytes unread because replies filled the tx buffer (back-pressure)
+  uint32_t rx_held_polls() const { return rx_held_polls_; }
+  // Queries change nothing: a retried one is answered afresh (never from the at-most-once
+  // cache), so a re-sent STATUS or PONG is never stale (SPEC 5).
+  static bool is_query(uint8_t type) {
+    switch (static_cast<protocol::MsgType>(type)) {
+      case protocol::MsgType::GET_INFO:
+      case protocol::MsgType::PING:
+      case protocol::MsgType::GET_CONFIG:
+      case protocol::MsgType::GET_STATUS:
+      case protocol::MsgType::GET_RESULT:
+      case protocol::MsgType::CALIB_READ:
+        return true;
+      default:
+        return false;
+    }
+  }
   uint32_t uptime_ms() const;
 
  private:
@@ -133,6 +159,7 @@ class Core {
   size_t tx_len_ = 0;
   uint16_t tx_seq_ = 0;
   uint32_t tx_frames_ = 0;
+  uint32_t rx_held_polls_ = 0;
 
   bool hello_pending_ = false;
   uint32_t results_sent_ = 0;
