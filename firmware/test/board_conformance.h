@@ -74,6 +74,13 @@ void check_board_conforms(flaplab::Board& b, const ConformanceProbe& p, Check ch
   check(cal->calib_blob_write(bad, n) == 4, "conformance: a corrupted blob is refused (rule 4, crc)");
   check(cal->calib_blob_read(back, 0, n) && memcmp(back, p.valid_blob, n) == 0,
         "conformance: the refused import left the stored blob");
+  if (!cal->calib_run_supported()) {  // a table keeper (the SIL): it refuses to begin a run
+    b.lock();
+    const bool began = cal->calib_begin();
+    b.unlock();
+    check(!began, "conformance: a calibrator without runs refuses calib_begin");
+    return;
+  }
   b.lock();
   const bool began = cal->calib_begin();
   b.unlock();

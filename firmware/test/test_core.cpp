@@ -888,11 +888,20 @@ TEST(the_fake_board_and_the_sil_board_pass_the_board_conformance_checks) {
   flaplab_test::check_board_conforms(fake, fake_probe, check);
   CHECK(fake.calibrator() == nullptr);
   flaplab_sil::SilBoard sil;
+  // the SIL keeps a table like a board (export/import), but runs no calibration
+  flaplab::CalibTable t;
+  t.steps_per_rev = flaplab_sil::kStepsPerRev;
+  t.direction = -1;
+  for (uint16_t i = 0; i < t.steps_per_rev; ++i)
+    t.points[i] = static_cast<uint16_t>(60000u - (static_cast<uint32_t>(i) * 65536u) / 200u);
+  uint8_t blob[flaplab::calib_blob_bytes(flaplab::kCalibMaxSteps)];
+  const uint16_t n = static_cast<uint16_t>(flaplab::calib_write_blob(t, blob, sizeof blob));
   const flaplab_test::ConformanceProbe sil_probe{
-      [](void* c) { return abs_i32(static_cast<flaplab_sil::SilBoard*>(c)->u_q8_); }, &sil, nullptr,
-      0};
+      [](void* c) { return abs_i32(static_cast<flaplab_sil::SilBoard*>(c)->u_q8_); }, &sil, blob,
+      n};
+  CHECK(sil.calibrator() != nullptr && sil.calibrator()->calibration_valid());
+  CHECK(!sil.calibrator()->calib_run_supported());
   flaplab_test::check_board_conforms(sil, sil_probe, check);
-  CHECK(sil.calibrator() == nullptr);
 }
 
 TEST(calibration_commands_are_unsupported_on_a_board_without_it) {
