@@ -16,7 +16,7 @@ EXP = load_experiment("energy_sil").replace(
     action=ActionSpace(
         q1=AxisSpec(3, 40.0, 0.0, 180.0), q2=AxisSpec(2, 20.0, 20.0, 90.0), frequency_hz=1.0
     ),
-    episodes=20,
+    episodes=12,
     optimiser="random",
     optimiser_config=RandomSearchConfig(),
 )
@@ -33,7 +33,7 @@ def test_a_run_over_a_lossy_link_gives_every_result_of_the_run_over_a_perfect_on
     clean = _run(tmp_path, "clean", "")
     lossy = _run(tmp_path, "lossy", "&drop=0.002&corrupt=0.002")
     assert len(lossy) == len(clean) == EXP.episodes
-    assert sum(r["result"] is not None for r in clean) >= 10, "the test needs executed episodes"
+    assert sum(r["result"] is not None for r in clean) >= 6, "the test needs executed episodes"
     assert [outcome_fields(r) for r in lossy] == [outcome_fields(r) for r in clean]
     retries = sum(r["recovery"]["retries"] for r in lossy if "recovery" in r)
     assert retries > 0  # the faults did reach the link

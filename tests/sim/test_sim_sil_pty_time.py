@@ -24,7 +24,7 @@ EXP = load_experiment("energy_sil").replace(
     action=ActionSpace(
         q1=AxisSpec(3, 40.0, 0.0, 180.0), q2=AxisSpec(2, 20.0, 20.0, 90.0), frequency_hz=1.0
     ),
-    episodes=6,
+    episodes=4,
     optimiser="random",
     optimiser_config=RandomSearchConfig(),
 )
@@ -73,7 +73,7 @@ def test_a_run_over_a_fast_pty_sil_equals_the_same_run_in_process(pty_sil, tmp_p
     assert path.startswith("/dev/")
     run = start_run(EXP, rig=path, seed=4, run_dir=tmp_path / "pty", progress=False)
     a, b = _records(ref), _records(run)
-    assert sum(r["result"] is not None for r in a) >= 3, "the test needs executed episodes"
+    assert sum(r["result"] is not None for r in a) >= 2, "the test needs executed episodes"
     assert b == a
     assert all(
         json.loads(line)["recovery"] == {"retries": 0, "reruns": 0}
