@@ -23,8 +23,9 @@ Requests: `request(msg, timeout_s=None, retries=None)` sends a host command and 
 reply (the message class named by msg.REPLY). Each try waits `reply_timeout_s`; a retry resends
 the identical frame (same seq), so the device executes it at most once and re-sends its cached
 reply (SPEC §5; a query is answered afresh). Nothing else is sent between a command and its
-retries: the device's at-most-once memory covers only the previous command frame. NACK -> NackError(.code, .detail_index, .detail_value); no reply after
-1 + retries tries -> LinkTimeout. Replies are matched by re_seq; a late reply to an earlier try
+retries: the device's at-most-once memory covers only the previous command frame.
+NACK -> NackError(.code, .detail_index, .detail_value); no reply after 1 + retries tries ->
+LinkTimeout. Replies are matched by re_seq; a late reply to an earlier try
 or request is discarded (counted as stale_replies).
 
 Unsolicited messages (TELEMETRY, EPISODE_RESULT with re_seq 0xFFFF, FAULT, LOG, CALIB_DONE, a
