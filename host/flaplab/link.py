@@ -93,7 +93,7 @@ class DeviceMismatch(LinkError):
 class NackError(LinkError):
     """The device refused a command: .code (NackCode), .detail_index, .detail_value, .nack."""
 
-    def __init__(self, request: P.Message, nack: P.Message, port: str):
+    def __init__(self, request: P.Message, nack: P.Nack, port: str):
         self.request = request
         self.nack = nack
         self.code = nack.code
@@ -157,7 +157,7 @@ class Link:
         self.options = options or LinkOptions()
         self.counters = LinkCounters()
         self.info: P.Message | None = None
-        self.config: P.Message | None = None
+        self.config: P.Config | None = None
         clock = getattr(port, "clock", None)
         self.clock: Callable[[], float] = clock if callable(clock) else time.monotonic
         self._decoder = P.FrameDecoder()
@@ -241,7 +241,9 @@ class Link:
         self.info = self.request(P.GetInfo())
         self._check_hello(self.info)
         if opt.read_config:
-            self.config = self.request(P.GetConfig())
+            config = self.request(P.GetConfig())
+            assert isinstance(config, P.Config)  # request() checks the reply's type
+            self.config = config
         return self.info
 
     def close(self) -> None:
@@ -307,7 +309,10 @@ class Link:
 
     # ------------------------------------------------------------------ unsolicited messages
     def wait_for(
-        self, *types: type, timeout_s: float, where: Callable[[P.Message], bool] | None = None
+        self,
+        *types: type[P.Message],
+        timeout_s: float,
+        where: Callable[[P.Message], bool] | None = None,
     ) -> P.Message:
         """The first queued unsolicited message of `types` (any, if none given) accepted by
         `where`; reads (with keepalive) up to timeout_s for it, else LinkTimeout."""
@@ -371,7 +376,7 @@ class Link:
             return self._last_tx + _FAST_KEEPALIVE_S
         return self._last_tx + self.keepalive_s
 
-    def _pong(self, msg: P.Message) -> None:
+    def _pong(self, msg: P.Pong) -> None:
         """A keepalive's PONG: does the device's clock run faster than ours (SPEC §8.1)?"""
         self._ka_answered = True
         now = self.clock()
@@ -444,6 +449,7 @@ class Link:
                 if self._after_error:
                     c.resyncs += 1
                     self._after_error = False
+                assert ev.frame is not None  # FRAME_READY carries its frame
                 self._frame(ev.frame)
                 continue
             self._after_error = True
@@ -516,6 +522,8 @@ class Link:
         )
 
     def _check_hello(self, hello: P.Message) -> None:
+        if not isinstance(hello, P.Hello):
+            raise LinkError(f"{self.name} answered the handshake with {hello.NAME}, not HELLO")
         if hello.protocol_version != P.PROTOCOL_VERSION or hello.schema_hash != P.SCHEMA_HASH:
             raise DeviceMismatch(
                 f"the device on {self.name} speaks protocol version {hello.protocol_version} "
