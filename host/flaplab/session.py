@@ -225,7 +225,7 @@ class RigSession:
 
     def __init__(self, link, name: str | None = None):
         self.link = link
-        self.name = name or getattr(link, "name", "device")
+        self.name: str = name or str(getattr(link, "name", "device"))
         self.info = link.info
         self.config = getattr(link, "config", None)
         self.loop_rate_hz = float(self.info.loop_rate_hz)
@@ -357,7 +357,7 @@ class RigSession:
         # a fault soft-stops to rest over blend_s: let that finish first, so the cause is gone
         self.link.pump(self._blend_s() + 0.25)
         for _attempt in range(4):
-            if every:  # what is latched now: the fault and any its soft stop added
+            if every or mask is None:  # what is latched now: the fault and any its soft stop added
                 mask = int(self.link.request(P.GetStatus()).faults)
             mask = int(mask) & 0xFFFFFFFF
             self.link.request(P.ClearFaults(mask=mask))
