@@ -46,6 +46,7 @@ import math
 import shutil
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
@@ -182,7 +183,7 @@ class TwinAssisted(Optimiser):
         super().__init__(config, dim, seed, budget)
         self.config: TwinConfig = config
         self.runner: TwinRunner | None = None
-        self._refit = None  # callable(n_rig) -> Path of a refitted rig.toml
+        self._refit: Callable[[int], Path | None] | None = None  # n_rig -> a refitted rig.toml
         self._twin_calls = 0
         self._Zt = np.zeros((0, dim))  # twin-evaluated points (current twin)
         self._Yt = np.zeros(0)
@@ -194,7 +195,7 @@ class TwinAssisted(Optimiser):
         self.decisions: list[dict[str, Any]] = []
 
     # ---- wiring (flaplab.train) -----------------------------------------------------------------
-    def attach(self, runner: TwinRunner, refit=None) -> None:
+    def attach(self, runner: TwinRunner, refit: Callable[[int], Path | None] | None = None) -> None:
         self.runner = runner
         self._refit = refit
 
@@ -327,6 +328,7 @@ class TwinAssisted(Optimiser):
         return float(sigma * (u * norm.cdf(u) + norm.pdf(u)))
 
     def _do_refit(self, n_rig: int) -> None:
+        assert self._refit is not None and self.runner is not None  # ask(): attached, refitting
         toml = self._refit(n_rig)
         self._refits += 1
         if toml is None:
