@@ -191,7 +191,7 @@ def save_episodes(path: Path, episodes) -> None:
             arrays[f"{k:04d}/{name}"] = np.asarray(a)
         arrays[f"{k:04d}/loop_rate_hz"] = np.asarray(ep.loop_rate_hz)
     tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(tmp, **arrays)
+    np.savez_compressed(tmp, allow_pickle=False, **arrays)
     tmp.replace(path)
 
 

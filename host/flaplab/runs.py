@@ -378,7 +378,7 @@ class RunDir:
         if telemetry:
             rel = f"{TELEMETRY}/{e:06d}.npz"
             buf = io.BytesIO()
-            np.savez_compressed(buf, **telemetry)
+            np.savez_compressed(buf, allow_pickle=False, **telemetry)
             (self.path / TELEMETRY).mkdir(exist_ok=True)
             atomic_write_bytes(self.path / rel, buf.getvalue())
             record = {**record, "telemetry": rel}
@@ -439,7 +439,7 @@ class RunDir:
 
     def add_session(self, session: dict[str, Any]) -> None:
         p = self.path / VERSIONS
-        v = (
+        v: dict[str, Any] = (
             _read_json(p, "versions")
             if p.exists()
             else {"software": software_versions(), "sessions": []}
