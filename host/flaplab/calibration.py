@@ -47,13 +47,14 @@ def run_calibration(link, timeout_s: float = 120.0):
         link.request(P.CalibRun())
     except NackError as exc:
         code = exc.code
-        hint = {
+        hints: dict[int, str] = {  # NackCode -> what to do (a code with no name stays an int)
             P.NackCode.UNSUPPORTED: "this device cannot calibrate (the SIL has no stepper to step)",
             P.NackCode.FAULT_ACTIVE: (
                 "clear the latched faults first (they are shown by `flaplab info PORT`)"
             ),
             P.NackCode.BUSY: "the device is moving; stop it first",
-        }.get(code, "")
+        }
+        hint = hints.get(code, "")
         raise FlaplabError(
             f"the device on {link.name} refused CALIB_RUN: {code}" + (f"; {hint}" if hint else "")
         ) from None

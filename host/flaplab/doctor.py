@@ -68,7 +68,7 @@ def _episode(link, episode_id: int, q1_dc: float = 0.0, q2_amp: float = 0.0, fre
         )
     )
     link.request(P.Start())
-    tel = []
+    tel: list[P.Message] = []
     while True:
         m = link.wait_for(P.Telemetry, P.EpisodeResult, timeout_s=10.0)
         if isinstance(m, P.EpisodeResult):

@@ -112,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
         experiment=args.experiment,
         optimisers=names,
         seeds=tuple(range(args.seeds)),
-        out_dir=out,
+        out_dir=Path(out),
         episodes=_episodes_map(args.episodes_for),
         default_episodes=args.episodes,
         rig=args.rig,

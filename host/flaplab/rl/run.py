@@ -163,7 +163,7 @@ def read_episodes(run_dir: Path) -> tuple[list[dict[str, Any]], str | None]:
             f"{path}: the last line has no newline (the run was killed while writing it); skipped"
         )
     lines = lines[:-1]
-    episodes = []
+    episodes: list[dict[str, Any]] = []
     for number, line in enumerate(lines, start=1):
         try:
             record = json.loads(line)
