@@ -20,9 +20,11 @@ import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import capstone
 from elftools.elf.elffile import ELFFile
+from elftools.elf.sections import SymbolTableSection
 from unicorn import (
     UC_ARCH_ARM,
     UC_HOOK_MEM_INVALID,
@@ -46,6 +48,9 @@ from unicorn import arm_const as A
 from ..errors import SimError
 from . import cycles as cyc
 from .regs import Peripheral, Unmodelled, name_of
+
+if TYPE_CHECKING:
+    from .scs import Scs
 
 FLASH_BYTES = 0x40000
 RAM_BASE, RAM_BYTES = 0x20000000, 0x8000
@@ -81,12 +86,15 @@ class Image:
                     segs.append((seg["p_paddr"], seg.data()))
             syms: dict[str, tuple[int, int]] = {}
             maps: list[tuple[int, str]] = []
-            for s in elf.get_section_by_name(".symtab").iter_symbols():
+            symtab = elf.get_section_by_name(".symtab")
+            text = elf.get_section_by_name(".text")
+            if not isinstance(symtab, SymbolTableSection) or text is None:
+                raise SimError(f"{path} has no symbol table or no .text: not a firmware image")
+            for s in symtab.iter_symbols():
                 if s.name in ("$t", "$d") or s.name.startswith(("$t.", "$d.")):
                     maps.append((s["st_value"], s.name[1]))
                 elif s.name:
                     syms.setdefault(s.name, (s["st_value"], s["st_size"]))
-            text = elf.get_section_by_name(".text")
             t_lo, t_hi = text["sh_addr"], text["sh_addr"] + text["sh_size"]
         maps.sort()
         ranges = []
@@ -141,7 +149,7 @@ class Machine:
         self._md = capstone.Cs(
             capstone.CS_ARCH_ARM, capstone.CS_MODE_THUMB | capstone.CS_MODE_MCLASS
         )
-        self.nvic = None  # set by scs.Scs
+        self.nvic: Scs  # set by scs.Scs, which the board builds right after the CPU
         self.irq_lines: dict[int, Callable[[], bool]] = {}  # IRQ n -> level of its line
 
     # ---- bus ----
@@ -236,7 +244,9 @@ class Machine:
             self._flash_hook = uc.hook_add(
                 UC_HOOK_MEM_WRITE, self._on_flash_store, begin=0, end=FLASH_BYTES - 1
             )
-            uc.ctl_flush_tb()
+            # unicorn's package: mypy takes its py2 Uc (a `version_info.major` test it cannot
+            # read), which lacks ctl_flush_tb; the py3 Uc that runs has it
+            uc.ctl_flush_tb()  # type: ignore[attr-defined]
         elif not on and self._flash_hook is not None:
             uc.hook_del(self._flash_hook)
             self._flash_hook = None
@@ -307,7 +317,9 @@ class Machine:
         if not (nv.pending & nv.enabled or nv.sys_pending):
             st.irq_pending = 0
             return False
-        exc, prio = nv.best_pending()
+        best = nv.best_pending()
+        assert best is not None  # something enabled is pending (tested above)
+        exc, prio = best
         if self.cycles.try_enter(exc, prio):
             nv.activate(exc)
             return True

@@ -10,7 +10,16 @@ mode with 8-bit characters is modelled; anything else stops the emulation.
 
 from __future__ import annotations
 
+from typing import Protocol
+
 from .regs import Peripheral
+
+
+class SpiSlave(Protocol):
+    """What the SPI master shifts bytes through while the slave's chip select is low."""
+
+    def exchange(self, byte: int) -> int: ...
+
 
 DRE, TXC, RXC = 1 << 0, 1 << 1, 1 << 2
 
@@ -20,7 +29,7 @@ class SercomSpi(Peripheral):
         super().__init__(base)
         self.name = name
         self.m = machine
-        self.slave = None  # .exchange(byte) -> byte while selected
+        self.slave: SpiSlave | None = None  # .exchange(byte) -> byte while selected
         self.ctrla = 0
         self.ctrlb = 0
         self.baud = 0

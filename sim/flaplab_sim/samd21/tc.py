@@ -84,7 +84,7 @@ class Tc(Peripheral):
     def _ctrla(self, v: int) -> None:
         now = self.m.now
         if v & 1:  # SWRST
-            self.__init__(self.m, self.name, self.base, self.irq)
+            Tc.__init__(self, self.m, self.name, self.base, self.irq)
             return
         if (v >> 2) & 3 != 0:
             raise NotImplementedError(f"{self.name}: only the 16-bit mode is modelled")

@@ -48,7 +48,7 @@ class Tcc(Peripheral):
 
     def _ctrla(self, v: int) -> None:
         if v & 1:
-            self.__init__(self.m, self.name, self.base)
+            Tcc.__init__(self, self.m, self.name, self.base)
             return
         if v & 2 and not self.ctrla & 2:
             self.t0 = self.m.now

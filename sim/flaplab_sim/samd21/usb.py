@@ -79,7 +79,7 @@ class UsbDevice(Peripheral):
     # ---- registers ----
     def _ctrla(self, v: int) -> None:
         if v & 1:  # SWRST
-            self.__init__(self.m, self.base)
+            UsbDevice.__init__(self, self.m, self.base)
             return
         if v & 2 and v & 0x80:
             raise NotImplementedError("USB host mode is not modelled")

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import struct
 from collections import deque
+from collections.abc import Iterator
 
 from ..errors import SimError
 from .usb import UsbDevice
@@ -45,13 +46,15 @@ class UsbHost:
         self.reading = True
         self.rx = bytearray()
         self.tx: deque[bytes] = deque()
-        self.ep_in = self.ep_out = self.comm_if = None
+        self.ep_in: int | None = None
+        self.ep_out: int | None = None
+        self.comm_if: int | None = None
         self.descriptors: dict[str, bytes] = {}
         self.line_coding = struct.pack("<IBBB", 115200, 0, 0, 8)
         self.naks = 0
         self.in_packets = 0
         self.out_packets = 0
-        self._script = None
+        self._script: Iterator[int] | None = None  # the enumeration's transaction delays
         self._out_idle = False
         self.m.at(max(attach_at, 0), self._frame)
 
@@ -71,6 +74,7 @@ class UsbHost:
     # ---- control transfers as a generator of transactions ----
     def _step(self) -> None:
         try:
+            assert self._script is not None  # _frame starts it before scheduling _step
             delay = next(self._script)
         except StopIteration:
             self.state = "configured"
@@ -174,6 +178,7 @@ class UsbHost:
         if not self.reading:
             self.m.at(now + FRAME, self._bulk_in)
             return
+        assert self.ep_in is not None  # configured: _enumerate found the bulk endpoints
         st, data = self.dev.in_(self.address, self.ep_in)
         if st == "ACK":
             self.rx += data
@@ -193,6 +198,7 @@ class UsbHost:
             self._out_idle = True  # woken by write()
             return
         pkt = self.tx[0][:64]
+        assert self.ep_out is not None  # configured: _enumerate found the bulk endpoints
         st = self.dev.out(self.address, self.ep_out, pkt)
         if st == "ACK":
             rest = self.tx[0][64:]
