@@ -147,7 +147,7 @@ class RigEvaluator:
         """Called by the run loop before episode `episode`: on the in-process SIL, the first
         episode of a segment gets its fresh SIL."""
         n = self.segment_episodes
-        if n is None or episode == self.segment_start or episode % n:
+        if n is None or self.url is None or episode == self.segment_start or episode % n:
             return
         self.rig.close()
         self.rig = open_session(sil_url_at(self.url, episode), self.experiment, self.clear_faults)
