@@ -331,7 +331,7 @@ def _fit_once(records: list[Record], base: RigParams, servo: RigParams, options:
     Y = np.concatenate(Ys)
     b = np.concatenate(bs)
     free = list(range(len(THETA_NAMES)))
-    fixed = ()
+    fixed: tuple[str, ...] = ()
     theta_fixed = theta_of(base)
     if not options.coulomb:
         free.remove(5)

@@ -638,7 +638,8 @@ _PLANT_SIG = types.void(
 )
 
 
-@cfunc(_PLANT_SIG, cache=True, nopython=True, error_model="numpy", fastmath=_FASTMATH)
+# numba's stubs leave nopython out of the options cfunc takes (its own docstring passes it)
+@cfunc(_PLANT_SIG, cache=True, nopython=True, error_model="numpy", fastmath=_FASTMATH)  # type: ignore[call-arg]
 def plant_step_cfunc(ctx_ptr, u_counts, q2_cmd_rad, dt_s, q1_meas_ptr):
     """The sil_plant_step_fn of firmware/sil/sil_api.h: `plant_step` on a raw context pointer."""
     ctx = carray(ctx_ptr, (CTX_LEN,))
