@@ -154,6 +154,8 @@ class SilDevice:
             self._fn_addr = ctypes.c_void_p(rig.plant_step_cfunc.address)
             self._ctx = plant.ctx_pointer
         else:
+            if step_ctx is None:
+                raise SimError("step_fn_address needs its step_ctx")
             self._fn_addr = ctypes.c_void_p(step_fn_address)
             self._ctx = ctypes.cast(step_ctx, ctypes.POINTER(ctypes.c_double))
             self._ctx_keep = step_ctx
@@ -233,11 +235,12 @@ class SilDevice:
         got = self._tx(h, buf, len(buf))
         if got < len(buf):
             self._tx_maybe = False
-            return buf[:got] if got else b""
+            # typeshed types a slice of a ctypes array as a list; of a c_char array it is bytes
+            return buf[:got] if got else b""  # type: ignore[return-value]
         out = bytearray(buf.raw)
         while got == len(buf):
             got = self._tx(h, buf, len(buf))
-            out += buf[:got]
+            out += buf[:got]  # type: ignore[arg-type]  # bytes (see above)
         self._tx_maybe = False
         return bytes(out)
 

@@ -63,6 +63,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, fields
+from typing import TYPE_CHECKING
 from urllib.parse import parse_qs, urlsplit
 
 import numpy as np
@@ -73,6 +74,9 @@ from serial.serialutil import PortNotOpenError
 from .. import rig
 from ..rigfile import RigFileError, load_rig
 from .native import SilDevice
+
+if TYPE_CHECKING:
+    from ..samd21.board import ImageDevice
 
 
 @dataclass(frozen=True)
@@ -263,6 +267,8 @@ class _Channel:
 class SilPort(SerialBase):
     """A pyserial port whose far end is the SIL device (see the module docstring)."""
 
+    is_open: bool  # SerialBase's (pyserial has no type hints)
+
     def open(self) -> None:
         if self._port is None:
             raise serial.SerialException("Port must be configured before it can be used.")
@@ -279,6 +285,7 @@ class SilPort(SerialBase):
             raise serial.SerialException(str(exc)) from None
         seed = opts.stream_seed
         self.plant = rig.RigPlant(params.with_sensor(opts.noise), seed=seed, q1_rad=opts.q1)
+        self.device: SilDevice | ImageDevice
         if opts.board == "image":
             from ..samd21.board import BoardOptions, ImageDevice  # noqa: PLC0415 (unicorn: only here)
 
@@ -309,7 +316,7 @@ class SilPort(SerialBase):
         self._to_device = bytearray()  # bytes the device's receive buffer could not take yet
         self._now = 0  # the port's clock, ticks; the device's own ticks are <= it
         # the core's SIL can stand still at rest; the emulated image runs its own loop()
-        self.follows_host = hasattr(self.device, "resting")
+        self.follows_host = isinstance(self.device, SilDevice)
         self._freeze = opts.rest == "freeze" and self.follows_host
         self._silent_lost = 0
         self._overflow = 0
@@ -341,15 +348,16 @@ class SilPort(SerialBase):
 
     def resting(self) -> bool:
         """The device rests with nothing to do (its clock stands still, see the docstring)."""
-        return self.follows_host and not self._to_device and self.device.resting()
+        dev = self.device
+        return isinstance(dev, SilDevice) and not self._to_device and dev.resting()
 
     def poll_device(self) -> None:
         """The device's loop() without a tick (a device that runs its own loop(): nothing)."""
-        if self.follows_host:
+        if isinstance(self.device, SilDevice):
             self.device.poll()
 
     def device_watchdog_ms(self) -> int:
-        return self.device.watchdog_ms() if self.follows_host else 500
+        return self.device.watchdog_ms() if isinstance(self.device, SilDevice) else 500
 
     def advance(self, seconds: float, until_rest: bool = False) -> None:
         """Run the device for `seconds` of simulated time, keeping its output for later reads;
@@ -381,7 +389,7 @@ class SilPort(SerialBase):
         self._to_device += data
         dev = self.device
         while self._to_device:
-            room = dev.rx_room() if self.follows_host else len(self._to_device)
+            room = dev.rx_room() if isinstance(dev, SilDevice) else len(self._to_device)
             k = dev.rx(bytes(self._to_device[:room]))
             del self._to_device[:k]
             self.poll_device()
@@ -401,7 +409,7 @@ class SilPort(SerialBase):
     def _run(self, n: int, threshold: int, freeze: bool) -> int:
         """Tick the device up to n ticks (while it does not rest, if freeze): ticks run."""
         dev = self.device
-        if not freeze:
+        if not freeze or not isinstance(dev, SilDevice):  # freeze: only a SilDevice rests
             return dev.run(n, threshold)
         if self._to_device or not dev.resting():
             return dev.run_active(n, threshold)

@@ -36,6 +36,7 @@ import tty
 
 import serial
 
+from .native import SilDevice
 from .port import SilPort
 
 _MAX_BACKLOG = 64 * 1024
@@ -85,7 +86,8 @@ class PtyServer:
         if not r:
             return False
         try:
-            room = self.port.device.rx_room() if self.port.follows_host else _MAX_FROM_HOST
+            dev = self.port.device
+            room = dev.rx_room() if isinstance(dev, SilDevice) else _MAX_FROM_HOST
             data = os.read(self._master, min(_MAX_FROM_HOST, room or 1))
         except OSError as exc:
             if exc.errno in (errno.EAGAIN, errno.EIO):
