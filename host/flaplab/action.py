@@ -166,7 +166,9 @@ class AxisSpec:
     def position_limit_rad32(self) -> float:
         """The position limit as the device holds it (SET_CONFIG carries float32 radians): the
         host compares against exactly this number, as the firmware does."""
-        return float(np.float32(math.radians(self.position_limit_deg)))  # type: ignore[arg-type]
+        if self.position_limit_deg is None:
+            raise FlaplabError("the axis has no position limit")
+        return float(np.float32(math.radians(self.position_limit_deg)))
 
     def limits_deg(self) -> np.ndarray:
         """Per-coefficient bound (a0, a1, b1, ...), degrees."""
@@ -263,8 +265,8 @@ class ActionSpace:
             c[1:] = z[i : i + 2 * ax.harmonics] * lim[1:]
             i += 2 * ax.harmonics
             coeffs.append(c)
-        if self.free_frequency:
-            lo, hi = self.frequency_bounds_hz  # type: ignore[misc]
+        if self.frequency_bounds_hz is not None:  # free_frequency
+            lo, hi = self.frequency_bounds_hz
             f = lo + (z[i] + 1.0) / 2.0 * (hi - lo)
         else:
             f = self.frequency_hz
@@ -280,8 +282,8 @@ class ActionSpace:
             with np.errstate(divide="ignore", invalid="ignore"):
                 zz = np.where(lim > 0, full / np.where(lim > 0, lim, 1.0), 0.0)
             out += list(zz if ax.has_dc else zz[1:])
-        if self.free_frequency:
-            lo, hi = self.frequency_bounds_hz  # type: ignore[misc]
+        if self.frequency_bounds_hz is not None:  # free_frequency
+            lo, hi = self.frequency_bounds_hz
             out.append(2.0 * (traj.frequency_hz - lo) / (hi - lo) - 1.0)
         return np.asarray(out)
 
