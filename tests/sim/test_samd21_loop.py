@@ -98,13 +98,11 @@ def test_an_episode_on_the_image_agrees_with_the_sil_within_the_drives_quantisat
     assert img.saturated_ticks == sil.saturated_ticks == 0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured on the image: Core::locked (START/STOP/ESTOP) holds interrupts off ~315 "
-    "cycles (6.6 us), over the 240-cycle (5 us) budget (issue 11 §3); on_load_trajectory's "
-    "~493 went when its copy left the lock",
-)
 def test_no_interrupts_off_section_is_longer_than_5_us_in_normal_running(image_episode):
+    """Every lock of an episode (load, start, status, telemetry, the result) within 240 cycles.
+    Measured: 210 (START). Before: LOAD_TRAJECTORY ~493 (its copy into the slot under the lock),
+    then START ~315 (the accumulator zeroed under the lock, now before it when IDLE), the load's
+    second check ~250 and the result copies ~250-270 (now copied outside, checked whole)."""
     assert image_episode["off_sections"] > 100  # the loop's locks were seen
     assert image_episode["off_max_cycles"] <= 240, image_episode["off_max_at"]
 

@@ -114,7 +114,8 @@ void Controller::start_next(bool from_running) {
   phase_k_ = 0;
   rest_blend_ = false;
   episode_running_ = true;
-  acc_ = EpisodeResult();
+  if (!acc_zeroed_) acc_ = EpisodeResult();
+  acc_zeroed_ = false;
   acc_.episode_id = s.traj.episode_id;
 }
 
@@ -463,10 +464,18 @@ void Controller::load_fill(const LoadTicket& ticket, const CompiledTrajectory& t
 }
 
 CommandReply Controller::load_publish(const LoadTicket& ticket, const CompiledTrajectory& traj) {
-  LoadTicket now;
-  const CommandReply r = load_check(traj.episode_id, &now);
-  if (r.nack || r.duplicate) return r;
-  if (now.loaded != ticket.loaded || now.slot != ticket.slot) load_fill(now, traj);
+  // Between load_check and here only ticks ran (the loop is this command): they can start a
+  // queued trajectory (the slot at loaded_ stays free), post results of episodes that were
+  // running or queued then (load_check answered those), or clear the queue (loaded_ moves). So
+  // an unchanged loaded_ means load_check's answer and slot still hold: no second check, which
+  // would keep interrupts off as long again (issue 11 §3: ~250 cycles on the image).
+  CommandReply r;
+  if (loaded_ != ticket.loaded) {
+    LoadTicket now;
+    r = load_check(traj.episode_id, &now);
+    if (r.nack || r.duplicate) return r;
+    load_fill(now, traj);
+  }
   ++loaded_;  // published: the tick sees the slot only now
   any_accepted_ = true;
   highest_accepted_ = traj.episode_id;
@@ -582,10 +591,16 @@ CommandReply Controller::calib_run() {
   return r;
 }
 
-bool Controller::result_for(uint32_t episode_id, EpisodeResult* out) const {
-  const EpisodeResult* e = kept_result(episode_id);
-  if (e) *out = *e;
-  return e != nullptr;
+bool Controller::result_number(uint32_t episode_id, uint32_t* n) const {
+  const uint32_t kept = results_posted_ < kKeptResults ? results_posted_ : kKeptResults;
+  for (uint32_t i = 0; i < kept; ++i) {
+    const uint32_t k = results_posted_ - 1 - i;
+    if (kept_[k % kKeptResults].episode_id == episode_id) {
+      *n = k;
+      return true;
+    }
+  }
+  return false;
 }
 
 }  // namespace flaplab

@@ -115,6 +115,16 @@ class Controller {
   // The board's ISR saw that a tick was late or missed.
   void note_loop_overrun();
 
+  // ---- loop context, no lock ----
+  // Readies the next episode's accumulator for start() so that start() does not zero it with
+  // interrupts off (issue 11 §3). Only when IDLE: then no episode runs and the tick never starts
+  // one (only start() does), so the tick does not touch the accumulator. Else: does nothing.
+  void prepare_start() {
+    if (state_ != state::IDLE || episode_running_) return;
+    acc_ = EpisodeResult();
+    acc_zeroed_ = true;
+  }
+
   // ---- loop context, board lock held ----
   // The trajectory is already validated and compiled (outside the lock).
   CommandReply load(const CompiledTrajectory& traj);
@@ -122,8 +132,8 @@ class Controller {
   // held) answers what load() would without changing anything, and on acceptance names the
   // free slot; load_fill (no lock) writes it (a slot outside the queue, the running trajectory
   // and the blend source: the tick does not read it); load_publish (lock held) publishes it if
-  // the queue is as load_check saw it, else does the whole load() (a fault cleared the queue in
-  // between).
+  // the queue end is where load_check saw it (then its answer still holds), else does the whole
+  // load() (a fault cleared the queue in between).
   struct LoadTicket {
     uint32_t loaded;  // the queue end load_check saw
     int8_t slot;
@@ -138,13 +148,20 @@ class Controller {
   CommandReply apply_config(const Config& cfg, const ControlFx& fx);  // BUSY while moving
   CommandReply calib_run();
   void host_frame_received() { last_rx_tick_ = tick_count_; }
-  bool result_for(uint32_t episode_id, EpisodeResult* out) const;
+  // The result of that episode while it is kept: *n is its number for posted_result().
+  bool result_number(uint32_t episode_id, uint32_t* n) const;
   // Latch faults from loop context (e.g. NO_CALIBRATION at boot).
   void latch_from_loop(uint32_t bits) { latch(bits, 0); }
 
   // Events for the loop (read under lock).
   uint32_t results_posted() const { return results_posted_; }
+  // Result number n (n < results_posted()). May be read WITHOUT the lock (a 64-byte copy): the
+  // tick writes a kept result only when it posts a newer one, n + kKeptResults, so a copy made
+  // outside the lock is whole if, checked under the lock afterwards, result_kept(n) still holds.
   const EpisodeResult& posted_result(uint32_t n) const { return kept_[n % kKeptResults]; }
+  bool result_kept(uint32_t n) const {
+    return results_posted_ - n - 1u < static_cast<uint32_t>(kKeptResults);
+  }
   uint32_t take_new_faults(int32_t* detail_q16) {
     const uint32_t f = new_faults_;
     new_faults_ = 0;
@@ -233,6 +250,7 @@ class Controller {
 
   bool episode_running_ = false;
   EpisodeResult acc_;
+  bool acc_zeroed_ = false;  // prepare_start() zeroed acc_ (IDLE): start() need not
   uint32_t tel_countdown_ = 0;
 
   EpisodeResult kept_[kKeptResults];

@@ -211,7 +211,9 @@ void Core::execute(const pr::FrameView& f) {
     case pr::MsgType::GET_CONFIG: return reply(config_to_wire(ctl_.config(), cmd_seq_));
     case pr::MsgType::SET_CONFIG: return on_set_config(decoded<pr::SetConfig>(f));
     case pr::MsgType::LOAD_TRAJECTORY: return on_load_trajectory(decoded<pr::LoadTrajectory>(f));
-    case pr::MsgType::START: return reply_command(locked(&Controller::start));
+    case pr::MsgType::START:
+      ctl_.prepare_start();  // zeroes the accumulator outside the lock when it safely can
+      return reply_command(locked(&Controller::start));
     case pr::MsgType::STOP: return reply_command(locked(&Controller::stop));
     case pr::MsgType::ESTOP: return reply_command(locked(&Controller::estop));
     case pr::MsgType::CLEAR_FAULTS: return on_clear_faults(decoded<pr::ClearFaults>(f));
@@ -232,6 +234,12 @@ CommandReply Core::locked(CommandReply (Controller::*command)()) {
 DeviceStatus Core::status() const {
   Lock lock(board_);
   return DeviceStatus{ctl_.state(), ctl_.faults()};
+}
+
+bool Core::copy_posted_result(uint32_t n, EpisodeResult* out) const {
+  *out = ctl_.posted_result(n);  // outside the lock (a 64-byte copy), then checked whole
+  Lock lock(board_);
+  return ctl_.result_kept(n);
 }
 
 uint8_t Core::locked_state() const {
@@ -348,11 +356,13 @@ void Core::on_get_status() {
 
 void Core::on_get_result(const pr::GetResult& m) {
   EpisodeResult r;
+  uint32_t n = 0;
   bool found;
   {
     Lock lock(board_);
-    found = ctl_.result_for(m.episode_id, &r);
+    found = ctl_.result_number(m.episode_id, &n);
   }
+  if (found) found = copy_posted_result(n, &r);  // not kept any more: unknown now
   if (found) {
     reply(to_wire(r, cmd_seq_));
   } else {
@@ -461,7 +471,11 @@ void Core::send_pending_events() {
     }
     posted = ctl_.results_posted();
     if (posted - results_sent_ > static_cast<uint32_t>(kKeptResults)) results_sent_ = posted - kKeptResults;
-    if (posted != results_sent_) next_result = ctl_.posted_result(results_sent_);
+  }
+  // A result dropped while it was copied (kKeptResults newer ones posted since): the next poll
+  // skips to the oldest kept one (above).
+  if (posted != results_sent_ && !copy_posted_result(results_sent_, &next_result)) {
+    posted = results_sent_;
   }
   if (faults_to_send_) {
     pr::Fault m;
@@ -503,10 +517,7 @@ void Core::send_pending_events() {
   while (posted != results_sent_ && tel_pending == 0) {
     if (!queue(to_wire(next_result, static_cast<uint16_t>(pr::RE_SEQ_UNSOLICITED)))) break;
     ++results_sent_;
-    if (posted != results_sent_) {
-      Lock lock(board_);
-      next_result = ctl_.posted_result(results_sent_);
-    }
+    if (posted != results_sent_ && !copy_posted_result(results_sent_, &next_result)) break;
   }
 
   if (calib_done_to_send_) {

@@ -116,6 +116,9 @@ class Core {
   void on_calib_write(const protocol::CalibWrite& m);
   // A Controller command run under the board lock.
   CommandReply locked(CommandReply (Controller::*command)());
+  // Result number n (posted) copied outside the lock; false: it was dropped meanwhile (the copy
+  // is then not to be used).
+  bool copy_posted_result(uint32_t n, EpisodeResult* out) const;
   uint8_t locked_state() const;
   // NO_CALIBRATION latched while the board has no valid table / cleared once it has one
   // (caller holds the lock).
