@@ -645,9 +645,12 @@ TEST(three_bad_encoder_frames_in_a_row_latch_encoder_and_cut_the_effort) {
   CHECK(is_ack(r.request(traj(1))));
   CHECK(is_ack(r.request(pr::Start{})));
   r.run(200);
+  CHECK(r.u_log.back() != 0);  // blending: the loop drives
   r.board.encoder_ok = false;
-  r.run(2);
-  CHECK_EQ(r.ctl().faults(), 0);  // isolated errors are counted, not acted on
+  r.run(1);
+  CHECK_EQ(r.u_log.back(), 0);  // a bad frame: no effort on that tick (issue 11 §3)
+  r.run(1);
+  CHECK_EQ(r.ctl().faults(), 0);  // isolated errors are counted, not latched
   r.board.encoder_ok = true;
   r.run(1);
   r.board.encoder_ok = false;

@@ -112,8 +112,8 @@ def coil_current_a(board) -> float:
     ["parity", "error", "weak", "strong"],
 )
 def test_an_encoder_fault_latches_encoder_and_cuts_the_coil_current(fault):
-    """Within the firmware's filter of 3 consecutive bad frames (kEncoderFaultTicks): the
-    issue asks for one tick; the core latches on the third bad frame by design."""
+    """The coils carry no current from the first tick with a bad frame (the core holds the
+    effort at zero on it); ENCODER latches on the third in a row (kEncoderFaultTicks)."""
     with calibrated_image(blend_s=0.2) as link:
         board = link.port.device.board
         link.request(trajectory(1, frequency_hz=1.0))
@@ -127,7 +127,8 @@ def test_an_encoder_fault_latches_encoder_and_cuts_the_coil_current(fault):
             if coil_current_a(board) == 0.0:
                 cut_after = tick
                 break
-        assert cut_after is not None and cut_after <= 4, cut_after
+        assert cut_after == 1, cut_after
+        link.port.advance(3 / 6499.66)  # the third bad frame latches
         status = link.request(P.GetStatus())
         assert status.faults & (1 << P.FaultBit.ENCODER)
         link.port.advance(0.05)

@@ -216,7 +216,9 @@ void Controller::tick() {
   snap_.q1_ref_q16 = r1;
   snap_.q2_ref_q16 = r2;
   limit_q2(r2);
-  const PidfOut o = effort_cut_ ? PidfOut{0, 0, false} : pid_.step(fx_, r1, y);
+  // A bad encoder frame holds the effort at zero this tick (issue 11 §3: the coils carry no
+  // current within one tick); ENCODER latches after kEncoderFaultTicks of them in a row.
+  const PidfOut o = effort_cut_ || !enc_ok ? PidfOut{0, 0, false} : pid_.step(fx_, r1, y);
   snap_.u_q8 = o.u_q8;
   snap_.error_q16 = o.error_q16;
   snap_.saturated = o.saturated;
