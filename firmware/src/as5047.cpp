@@ -21,9 +21,27 @@ void As5047::begin() {
 }
 
 namespace {
-inline uint16_t frame(uint16_t command) {
+// One byte on SERCOM4 (the SPI object's, set up by SPI.begin / beginTransaction): the register
+// path of SPIClassSAMD::transfer without its calls, ~250 cycles less per tick (the tick's 50 %
+// budget, issue 11 §3). The Arduino stub build has no SERCOM registers: it keeps transfer16.
+#ifndef FLAPLAB_SPI_STUB_H
+[[gnu::always_inline]] inline uint8_t byte_io(uint8_t out) {
+  SERCOM4->SPI.DATA.reg = out;
+  while (!(SERCOM4->SPI.INTFLAG.reg & SERCOM_SPI_INTFLAG_RXC)) {
+  }
+  return static_cast<uint8_t>(SERCOM4->SPI.DATA.reg);
+}
+#endif
+
+[[gnu::always_inline]] inline uint16_t frame(uint16_t command) {
   PORT->Group[1].OUTCLR.reg = kBitEncoderCs;  // direct port write: digitalWrite costs ~1 us
+#ifdef FLAPLAB_SPI_STUB_H
   const uint16_t answer = SPI.transfer16(command);
+#else
+  const uint8_t msb = byte_io(static_cast<uint8_t>(command >> 8));  // MSB first (SPI_MODE1)
+  const uint8_t lsb = byte_io(static_cast<uint8_t>(command));
+  const uint16_t answer = static_cast<uint16_t>((msb << 8) | lsb);
+#endif
   PORT->Group[1].OUTSET.reg = kBitEncoderCs;  // CSn high between frames (the chip needs 350 ns)
   return answer;
 }
