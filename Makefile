@@ -4,7 +4,7 @@
 #                     system toolchains (arm-none-eabi) when they are missing and we may install them;
 #                     every other library at the version requirements.lock pins
 #   make lock         rewrite requirements.lock from the current .venv (after changing a dependency)
-#   make test         lint, native C++ tests, cross-compile checks, then the whole pytest suite
+#   make test         lint, typecheck, native C++ tests, cross-compile checks, then all of pytest
 #   make lint         ruff (lint + format check) on every Python file
 #   make typecheck    mypy on host/ and sim/ (settings in pyproject.toml)
 #   make test-quick   the inner loop: pytest without the tests marked slow (make test runs all)
@@ -79,7 +79,7 @@ lint: setup
 typecheck: setup
 	$(VENV)/bin/mypy
 
-test: lint native-test pytest
+test: lint typecheck native-test pytest
 
 test-quick: setup
 	$(PY) -m pytest -q -n $(JOBS) -m "not slow" tests
