@@ -41,13 +41,6 @@ def sil_pty():
         proc.wait(10)
 
 
-@pytest.mark.xfail(
-    reason="known bug (issue 12, open): on an idle machine `flaplab sil --speed 4` followed by a "
-    "plain client pinging every 30 ms advances ~0.13 s of device time per wall second (stuck in "
-    "BLEND), so no result comes within 5 s; under load it passes. flaplab.link keeps the pty "
-    "SIL fed (test_sim_sil_pty_time passes)",
-    strict=False,
-)
 def test_flaplab_sil_serves_a_whole_episode_to_a_plain_pyserial_client_on_a_pty(sil_pty):
     assert sil_pty.startswith("/dev/")
     with serial.Serial(sil_pty, timeout=0.1) as s:

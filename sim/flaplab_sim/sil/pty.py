@@ -170,10 +170,13 @@ class PtyServer:
             if ahead < lease_ticks:
                 step_s = min(step_s, (lease_ticks - ahead) / rate)
             if self.speed > 0:
-                if credit_s <= 0:
+                # whole ticks only: the port runs whole ticks, so a credit worth less than one
+                # is kept, not spent (an idle machine loops faster than a tick of credit grows)
+                ticks = int(min(step_s, credit_s) * rate)
+                if ticks <= 0:
                     self._from_host(_PACED_SLICE_S)
                     continue
-                step_s = min(step_s, credit_s)
+                step_s = ticks / rate
                 credit_s -= step_s
             port.advance(step_s, until_rest=True)
             self._to_host()
