@@ -9,10 +9,10 @@ import math
 import numpy as np
 import pytest
 
+from device_verdict import validate_trajectory as device_verdict
 from flaplab import protocol as P
 from flaplab.action import ActionSpace, AxisSpec, Trajectory
 from flaplab.experiments import load_experiment
-from flaplab.validator import validate_trajectory as device_verdict
 
 DEVICE_FREQ_HZ = (0.1, 5.0)  # the core's HELLO range
 

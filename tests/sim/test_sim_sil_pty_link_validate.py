@@ -14,9 +14,9 @@ import serial
 from sim_plain_client import PlainClient, matched_config, trajectory
 
 import flaplab_sim  # noqa: F401  (registers sil://)
+from device_verdict import validate_trajectory
 from flaplab import protocol as P
 from flaplab.link import Link
-from flaplab.validator import validate_trajectory
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -1,6 +1,7 @@
-"""The firmware's own trajectory validation, callable from Python (sil_validate_trajectory).
+"""Test witness: a wire-configured scratch SIL device's LOAD_TRAJECTORY verdict
+(sil_validate_trajectory), against which the host's flaplab.core_validator is proven.
 
-    from flaplab.validator import validate_trajectory
+    from device_verdict import validate_trajectory
     check = validate_trajectory(1.0, q1_coeffs, q2_coeffs)            # default config limits
     check = validate_trajectory(1.0, q1, q2, config={"q1_limit_rad": 1.5})
     check.ok, check.code (NackCode or None), check.detail_index, check.detail_value
@@ -11,8 +12,8 @@ out-of-bounds decision agrees with the firmware's. Coefficients are per axis, ra
 ..., up to 17 values (both axes the same length). `config` holds SET_CONFIG fields (any subset;
 the others keep the core's defaults); it is applied to the scratch device as the host would
 (a SET_CONFIG frame), and a config the device refuses raises ValueError naming the field.
-The episode-id rules (duplicate, stale, queue) are not part of this check. It lives in the host
-(above flaplab_sim, whose native SIL binding it uses) so the host can ask the firmware's verdict.
+The episode-id rules (duplicate, stale, queue) are not part of this check. The host itself
+decides with flaplab.core_validator; this lives with the tests.
 """
 
 from __future__ import annotations
@@ -23,10 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flaplab import protocol as P
 from flaplab_sim import rig
 from flaplab_sim.sil.native import SilDevice
-
-from . import protocol as P
 
 _lock = threading.Lock()
 _devices: dict[tuple, SilDevice] = {}
