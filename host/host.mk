@@ -19,7 +19,7 @@ demo: setup
 	echo "  plots: $(DEMO_RUN)/plots/rewards.png, trajectories.png, amplitude.png" && \
 	echo "  again: .venv/bin/flaplab plot $(DEMO_RUN)"
 
-flash: setup
+flash: setup firmware-image
 	$(PY) -m flaplab.cli flash $(if $(PORT),--port $(PORT))
 
 # [optim] make bench-optim: CMA-ES, BO, random search and the report's actor-critic over 5 seeds on

@@ -30,7 +30,7 @@ flaplab::DeviceInfo sil_info(float gravity_gain_counts) {
   info.limits.loop_rate_hz = static_cast<float>(kLoopRateHz);
   info.limits.q1_hard_limit_rad = 3.14159265f;
   info.limits.q2_hard_limit_rad = 1.57079633f;
-  info.limits.effort_max_counts = 200.0f;
+  info.limits.effort_max_counts = flaplab::protocol::EFFORT_MAX_COUNTS;  // the board's
   info.gravity_gain_counts = gravity_gain_counts;
   return info;
 }

@@ -4,6 +4,8 @@
 
 #include <stdint.h>
 
+#include "protocol/protocol_schema.h"
+
 namespace mechaduino {
 
 // A4954 coil direction inputs: Arduino pin and SAMD21 port A bit.
@@ -33,8 +35,9 @@ constexpr uint16_t kStepsPerRev = 200;                  // 1.8 degree motor
 constexpr uint32_t kPwmTop = 255;                       // 8-bit VREF PWM at 187.5 kHz
 // The hard current maximum: 115 counts ~ 1 A (one count ~ 8.6 mA), the stock Mechaduino
 // firmware's limit. The A4954 is rated 2 A peak but the board (no heatsink) does not sustain it;
-// the core refuses an effort limit above this (SET_CONFIG).
-constexpr float kEffortMaxCounts = 115.0f;
+// the core refuses an effort limit above this (SET_CONFIG). One value (messages.toml [units]),
+// which the SIL reports too.
+constexpr float kEffortMaxCounts = flaplab::protocol::EFFORT_MAX_COUNTS;
 constexpr float kQ1HardLimitRad = 3.14159265f;
 constexpr float kQ2HardLimitRad = 1.57079633f;
 // DFRobot DSS-M15S: 500..2500 us over 270 degrees, 1500 us at q2 = 0; in the servo timer's

@@ -48,7 +48,7 @@ class FakeLink:
             freq_max_hz=5.0,
             q1_hard_limit_rad=F32(math.pi),
             q2_hard_limit_rad=F32(math.pi / 2),
-            effort_max_counts=200.0,
+            effort_max_counts=P.EFFORT_MAX_COUNTS,
             max_payload=200,
             queue_capacity=2,
             flags=1,

@@ -32,6 +32,7 @@ RECORDED_PERIODS_MAX = 8
 
 # [units]: what the device units are (not on the wire)
 AMPS_PER_COUNT = 0.0086
+EFFORT_MAX_COUNTS = 115.0
 
 
 class DeviceKind(WireEnum):
@@ -579,6 +580,7 @@ __all__ = [
     "RECORDED_PERIODS_MIN",
     "RECORDED_PERIODS_MAX",
     "AMPS_PER_COUNT",
+    "EFFORT_MAX_COUNTS",
     "DeviceKind",
     "State",
     "FaultBit",

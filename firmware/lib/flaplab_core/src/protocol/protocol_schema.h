@@ -260,6 +260,7 @@ constexpr uint32_t RECORDED_PERIODS_MAX = 8u;
 
 // What the device units are (messages.toml [units]; not on the wire).
 constexpr float AMPS_PER_COUNT = 0.0086f;
+constexpr float EFFORT_MAX_COUNTS = 115.0f;
 
 // Which side sends a message.
 enum class Sender : uint8_t { DEVICE = 0, HOST = 1 };
