@@ -7,8 +7,10 @@ simulated by the SIL (sil://?rig=truth.toml) with its sensor noise on (noise=1).
 each seed (3 x 3):
 
   identify   `flaplab identify` (8 excitation episodes) -> rig.toml; the identified theta / k_t
-             against the truth's (flaplab_sim.identify.relative_errors); `--validate` on 2
-             held-out episodes -> effort NRMSE (below 10 Hz, flaplab.identify)
+             against the truth's (flaplab_sim.identify.relative_errors) and its standard
+             deviation (z = |error| / std); `--validate` on 2 held-out episodes -> effort NRMSE
+             (below 10 Hz, flaplab.identify). All 9 identifications run first, before any
+             training (`--identify-only` stops there: `make bench-twin-identify`)
   twin       `flaplab train EXP --twin rig.toml` for the budget; its rig episodes count after the
              3 identification episodes
   bo         BO on the rig alone, the same budget
@@ -24,7 +26,9 @@ the budget). Rewards are the recorded episode rewards (one noisy draw each, as o
 
 build/twin.json:
     {"identify": {"param_rel_err_max", "param_rel_err": {name: max}, "effort_nrmse" (median),
-                  "effort_nrmse_max", "episodes", "rig_device_s", "rig_wall_s" (medians)},
+                  "effort_nrmse_max", "episodes", "rig_device_s", "rig_wall_s" (medians),
+                  "coverage_2sigma": {name: fraction of cases with z <= 2},
+                  "param_rel_std_median": {name: median std / truth}, "identifications"},
      "energy"|"ratio_2": {"rig_episodes_to_goal": {"twin", "bo", "ac"} (medians),
                           "per_run": {...}, "best_known": {rig: r}, "goal": ..., "budget": ...},
      "rigs", "seeds", "updated", "wall_s"}
@@ -34,6 +38,7 @@ again reuses every finished run in --out.
 
     python bench/twin.py [--out DIR] [--result FILE] [--rigs 3] [--seeds 3] [--quick]
                          [--only-seed K]  (one seed: a second process)  [--summary-only]
+                         [--identify-only]
 """
 
 from __future__ import annotations
@@ -52,7 +57,7 @@ from flaplab.experiments import load_experiment
 from flaplab.identify import identify, twin_url, validate
 from flaplab.optim.cmaes import CMAESConfig
 from flaplab.train import resume_run, start_run
-from flaplab_sim.identify import THETA_NAMES, perturbed_rig, relative_errors
+from flaplab_sim.identify import THETA_NAMES, perturbed_rig, relative_errors, theta_counts_of
 from flaplab_sim.rigfile import dump_rig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -123,6 +128,51 @@ def median_or_null(values: list[int | None]) -> float | None:
     return None if math.isinf(m) else m
 
 
+def ensure_identified(rdir: Path, truth, truth_toml: Path, seed: int, summary_only: bool):
+    """One identification of a rig (reused from rdir when done): `flaplab identify` on its SIL
+    with sensor noise, `--validate` on 2 held-out episodes; errors, std and z per theta entry."""
+    toml = rdir / f"identified-s{seed}.toml"
+    ifile = rdir / f"identified-s{seed}.json"
+    if ifile.is_file():
+        return json.loads(ifile.read_text())
+    if summary_only:
+        return None
+    t0 = time.process_time()
+    res = identify(
+        twin_url(truth_toml, seed=seed, noise=1.0), toml, episodes=IDENTIFY_EPISODES, seed=seed
+    )
+    fit_cpu_s = time.process_time() - t0
+    val = validate(
+        twin_url(truth_toml, seed=seed + 50, noise=1.0),
+        toml,
+        episodes=2,
+        seed=seed,
+        plot=rdir / f"validate-s{seed}.png",
+    )
+    kt = res.fit.params.torque_constant_nm_per_count
+    err = relative_errors(res.fit.theta, kt, truth)
+    true_theta = theta_counts_of(truth) * kt
+    z = np.abs(res.fit.theta - true_theta) / res.fit.theta_std
+    info = {
+        "rig": rdir.name,
+        "seed": seed,
+        "episodes": res.episodes,
+        "rig_device_s": res.rig_device_s,
+        "rig_wall_s": res.rig_wall_s,
+        "identify_cpu_s": fit_cpu_s,
+        "param_rel_err": dict(zip(THETA_NAMES, map(float, err), strict=True)),
+        "param_rel_std": dict(
+            zip(THETA_NAMES, map(float, res.fit.theta_std / np.abs(true_theta)), strict=True)
+        ),
+        "param_z": dict(zip(THETA_NAMES, map(float, z), strict=True)),
+        "effort_nrmse": val.effort_nrmse,
+        "effort_nrmse_raw": val.effort_nrmse_raw,
+        "validate_rig_device_s": val.rig_device_s,
+    }
+    ifile.write_text(json.dumps(info, indent=1))
+    return info
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=str(ROOT / "build" / "bench-twin"))
@@ -132,6 +182,11 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="smoke run: 1 rig, 1 seed, short budgets")
     ap.add_argument(
         "--only-seed", type=int, default=None, help="run only this seed index (a second process)"
+    )
+    ap.add_argument(
+        "--identify-only",
+        action="store_true",
+        help="identify every rig x seed (and validate), then stop: the identification figures",
     )
     ap.add_argument(
         "--summary-only",
@@ -165,6 +220,29 @@ def main() -> int:
         truth_toml = rdir / "truth.toml"
         dump_rig(truth, truth_toml)
         rigs[rig_name] = (rdir, truth, truth_toml)
+    # identification first, every rig x seed (a few seconds each): a bench stopped during the
+    # long training runs still has all of them (it used to identify a rig just before training
+    # on it, so a session that ended in the training left 2 of 9 unidentified)
+    seeds = range(n_seeds) if args.only_seed is None else [args.only_seed]
+    idents: dict[tuple[int, str], dict] = {}
+    for s in seeds:
+        for rig_name, (rdir, truth, truth_toml) in rigs.items():
+            info = ensure_identified(rdir, truth, truth_toml, 100 + s, args.summary_only)
+            if info is None:
+                continue
+            idents[(s, rig_name)] = info
+            ident.append(info)
+            log(
+                f"{rig_name} s{100 + s}: identified, max param error "
+                f"{100 * max(info['param_rel_err'].values()):.2f} %, effort NRMSE "
+                f"{100 * info['effort_nrmse']:.2f} %"
+            )
+    write()
+    if args.identify_only:
+        print(Path(args.result).read_text())
+        return 0
+    # the best known reward on each rig: a long CMA-ES run on its SIL
+    for rig_name, (rdir, _truth, truth_toml) in rigs.items():
         for key, spec in EXPERIMENTS.items():
             base = load_experiment(spec["file"])
             exp = base.replace(sil_options=f"noise=1&rig={truth_toml}")
@@ -180,49 +258,12 @@ def main() -> int:
             best[key][rig_name] = max(best[key].get(rig_name, -math.inf), max(r))
             log(f"{rig_name} {key}: CMA-ES best {max(r):.4g} over {len(r)} episodes")
     # seeds outside, rigs inside: an interrupted bench has every rig at its first seeds
-    for s in range(n_seeds) if args.only_seed is None else [args.only_seed]:
-        for rig_name, (rdir, truth, truth_toml) in rigs.items():
+    for s in seeds:
+        for rig_name, (rdir, _truth, truth_toml) in rigs.items():
             seed = 100 + s
             toml = rdir / f"identified-s{seed}.toml"
-            ifile = rdir / f"identified-s{seed}.json"
-            if ifile.is_file():
-                info = json.loads(ifile.read_text())
-            elif args.summary_only:
+            if (s, rig_name) not in idents:
                 continue
-            else:
-                res = identify(
-                    twin_url(truth_toml, seed=seed, noise=1.0),
-                    toml,
-                    episodes=IDENTIFY_EPISODES,
-                    seed=seed,
-                )
-                val = validate(
-                    twin_url(truth_toml, seed=seed + 50, noise=1.0),
-                    toml,
-                    episodes=2,
-                    seed=seed,
-                    plot=rdir / f"validate-s{seed}.png",
-                )
-                err = relative_errors(
-                    res.fit.theta, res.fit.params.torque_constant_nm_per_count, truth
-                )
-                info = {
-                    "rig": rig_name,
-                    "seed": seed,
-                    "episodes": res.episodes,
-                    "rig_device_s": res.rig_device_s,
-                    "rig_wall_s": res.rig_wall_s,
-                    "param_rel_err": dict(zip(THETA_NAMES, map(float, err), strict=True)),
-                    "effort_nrmse": val.effort_nrmse,
-                    "effort_nrmse_raw": val.effort_nrmse_raw,
-                }
-                ifile.write_text(json.dumps(info, indent=1))
-            ident.append(info)
-            log(
-                f"{rig_name} s{seed}: identified, max param error "
-                f"{100 * max(info['param_rel_err'].values()):.2f} %, effort NRMSE "
-                f"{100 * info['effort_nrmse']:.2f} %"
-            )
             for key, spec in EXPERIMENTS.items():
                 budget = 10 if args.quick else spec["budget"]
                 base = load_experiment(spec["file"])
@@ -277,11 +318,20 @@ def summarise(ident, runs, best, n_rigs, n_seeds, theta_names) -> dict:
             "effort_nrmse": float(np.median([i["effort_nrmse"] for i in ident])),
             "effort_nrmse_max": max(i["effort_nrmse"] for i in ident),
             "effort_nrmse_raw": float(np.median([i["effort_nrmse_raw"] for i in ident])),
-            "episodes": IDENTIFY_EPISODES,
+            "episodes": int(np.median([i["episodes"] for i in ident])),
             "rig_device_s": float(np.median([i["rig_device_s"] for i in ident])),
             "rig_wall_s": float(np.median([i["rig_wall_s"] for i in ident])),
             "identifications": len(ident),
         }
+        with_std = [i for i in ident if "param_z" in i]
+        if with_std:
+            # honest uncertainties: the truth within 2 sigma of the estimate on most rigs
+            result["identify"]["coverage_2sigma"] = {
+                n: float(np.mean([i["param_z"][n] <= 2.0 for i in with_std])) for n in theta_names
+            }
+            result["identify"]["param_rel_std_median"] = {
+                n: float(np.median([i["param_rel_std"][n] for i in with_std])) for n in theta_names
+            }
     for key, spec in EXPERIMENTS.items():
         entry: dict = {"budget": spec["budget"], "within": spec["within"], "best_known": best[key]}
         to_goal: dict = {}

@@ -35,6 +35,13 @@ bench-optim: setup
 bench-twin: setup sil-lib
 	nice -n 10 $(PY) bench/twin.py --out $(BUILD)/bench-twin --result $(BUILD)/twin.json
 
+# [twin] make bench-twin-identify: only the identification half of bench-twin (9 identifications
+# and validations, a few minutes) -> build/twin-identify.json (same run directory: reused by
+# bench-twin)
+bench-twin-identify: setup sil-lib
+	nice -n 10 $(PY) bench/twin.py --identify-only --out $(BUILD)/bench-twin \
+	  --result $(BUILD)/twin-identify.json
+
 # [sweep] make bench-sweep: a fixed 24-trial SIL sweep (ratio_2 at 20-degree limits x random, cmaes
 # x 12 seeds, 150 episodes each), serial and on an embedded Ray instance with 2 CPUs -> build/sweep.json
 # (trials, serial_s, ray_s, speedup, overhead_s_per_trial); several minutes on 2 cores
