@@ -6,8 +6,14 @@ sil_realtime_factor: recording episodes on the SIL (2-DoF rig with sensor noise,
 core at its loop rate, lockstep in C++ calling the numba plant step), driven through the sil://
 port and flaplab.link exactly as an experiment drives a board: SET_CONFIG, LOAD_TRAJECTORY
 (two queued, so episodes chain), START, telemetry at the firmware's default decimation
-(100 Hz) read and decoded by the link, EPISODE_RESULT per episode. Simulated time over wall time
-for the whole run, one process, one core.
+(100 Hz) read and decoded by the link into its messages, the link's keepalive PINGs (every
+watchdog_ms / 8 of the default 500 ms) and their PONGs, EPISODE_RESULT per episode, the next
+LOAD_TRAJECTORY answered as each result arrives. Simulated time over wall time for the whole
+run, one process, one core. The port delivers in batches (sil://?deliver=batch, as `flaplab
+train --rig sil` opens it): a read that waits returns at its timeout (the link's next keepalive)
+with everything that arrived, so the link decodes several frames per read instead of one;
+sil_realtime_factor_cpu_first is the same run over the default port (every read returns at the
+tick of its first byte), for comparison.
 
 peer_scipy_realtime_factor: the report's way in the same run: one episode of the same kind with
 scipy's ODE integrator (solve_ivp RK45, rtol 1e-6) and the continuous PIDF + gravity
@@ -80,8 +86,8 @@ def trajectories(n: int, seed: int, frequency_hz: float):
         )
 
 
-def bench_sil(episodes: int, frequency_hz: float, seed: int) -> dict:
-    link = Link.open(f"sil://?seed={seed}&noise=1")
+def bench_sil(episodes: int, frequency_hz: float, seed: int, deliver: str = "batch") -> dict:
+    link = Link.open(f"sil://?seed={seed}&noise=1&deliver={deliver}")
     port = link.port
     cfg = link.request(P.GetConfig())
     values = {k: getattr(cfg, k) for k in P.SetConfig.__dataclass_fields__}
@@ -364,6 +370,13 @@ def main(argv=None) -> int:
     bench_sil(2, args.frequency_hz, args.seed)  # warm-up: library, numba cache, imports
     runs = [bench_sil(args.episodes, args.frequency_hz, args.seed) for _ in range(args.repeats)]
     sil = min(runs, key=lambda r: r["cpu_s"])
+    first = min(
+        (
+            bench_sil(args.episodes, args.frequency_hz, args.seed, deliver="first")
+            for _ in range(args.repeats)
+        ),
+        key=lambda r: r["cpu_s"],
+    )
     best_wall = min(r["wall_s"] for r in runs)
     ns_tick = bench_idle_ticks(10.0)
     config = link_config(args.seed)
@@ -388,6 +401,8 @@ def main(argv=None) -> int:
         # the same run per second of this process's CPU time (best of the repeats): what one
         # dedicated core gives when the machine is shared (the wall figure above is then lower)
         "sil_realtime_factor_cpu": round(sil_cpu, 1),
+        # the same over the port that returns every read at its first byte (deliver=first)
+        "sil_realtime_factor_cpu_first": round(first["sim_s"] / first["cpu_s"], 1),
         # the core's tick alone + the plant step alone, each in a tight native loop, CPU time
         "sil_floor_realtime_factor": round(floor["floor_realtime_factor"], 1),
         # the C++ lockstep (core + plant cfunc) on the same episodes without the link, CPU time
@@ -429,6 +444,10 @@ def main(argv=None) -> int:
         f"sil_realtime_factor {out['sil_realtime_factor']} wall, {out['sil_realtime_factor_cpu']} "
         f"per CPU second  ({sil['episodes']} episodes through the link, {sil['sim_s']:.1f} s "
         f"simulated, {sil['telemetry']} telemetry frames; best of {args.repeats})"
+    )
+    print(
+        f"sil_realtime_factor_cpu_first {out['sil_realtime_factor_cpu_first']}  (the same over "
+        "sil://?deliver=first: every read returns at its first byte)"
     )
     print(
         f"sil_floor_realtime_factor {out['sil_floor_realtime_factor']}  (core tick "

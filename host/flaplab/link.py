@@ -61,6 +61,7 @@ thread-safe: one thread owns it (the caller owns the loop).
 from __future__ import annotations
 
 import collections
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, fields
@@ -114,7 +115,8 @@ class LinkOptions:
     keepalive_s: float | None = None  # None: watchdog_ms / 8 from the device's CONFIG
     read_config: bool = True  # GET_CONFIG at open (for watchdog_ms)
     max_queued: int = 100_000  # unsolicited messages kept
-    read_slice_s: float = 0.05  # longest single blocking read
+    read_slice_s: float = 0.05  # longest single blocking read (not applied to a port with its
+    # own clock: a read there waits no wall time, and reads up to the link's next deadline)
     min_read_s: float = 0.001  # shortest blocking read (a clock that moves in ticks
     # must still move: waits may overshoot by this much)
 
@@ -160,6 +162,7 @@ class Link:
         self.config: P.Config | None = None
         clock = getattr(port, "clock", None)
         self.clock: Callable[[], float] = clock if callable(clock) else time.monotonic
+        self._read_slice_s = math.inf if callable(clock) else self.options.read_slice_s
         self._decoder = P.FrameDecoder()
         self._queue: collections.deque = collections.deque()
         self._seq = 0
@@ -416,7 +419,7 @@ class Link:
         """One blocking read of at most wait_s (capped at read_slice_s), then whatever else is
         waiting."""
         opt = self.options
-        wait = 0.0 if wait_s <= 0 else max(opt.min_read_s, min(wait_s, opt.read_slice_s))
+        wait = 0.0 if wait_s <= 0 else max(opt.min_read_s, min(wait_s, self._read_slice_s))
         try:
             if wait != self._port_timeout:  # pyserial reconfigures the tty on every set
                 self.port.timeout = wait

@@ -59,12 +59,15 @@ def test_the_fuzz_is_deterministic_for_a_seed():
 
 def test_the_fuzz_check_catches_a_decoder_that_skips_the_crc(monkeypatch):
     def no_crc_check(self, encoded):
-        raw = P.cobs_decode(encoded)
+        try:
+            raw = P.cobs_decode(encoded)
+        except P.FrameError as exc:
+            return exc.status
         if len(raw) < 8:
-            raise P.FrameError(P.FrameStatus.LENGTH_ERROR)
+            return P.FrameStatus.LENGTH_ERROR
         return P.Frame(raw[0], raw[1], raw[2] | raw[3] << 8, raw[4:-4])
 
-    monkeypatch.setattr(P.Framer, "decode_frame", no_crc_check)
+    monkeypatch.setattr(P.Framer, "decode_raw", no_crc_check)
     assert fuzz_py.run(1, 500)["corrupt_accepted"] > 0
 
 

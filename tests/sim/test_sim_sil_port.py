@@ -81,6 +81,34 @@ def test_two_runs_with_the_same_seed_give_identical_episode_results():
     assert [r for r, _ in a] != [r for r, _ in c]  # the seed does reach the sensor noise
 
 
+def test_a_port_that_delivers_in_batches_gives_the_same_episodes_as_one_that_delivers_at_once():
+    assert _results("sil://?seed=11&noise=1&deliver=batch") == _results("sil://?seed=11&noise=1")
+
+
+def test_a_batch_read_runs_a_moving_device_to_its_timeout_and_returns_at_once_at_rest():
+    c = open_client("sil://?seed=2&deliver=batch", watchdog_ms=10000)  # no keepalive here
+    assert isinstance(c.request(trajectory(1, frequency_hz=1.0)), P.Ack)  # at rest: at once
+    assert isinstance(c.request(P.Start()), P.Ack)
+    port = c.port
+    port.advance(1.7)  # 1 s blend, half a period, then the recorded one: telemetry every 10 ms
+    port.reset_input_buffer()
+    port.timeout = 0.2
+    t0 = port.clock()
+    data = port.read(1) + port.read(port.in_waiting)
+    assert port.clock() - t0 == pytest.approx(0.2, abs=1e-3)  # not at the first frame
+    tel = [
+        P.decode_message(e.frame)
+        for e in P.FrameDecoder().feed(data)
+        if e.status is P.FrameStatus.FRAME_READY
+    ]
+    assert len(tel) >= 19 and all(isinstance(m, P.Telemetry) for m in tel)
+    port.advance(3.0)  # the episode ends: HOLD with nothing queued, at rest
+    port.reset_input_buffer()
+    t1 = port.clock()
+    c.send(P.GetStatus())
+    assert port.read(1) and port.clock() == t1  # the reply is there, the device rests: at once
+
+
 def test_the_watchdog_stops_the_trajectory_when_the_host_goes_silent():
     c = open_client("sil://?seed=1&silent_after=3.0")
     c.port.advance(0)
@@ -176,6 +204,7 @@ def test_url_options_are_checked():
         "sil://?seed=x",
         "sil://?noise=-1",
         "sil://?q1=nan",
+        "sil://?deliver=later",
     ):
         with pytest.raises(serial.SerialException):
             serial.serial_for_url(bad)

@@ -95,6 +95,14 @@ def check_message(frame: Frame, sender: str) -> NackCode | None:
 
 def decode_message(frame: Frame, sender: str = "device") -> Message:
     """The message of a valid frame sent by `sender`; raises MessageError with the NackCode."""
+    cls = MESSAGE_TYPES.get(frame.type)
+    if (
+        cls is not None
+        and frame.version == PROTOCOL_VERSION
+        and cls.SENDER == sender
+        and cls.SPEC.length_ok(len(frame.payload))
+    ):  # check_message's checks, passed: the common case, without building its answer
+        return cls.from_payload(frame.payload)
     code = check_message(frame, sender)
     if code is not None:
         cls = MESSAGE_TYPES.get(frame.type)

@@ -66,6 +66,9 @@ class Message:
     _struct: ClassVar[struct.Struct]
     _enums: ClassVar[dict[str, type[WireEnum]]]
     _plan: ClassVar[tuple[tuple[str, int, int, type[WireEnum] | None], ...]]
+    # the field names when every field is a plain scalar (no array, bytes tail or enum): such a
+    # message decodes by one zip of its names with struct.unpack's values
+    _scalar_names: ClassVar[tuple[str, ...] | None]
 
     def __post_init__(self) -> None:
         for f in self.SPEC.fields:
@@ -103,6 +106,10 @@ class Message:
         flat = cls._struct.unpack_from(payload)
         obj = object.__new__(cls)
         d = obj.__dict__
+        names = cls._scalar_names
+        if names is not None:
+            d.update(zip(names, flat, strict=True))
+            return obj
         i = 0
         for name, kind, count, enum_cls in cls._plan:
             if kind == _SCALAR:
@@ -217,6 +224,8 @@ def bind_messages(schema: Schema, module: Any) -> None:
             )
             for f in spec.fields
         )
+        plain = all(kind == _SCALAR and e is None for _n, kind, _c, e in cls._plan)
+        cls._scalar_names = tuple(f.name for f in spec.fields) if plain else None
 
 
 def is_finite_message(msg: Message) -> bool:

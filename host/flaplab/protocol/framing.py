@@ -18,6 +18,10 @@ from cobs import cobs as _cobs
 from .errors import FrameError
 from .schema import CRC_BYTES, HEADER_BYTES
 
+_cobs_decode = _cobs.decode
+_CobsDecodeError = _cobs.DecodeError
+_crc32 = zlib.crc32
+
 _HEADER = struct.Struct("<BBH")
 _CRC = struct.Struct("<I")
 
@@ -53,8 +57,9 @@ class FrameStatus(enum.IntEnum):
     OVERFLOW_ERROR = 5  # more than max_encoded_bytes before the delimiter
 
 
-@dataclass(frozen=True)
-class Frame:
+class Frame(NamedTuple):
+    """One valid frame: header fields and payload (an immutable tuple, cheap to make)."""
+
     version: int
     type: int
     seq: int
@@ -101,16 +106,36 @@ class Framer:
 
     def decode_frame(self, encoded: bytes) -> Frame:
         """Decode one frame's encoded bytes (between delimiters); raises FrameError."""
+        got = self.decode_raw(encoded)
+        if isinstance(got, Frame):
+            return got
+        raise FrameError(got, _ERROR_DETAIL[got])
+
+    def decode_raw(self, encoded: bytes) -> Frame | FrameStatus:
+        """The frame of one frame's encoded bytes (between delimiters), or the FrameStatus that
+        refuses them, checked in this order: overflow, COBS, length, CRC. The one decoding of a
+        frame (decode_frame and FrameDecoder use it): it runs once per received frame, so it
+        returns its verdict instead of raising."""
         if len(encoded) > self.max_encoded_bytes:
-            raise FrameError(FrameStatus.OVERFLOW_ERROR, f"{len(encoded)} encoded bytes")
-        raw = cobs_decode(encoded)
-        if len(raw) < MIN_FRAME_BYTES:
-            raise FrameError(FrameStatus.LENGTH_ERROR, f"{len(raw)} bytes after COBS")
-        body = raw[:-CRC_BYTES]
-        if crc32(body) != _CRC.unpack_from(raw, len(body))[0]:
-            raise FrameError(FrameStatus.CRC_ERROR, "CRC mismatch")
-        version, type_, seq = _HEADER.unpack_from(body)
-        return Frame(version, type_, seq, body[HEADER_BYTES:])
+            return FrameStatus.OVERFLOW_ERROR
+        try:
+            raw = _cobs_decode(encoded)
+        except _CobsDecodeError:
+            return FrameStatus.COBS_ERROR
+        n = len(raw)
+        if n < MIN_FRAME_BYTES:
+            return FrameStatus.LENGTH_ERROR
+        if _crc32(raw[: n - CRC_BYTES]) != int.from_bytes(raw[n - CRC_BYTES :], "little"):
+            return FrameStatus.CRC_ERROR
+        return Frame(raw[0], raw[1], raw[2] | raw[3] << 8, raw[HEADER_BYTES : n - CRC_BYTES])
+
+
+_ERROR_DETAIL = {
+    FrameStatus.OVERFLOW_ERROR: "more encoded bytes than the largest frame",
+    FrameStatus.COBS_ERROR: "the last COBS block runs past the delimiter",
+    FrameStatus.LENGTH_ERROR: "fewer than 8 bytes after COBS",
+    FrameStatus.CRC_ERROR: "CRC mismatch",
+}
 
 
 class FrameDecoder:
@@ -136,45 +161,48 @@ class FrameDecoder:
     def feed(self, data: bytes) -> list[FrameEvent]:
         if not isinstance(data, (bytes, bytearray)):
             data = bytes(data)
-        events: list[FrameEvent] = []
         limit = self._framer.max_encoded_bytes
-        start, n = 0, len(data)
-        while start <= n:
-            end = data.find(b"\x00", start)
-            if end < 0:
-                if not self._overflow:
-                    self._partial += data[start:]
-                    if len(self._partial) > limit:
-                        self._overflow = True
-                        self._partial.clear()
-                break
-            if self._partial or self._overflow:
-                self._partial += data[start:end]
-                chunk = bytes(self._partial)
-                overflow = self._overflow or len(chunk) > limit
-                self.reset()
-            else:
-                chunk = data[start:end]
-                overflow = len(chunk) > limit
-            start = end + 1
-            if overflow:
+        chunks = data.split(b"\x00")  # one C call: every delimited chunk, then the unfinished tail
+        tail = chunks.pop()
+        events: list[FrameEvent] = []
+        if chunks and (self._partial or self._overflow):
+            first = chunks[0]
+            if self._overflow or len(self._partial) + len(first) > limit:
+                chunks[0] = b""
                 self.counters.overflows += 1
-                events.append(FrameEvent(FrameStatus.OVERFLOW_ERROR))
-            elif chunk:
-                events.append(self._one(chunk))
+                events.append(_OVERFLOW)
+            else:
+                chunks[0] = bytes(self._partial) + first
+            self.reset()
+        one = self._one
+        for chunk in chunks:
+            if chunk:
+                events.append(one(chunk))
+        if tail and not self._overflow:
+            self._partial += tail
+            if len(self._partial) > limit:
+                self._overflow = True
+                self._partial.clear()
         return events
 
     def _one(self, chunk: bytes) -> FrameEvent:
-        try:
-            frame = self._framer.decode_frame(chunk)
-        except FrameError as exc:
-            c = self.counters
-            if exc.status is FrameStatus.COBS_ERROR:
-                c.cobs_errors += 1
-            elif exc.status is FrameStatus.LENGTH_ERROR:
-                c.length_errors += 1
-            else:
-                c.crc_errors += 1
-            return FrameEvent(exc.status)
-        self.counters.frames += 1
-        return FrameEvent(FrameStatus.FRAME_READY, frame)
+        got = self._framer.decode_raw(chunk)
+        c = self.counters
+        if isinstance(got, Frame):
+            c.frames += 1
+            return FrameEvent(FrameStatus.FRAME_READY, got)
+        if got is FrameStatus.COBS_ERROR:
+            c.cobs_errors += 1
+        elif got is FrameStatus.LENGTH_ERROR:
+            c.length_errors += 1
+        elif got is FrameStatus.CRC_ERROR:
+            c.crc_errors += 1
+        else:
+            c.overflows += 1
+        return _EVENTS[got]
+
+
+_EVENTS: dict[FrameStatus, FrameEvent] = {
+    s: FrameEvent(s) for s in FrameStatus if s is not FrameStatus.FRAME_READY
+}
+_OVERFLOW = _EVENTS[FrameStatus.OVERFLOW_ERROR]

@@ -41,6 +41,17 @@ URL options (all optional; sil:// alone is an ideal, fault-free rig):
                       flight are lost, the plant keeps its motion
     q1=RAD            initial q1 of the plant (default 0, hanging at rest)
     rest=freeze|run   freeze (default): the device stands still while it rests; run: it ticks on
+    deliver=first|batch  first (default): a read with a timeout returns as soon as the bytes it
+                      asked for have arrived (pyserial's semantics: the host sees every frame the
+                      tick it is sent). batch: a host that polls the port once per read timeout:
+                      a read with a timeout that must wait for bytes runs the device to the end of
+                      its timeout and returns what arrived, but at once when the device rests (or
+                      comes to rest) with bytes for the host, and once 64 KiB wait. The link then
+                      decodes many frames per read instead of one. A reply to a command is there
+                      at once either way (the device answers without a tick). A host that answers
+                      only at rest (flaplab.session: LOAD, START, wait for the result) drives the
+                      device exactly as with first; one that answers a message while the device
+                      moves does so up to one read timeout later in device time
     gravity_gain=C    the board's default gravity gain (default: the plant-matched m g r / k_t)
     rig=FILE          the plant's parameters from a rig.toml (flaplab_sim.rigfile; e.g. written
                       by `flaplab identify`); default: the placeholder rig of flaplab_sim.rig
@@ -100,6 +111,7 @@ class SilOptions:
     encoder_fault: str = "none"
     coils: str = "normal"
     rest: str = "freeze"
+    deliver: str = "first"
 
     def __post_init__(self) -> None:
         choices = {
@@ -107,6 +119,7 @@ class SilOptions:
             "encoder_fault": ("none", "parity", "error", "weak", "strong"),
             "coils": ("normal", "reversed"),
             "rest": ("freeze", "run"),
+            "deliver": ("first", "batch"),
         }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
@@ -171,6 +184,9 @@ class SilOptions:
     @property
     def faulty(self) -> bool:
         return self.drop > 0 or self.corrupt > 0 or self.delay > 0
+
+
+_BATCH_BYTES = 1 << 16  # deliver=batch: a read returns once this much is waiting
 
 
 class _Channel:
@@ -318,6 +334,7 @@ class SilPort(SerialBase):
         # the core's SIL can stand still at rest; the emulated image runs its own loop()
         self.follows_host = isinstance(self.device, SilDevice)
         self._freeze = opts.rest == "freeze" and self.follows_host
+        self._batch = opts.deliver == "batch"
         self._silent_lost = 0
         self._overflow = 0
         self._resets = 0
@@ -411,13 +428,16 @@ class SilPort(SerialBase):
         dev = self.device
         if not freeze or not isinstance(dev, SilDevice):  # freeze: only a SilDevice rests
             return dev.run(n, threshold)
-        if self._to_device or not dev.resting():
-            return dev.run_active(n, threshold)
-        return 0
+        return dev.run_active(n, threshold)  # 0 if it rests now
 
-    def _advance(self, limit_tick: int, stop_on_bytes: bool, freeze: bool | None = None) -> None:
+    def _advance(
+        self, limit_tick: int, stop_on_bytes: bool, freeze: bool | None = None, batch: bool = False
+    ) -> None:
+        """Run the device up to limit_tick on the port's clock. stop_on_bytes: return after the
+        tick that gave the host its first bytes. batch (deliver=batch): return once the device
+        rests while bytes wait for the host, or once _BATCH_BYTES wait."""
         freeze = (self._freeze if freeze is None else freeze) and self.follows_host
-        threshold = 1 if stop_on_bytes else 0
+        threshold = 1 if stop_on_bytes else _BATCH_BYTES if batch else 0
         had = len(self._rx)
         while self._now < limit_tick:
             now = self._now
@@ -429,7 +449,7 @@ class SilPort(SerialBase):
             if ran == 0 and freeze:  # resting: its loop() still runs, its clock stands still
                 self.poll_device()
                 self._pull(now)
-                if stop_on_bytes and len(self._rx) > had:
+                if stop_on_bytes and len(self._rx) > had or batch and self._rx:
                     return
                 ran = target - now
             elif ran == 0:  # the device refused to run: do not spin
@@ -437,7 +457,7 @@ class SilPort(SerialBase):
             self._now = now + ran
             self._events(self._now)
             self._pull(self._now)
-            if stop_on_bytes and self._rx:
+            if stop_on_bytes and self._rx or batch and len(self._rx) >= _BATCH_BYTES:
                 return
 
     # ---- pyserial interface ----
@@ -455,6 +475,12 @@ class SilPort(SerialBase):
             return b""
         timeout = self._timeout
         self._pull(self._now)
+        if self._batch and timeout and len(self._rx) < size:
+            self._advance(
+                self._now + max(1, int(math.ceil(timeout * self.rate_hz))),
+                stop_on_bytes=False,
+                batch=True,
+            )
         if len(self._rx) < size and timeout != 0:
             if timeout is None:
                 while len(self._rx) < size:
