@@ -2,22 +2,28 @@
 
     .venv/bin/python bench/ddpg.py [--steps 1000] [--repeats 2] [--out build/bench.json]
 
-Keys: ddpg_steps_per_s, ddpg_limit_steps_per_s, ddpg_bench_detail.
+Keys: ddpg_steps_per_s, ddpg_limit_steps_per_s, ddpg_bench_detail. Every figure is CPU time of
+this process (time.process_time: what one dedicated core gives when others load the machine),
+one torch thread, the best of --repeats runs.
 
-ddpg_steps_per_s: flaplab.rl's DDPG (table 4.1 settings, one torch thread, the pendulum env, the
-`end` punishment) learning for --steps steps after its warm-up, per CPU second of this process
-(what one dedicated core gives when others load the machine).
+ddpg_steps_per_s: flaplab.rl's DDPG (table 4.1 settings, the pendulum env, the `end`
+punishment; train_freq 1, gradient_steps 1: one update per environment step) learning for
+--steps steps after its warm-up, per CPU second.
 
-Where the time goes, per step, CPU time, each measured alone in a tight loop:
-  env_us        FlapPendulumEnv.step with random torques (resets included)
-  networks_us   the table-4.1 networks' own work of one DDPG step, in plain torch with SB3's
-                shapes: the actor's forward for the action (batch 1), the target actor and target
-                critic forward on a batch of 64, the critic's forward, backward and Adam step,
-                the actor's loss through the critic, backward and Adam step, and the two soft
-                target updates (tau 0.001)
-  other_us      the rest of a learning step: SB3's per-step work (replay buffer, noise, action
-                scaling, callbacks, logging) = 1e6 / ddpg_steps_per_s - env_us - networks_us
-ddpg_limit_steps_per_s = 1e6 / networks_us: the rate if nothing but the networks cost anything.
+Where a learning step's time goes (ddpg_bench_detail.step_parts_us, measured inside the same
+runs by timing the agent's own calls): env (the VecEnv step: FlapPendulumEnv, Monitor,
+DummyVecEnv), act (policy.predict: the actor's forward for the action and SB3's conversions),
+sample (the replay buffer's minibatch of 64), update (the rest of train(): target, critic and
+actor passes, both Adam steps, the soft target updates, the learning-rate bookkeeping), other
+(what is left: SB3's per-step work in collect_rollouts, the OU noise, storing the transition,
+callbacks and logging).
+
+ddpg_limit_steps_per_s = 1e6 / networks_us, the rate if nothing but the networks' own work of a
+DDPG step cost anything: in plain torch with SB3's shapes and the agent's Adam, the actor's
+forward for the action (batch 1), the target actor and target critic forward on a batch of 64,
+the critic's forward, backward and Adam step, the actor's loss through the critic (only the
+gradient with respect to the action flows back through it), backward and Adam step, and the two
+soft target updates (tau 0.001). Its parts are in ddpg_bench_detail.networks_parts_us.
 Only this script's keys in bench.json are updated.
 """
 
@@ -40,15 +46,42 @@ from flaplab.rl.env import FlapPendulumEnv
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def bench_learn(steps: int, seed: int) -> float:
-    """CPU seconds per learning step of the real agent (after a warm-up of one batch + 200)."""
+def bench_learn(steps: int, seed: int) -> tuple[float, dict[str, float]]:
+    """CPU seconds per learning step of the real agent (after a warm-up of one batch + 200), and
+    the CPU seconds per step of its parts (see the module docstring)."""
     config = DDPGConfig(seed=seed, total_steps=steps)
     agent = make_agent(config, FlapPendulumEnv(config.env))
     warm = config.learning_starts + 200
     agent.learn(total_timesteps=warm, log_interval=10**9)
+    spent = {"env": 0.0, "act": 0.0, "sample": 0.0, "train": 0.0}
+
+    def timed(obj, name: str, part: str) -> None:
+        fn = getattr(obj, name)
+
+        def wrapper(*a, **k):
+            t0 = time.process_time()
+            try:
+                return fn(*a, **k)
+            finally:
+                spent[part] += time.process_time() - t0
+
+        setattr(obj, name, wrapper)
+
+    timed(agent.env, "step", "env")
+    timed(agent.policy, "predict", "act")
+    timed(agent.replay_buffer, "sample", "sample")
+    timed(agent, "train", "train")
     t0 = time.process_time()
     agent.learn(total_timesteps=steps, reset_num_timesteps=False, log_interval=10**9)
-    return (time.process_time() - t0) / steps
+    total = time.process_time() - t0
+    parts = {
+        "env": spent["env"],
+        "act": spent["act"],
+        "sample": spent["sample"],
+        "update": spent["train"] - spent["sample"],
+    }
+    parts["other"] = total - sum(parts.values())
+    return total / steps, {k: v / steps for k, v in parts.items()}
 
 
 def bench_env(steps: int, seed: int) -> float:
@@ -75,8 +108,9 @@ def mlp(n_in: int, layers: tuple[int, ...], out_tanh: bool) -> nn.Sequential:
     return nn.Sequential(*mods)
 
 
-def bench_networks(steps: int, seed: int) -> float:
-    """CPU seconds of the networks' own work of one DDPG step (see the module docstring)."""
+def bench_networks(steps: int, seed: int) -> tuple[float, dict[str, float]]:
+    """CPU seconds of the networks' own work of one DDPG step (see the module docstring), and
+    of its parts."""
     config = DDPGConfig()
     th.manual_seed(seed)
     obs_dim, batch, tau, gamma = 2, config.batch_size, config.tau, config.gamma
@@ -92,35 +126,61 @@ def bench_networks(steps: int, seed: int) -> float:
     critic_t.load_state_dict(critic.state_dict())
     opt_a = th.optim.Adam(actor.parameters(), lr=config.actor_learning_rate)
     opt_c = th.optim.Adam(critic.parameters(), lr=config.critic_learning_rate)
-    pairs = [(actor, actor_t), (critic, critic_t)]
+    critic_params = list(critic.parameters())
+    pairs = [
+        (list(actor.parameters()), list(actor_t.parameters())),
+        (critic_params, list(critic_t.parameters())),
+    ]
     obs1 = th.randn(1, obs_dim)
     o, a = th.randn(batch, obs_dim), th.rand(batch, 1) * 2 - 1
     r, o2, d = th.randn(batch, 1), th.randn(batch, obs_dim), th.zeros(batch, 1)
+    names = ("act", "targets", "critic_pass", "critic_adam", "actor_pass", "actor_adam", "polyak")
+    spent = dict.fromkeys(names, 0.0)
+    clock = time.process_time
 
     def step() -> None:
+        t0 = clock()
         with th.no_grad():
             actor(obs1)
+        t1 = clock()
+        with th.no_grad():
             q_next = critic_t(th.cat([o2, actor_t(o2)], dim=1))
             target = r + (1 - d) * gamma * q_next
+        t2 = clock()
         loss_c = nn.functional.mse_loss(critic(th.cat([o, a], dim=1)), target)
         opt_c.zero_grad()
         loss_c.backward()
+        t3 = clock()
         opt_c.step()
+        t4 = clock()
+        for p in critic_params:
+            p.requires_grad_(False)
         loss_a = -critic(th.cat([o, actor(o)], dim=1)).mean()
         opt_a.zero_grad()
         loss_a.backward()
+        for p in critic_params:
+            p.requires_grad_(True)
+        t5 = clock()
         opt_a.step()
+        t6 = clock()
         with th.no_grad():
-            for net, tgt in pairs:
-                for p, pt in zip(net.parameters(), tgt.parameters(), strict=True):
-                    pt.mul_(1 - tau).add_(p, alpha=tau)
+            for params, targets in pairs:
+                th._foreach_mul_(targets, 1 - tau)
+                th._foreach_add_(targets, params, alpha=tau)
+        t7 = clock()
+        dts = (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5, t7 - t6)
+        for name, dt in zip(names, dts, strict=True):
+            spent[name] += dt
 
     for _ in range(50):
         step()
-    t0 = time.process_time()
+    for name in names:
+        spent[name] = 0.0
+    t0 = clock()
     for _ in range(steps):
         step()
-    return (time.process_time() - t0) / steps
+    total = clock() - t0
+    return total / steps, {k: v / steps for k, v in spent.items()}
 
 
 def main(argv=None) -> int:
@@ -132,20 +192,28 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     th.set_num_threads(1)
     load0 = os.getloadavg()[0]
-    learn_s = min(bench_learn(args.steps, args.seed) for _ in range(args.repeats))
+    learn_s, learn_parts = min(
+        (bench_learn(args.steps, args.seed) for _ in range(args.repeats)), key=lambda x: x[0]
+    )
     env_s = min(bench_env(5 * args.steps, args.seed) for _ in range(args.repeats))
-    net_s = min(bench_networks(args.steps, args.seed) for _ in range(args.repeats))
+    net_s, net_parts = min(
+        (bench_networks(args.steps, args.seed) for _ in range(args.repeats)), key=lambda x: x[0]
+    )
     load1 = os.getloadavg()[0]
+    us = lambda d: {k: round(v * 1e6, 1) for k, v in d.items()}  # noqa: E731
     out = {
         "ddpg_steps_per_s": round(1.0 / learn_s, 1),
         "ddpg_limit_steps_per_s": round(1.0 / net_s, 1),
         "ddpg_bench_detail": {
             "step_us": round(learn_s * 1e6, 1),
-            "env_us": round(env_s * 1e6, 1),
+            "step_parts_us": us(learn_parts),
             "networks_us": round(net_s * 1e6, 1),
-            "other_us": round((learn_s - env_s - net_s) * 1e6, 1),
+            "networks_parts_us": us(net_parts),
+            "step_over_networks": round(learn_s / net_s, 3),
+            "env_alone_us": round(env_s * 1e6, 1),
             "steps": args.steps,
             "repeats": args.repeats,
+            "clock": "process_time (CPU)",
             "torch_threads": th.get_num_threads(),
             "load_average_1min": [round(load0, 2), round(load1, 2)],
             "cpus": os.cpu_count(),
@@ -153,13 +221,16 @@ def main(argv=None) -> int:
     }
     merge_json(args.out, out)
     d = out["ddpg_bench_detail"]
+    parts = ", ".join(f"{k} {v}" for k, v in d["step_parts_us"].items())
+    nparts = ", ".join(f"{k} {v}" for k, v in d["networks_parts_us"].items())
     print(
-        f"ddpg_steps_per_s {out['ddpg_steps_per_s']}  (CPU, one thread: {d['step_us']} us a step = "
-        f"env {d['env_us']} + networks {d['networks_us']} + SB3 and the rest {d['other_us']})"
+        f"ddpg_steps_per_s {out['ddpg_steps_per_s']}  (CPU, one thread: {d['step_us']} us a step "
+        f"= {parts}; {d['step_over_networks']}x the networks alone)"
     )
     print(
         f"ddpg_limit_steps_per_s {out['ddpg_limit_steps_per_s']}  (the table-4.1 networks' own "
-        f"passes alone; load average {load0:.2f} -> {load1:.2f} on {os.cpu_count()} cores)"
+        f"passes alone, {d['networks_us']} us = {nparts}; load average {load0:.2f} -> "
+        f"{load1:.2f} on {os.cpu_count()} cores)"
     )
     return 0
 

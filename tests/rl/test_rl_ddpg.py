@@ -167,3 +167,39 @@ def test_the_config_round_trips_through_json():
 
     config = DDPGConfig(seed=7, env=FlapPendulumConfig(punishment="step"))
     assert config_from_json(json.loads(json.dumps(config_to_json(config)))) == config
+
+
+def _state(model) -> list:
+    """Every learnt tensor of a DDPG agent: networks, targets and both optimisers' moments."""
+    nets = (model.actor, model.critic, model.actor_target, model.critic_target)
+    out = [p.detach().clone() for net in nets for p in net.parameters()]
+    for opt in (model.actor.optimizer, model.critic.optimizer):
+        for st in opt.state.values():
+            out += [st["exp_avg"].clone(), st["exp_avg_sq"].clone()]
+    return out
+
+
+def test_the_fast_update_learns_exactly_what_sb3s_own_ddpg_update_learns():
+    import types  # noqa: PLC0415
+
+    import torch as th  # noqa: PLC0415
+    from stable_baselines3.td3 import TD3  # noqa: PLC0415
+    from stable_baselines3.td3.policies import TD3Policy  # noqa: PLC0415
+
+    config = dataclasses.replace(DDPGConfig(seed=5), learning_starts=64)
+    ours, ref = agent(config), agent(config)
+    ref.train = types.MethodType(TD3.train, ref)  # SB3's update, as it ships
+    ref.policy.set_training_mode = types.MethodType(TD3Policy.set_training_mode, ref.policy)
+    got = []
+    for model in (ours, ref):
+        np.random.seed(9)  # the OU noise draws from numpy's global stream
+        model.learn(64 + 25)  # 25 updates
+        assert model._n_updates == 25
+        got.append(_state(model))
+    a, b = got
+    assert len(a) == len(b) and all(th.equal(x, y) for x, y in zip(a, b, strict=True))
+    assert all(p.requires_grad for p in ours.critic.parameters())
+    ours.policy.set_training_mode(False)
+    assert not any(m.training for m in [*ours.actor.modules(), *ours.critic.modules()])
+    ours.policy.set_training_mode(True)
+    assert all(m.training for m in [*ours.actor.modules(), *ours.critic.modules()])

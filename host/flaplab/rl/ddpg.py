@@ -26,6 +26,15 @@ ReLU. (The DDPG paper feeds the action into the critic's second layer and uses a
 and small uniform final-layer initialisation; table 4.1 does not list those, and SB3 does neither.)
 SB3 acts uniformly at random for ``learning_starts`` steps before its first update; we set that
 to one minibatch (64), the shortest warm-up that fills a batch (the DDPG paper names none).
+
+Speed (bench/ddpg.py): `SplitRateDDPG.train` is SB3's TD3/DDPG update (policy_delay 1, no target
+smoothing) with the same arithmetic on the same tensors in the same order, without two pieces of
+work whose results SB3 throws away: the critic's weight gradients of the actor's loss (the
+critic's optimiser clears them before it next steps) are not computed, and the soft target
+updates are one foreach multiply-add per network instead of a pair of ops per tensor (the same
+kernels per element). `DDPGPolicy` switches train/eval mode by setting the flags (its networks
+hold no layer whose behaviour depends on the mode). The learnt parameters are the same, bit for
+bit, as SB3's own update gives for a seed (tests/rl/test_rl_ddpg.py).
 """
 
 from __future__ import annotations
@@ -39,6 +48,9 @@ import torch as th
 from stable_baselines3 import DDPG
 from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
 from stable_baselines3.common.utils import FloatSchedule, update_learning_rate
+from stable_baselines3.td3.policies import TD3Policy
+from torch import nn
+from torch.nn import functional as F
 
 from .env import FlapPendulumConfig
 
@@ -112,6 +124,34 @@ class DDPGConfig:
             object.__setattr__(self, "run_name", f"ddpg-{self.env.punishment}-seed{self.seed}")
 
 
+#: layers whose forward does not depend on train/eval mode (SB3's MLP actor and critic)
+_MODE_FREE = (nn.Linear, nn.ReLU, nn.Tanh, nn.Flatten, nn.Identity, nn.Sequential, nn.ModuleList)
+
+
+class DDPGPolicy(TD3Policy):
+    """SB3's DDPG policy (TD3Policy, the "MlpPolicy" of DDPG) whose set_training_mode sets the
+    mode flags of the actor's and critic's modules directly instead of walking the module tree
+    three times a step (nn.Module.train), when no module's behaviour depends on the mode (no
+    dropout, no batch norm: only the layers of _MODE_FREE and SB3's own containers); else it is
+    TD3Policy's."""
+
+    def _build(self, lr_schedule) -> None:
+        super()._build(lr_schedule)
+        mods = [*self.actor.modules(), *self.critic.modules()]
+        containers = (type(self.actor), type(self.critic), type(self.actor.features_extractor))
+        free = all(isinstance(m, _MODE_FREE) or type(m) in containers for m in mods)
+        self._mode_modules = mods if free else None
+
+    def set_training_mode(self, mode: bool) -> None:
+        mods = self._mode_modules
+        if mods is None:
+            super().set_training_mode(mode)
+            return
+        for m in mods:
+            m.__dict__["training"] = mode  # what nn.Module.train(mode) sets on each module
+        self.training = mode
+
+
 class SplitRateDDPG(DDPG):
     """SB3 DDPG with its own learning rate for the actor.
 
@@ -147,6 +187,68 @@ class SplitRateDDPG(DDPG):
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "actor_lr_schedule"]
 
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        """SB3's TD3.train for DDPG, step for step (see the module docstring, "Speed")."""
+        self.policy.set_training_mode(True)
+        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        actor, critic = self.actor, self.critic
+        critic_params = list(critic.parameters())
+        pairs = (
+            (critic_params, list(self.critic_target.parameters())),
+            (list(actor.parameters()), list(self.actor_target.parameters())),
+            (self.critic_batch_norm_stats, self.critic_batch_norm_stats_target),
+            (self.actor_batch_norm_stats, self.actor_batch_norm_stats_target),
+        )
+        actor_losses, critic_losses = [], []
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            discounts = data.discounts if data.discounts is not None else self.gamma
+            with th.no_grad():
+                # TD3's target smoothing at DDPG's zero noise: drawn (the torch stream advances
+                # as in SB3) and clipped to 0
+                noise = data.actions.clone().data.normal_(0, self.target_policy_noise)
+                noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
+                next_actions = (self.actor_target(data.next_observations) + noise).clamp(-1, 1)
+                next_q = th.cat(self.critic_target(data.next_observations, next_actions), dim=1)
+                next_q, _ = th.min(next_q, dim=1, keepdim=True)
+                target_q = data.rewards + (1 - data.dones) * discounts * next_q
+            current_q = critic(data.observations, data.actions)
+            critic_loss = sum(F.mse_loss(q, target_q) for q in current_q)
+            assert isinstance(critic_loss, th.Tensor)
+            critic_losses.append(critic_loss.item())
+            critic.optimizer.zero_grad()
+            critic_loss.backward()
+            critic.optimizer.step()
+            if self._n_updates % self.policy_delay == 0:
+                # the actor's loss through a critic whose weights need no gradient: only the
+                # gradient with respect to the action flows back (SB3 computes the critic's
+                # too; its optimiser clears them before its next step)
+                for p in critic_params:
+                    p.requires_grad_(False)
+                try:
+                    actor_loss = -critic.q1_forward(
+                        data.observations, actor(data.observations)
+                    ).mean()
+                    actor_losses.append(actor_loss.item())
+                    actor.optimizer.zero_grad()
+                    actor_loss.backward()
+                finally:
+                    for p in critic_params:
+                        p.requires_grad_(True)
+                actor.optimizer.step()
+                with th.no_grad():
+                    for (params, targets), tau in zip(
+                        pairs, (self.tau, self.tau, 1.0, 1.0), strict=True
+                    ):
+                        if params:  # polyak_update's mul_(1 - tau) then add(alpha=tau)
+                            th._foreach_mul_(targets, 1 - tau)
+                            th._foreach_add_(targets, params, alpha=tau)
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        if len(actor_losses) > 0:
+            self.logger.record("train/actor_loss", np.mean(actor_losses))
+        self.logger.record("train/critic_loss", np.mean(critic_losses))
+
 
 def ou_noise(config: DDPGConfig) -> OrnsteinUhlenbeckActionNoise:
     """The table 4.1 OU noise expressed in SB3's normalised action space (see the module doc)."""
@@ -164,7 +266,7 @@ def make_agent(config: DDPGConfig, env, verbose: int = 0) -> SplitRateDDPG:
     """The DDPG agent of `config` on `env` (a FlapPendulumEnv, or a VecEnv of one), seeded."""
     th.set_num_threads(config.torch_threads)
     return SplitRateDDPG(
-        "MlpPolicy",
+        DDPGPolicy,
         env,
         learning_rate=config.critic_learning_rate,
         actor_learning_rate=config.actor_learning_rate,
