@@ -9,8 +9,8 @@ sensor noise on (the square wave needs no rig), through `flaplab compare` (flapl
     ratio_small   ratio_2        6,000  (table 5.3, II)
 
 Budgets per optimiser: the actor-critic its report budget; random search and CMA-ES 3,000;
-BO 300 (its per-episode compute, ~1 s on a loaded 2-core machine, makes longer BO runs the
-dominant cost, and 300 is where the issue asks for results). A method's figure at a budget is
+BO 1,000 (`--bo-episodes`; its ask costs ~0.2-0.3 s of CPU at a few hundred observations,
+bench/bo.py). A method's figure at a budget is
 the median over seeds of the noise-free reward of its recommendation at that budget (re-run on
 the SIL with the noise off), never its best noisy draw.
 
@@ -27,6 +27,7 @@ finished runs. Wall-clock figures depend on what else the machine does (the load
 start and end is recorded beside each experiment's wall_s).
 
     python bench/optim.py [--seeds K] [--jobs J] [--out DIR] [--only square_fixed,energy]
+                          [--optimisers random,bo] [--bo-episodes N] [--result FILE]
                           [--quick]   (a smoke run: 2 seeds, short budgets; its own output dir)
 """
 
@@ -53,10 +54,14 @@ OPTIMISERS = ("ac", "random", "cmaes", "bo")
 CRITERIA_BUDGETS = {"square_fixed": (300,), "energy": (200,), "ratio_small": (300, 3000)}
 
 
-def budgets(key: str, report_budget: int, quick: bool) -> dict[str, int]:
+#: BO's budget (its ask costs ~0.2-0.3 s of CPU at a few hundred observations, bench/bo.py)
+BO_EPISODES = 1000
+
+
+def budgets(key: str, report_budget: int, quick: bool, bo: int = BO_EPISODES) -> dict[str, int]:
     if quick:
         return {"ac": 60, "random": 60, "cmaes": 60, "bo": 30}
-    return {"ac": report_budget, "random": 3000, "cmaes": 3000, "bo": 300}
+    return {"ac": report_budget, "random": 3000, "cmaes": 3000, "bo": bo}
 
 
 def checks(key: str, s: dict) -> dict:
@@ -146,6 +151,12 @@ def main(argv=None) -> int:
     ap.add_argument("--result", type=Path, default=ROOT / "build" / "optim.json")
     ap.add_argument("--only", help="comma-separated keys of " + ", ".join(EXPERIMENTS))
     ap.add_argument(
+        "--optimisers",
+        default=",".join(OPTIMISERS),
+        help="comma-separated subset of " + ", ".join(OPTIMISERS),
+    )
+    ap.add_argument("--bo-episodes", type=int, default=BO_EPISODES, help="BO's budget")
+    ap.add_argument(
         "--quick", action="store_true", help="smoke run: 2 seeds, short budgets, own output"
     )
     args = ap.parse_args(argv)
@@ -159,15 +170,21 @@ def main(argv=None) -> int:
     for k in keys:
         if k not in EXPERIMENTS:
             ap.error(f"unknown key {k!r} (known: {', '.join(EXPERIMENTS)})")
+    optimisers = tuple(o.strip() for o in args.optimisers.split(",") if o.strip())
+    for o in optimisers:
+        if o not in OPTIMISERS:
+            ap.error(f"unknown optimiser {o!r} (known: {', '.join(OPTIMISERS)})")
+    if args.bo_episodes < 1:
+        ap.error("--bo-episodes must be >= 1")
     result = json.loads(result_path.read_text()) if result_path.exists() else {}
     result = {k: v for k, v in result.items() if k in EXPERIMENTS}  # drops the old "meta" key
     for key in keys:
         name = EXPERIMENTS[key]
         exp = load_experiment(name)
-        episodes = budgets(key, exp.episodes, args.quick)
+        episodes = budgets(key, exp.episodes, args.quick, args.bo_episodes)
         spec = CompareSpec(
             experiment=name,
-            optimisers=OPTIMISERS,
+            optimisers=optimisers,
             seeds=tuple(range(seeds)),
             out_dir=out_root / key,
             episodes=episodes,

@@ -11,8 +11,8 @@ The method, step by step (every step is BoTorch/GPyTorch except the trust-region
      Gaussian likelihood whose noise level is learnt (so noisy rewards are smoothed, and a
      noise-free objective drives the noise to `noise_floor`), and standardised outcomes.
      Hyperparameters are fitted by maximum a posteriori (L-BFGS, at most `fit_maxiter`
-     iterations, one attempt), warm-started from the previous fit; every `fresh_fit_every`
-     episodes a second fit from the prior's mode competes with it (the higher marginal
+     iterations, one attempt), warm-started from the previous fit; every `fresh_fit_every`-th
+     fit a second fit from the prior's mode competes with it (the higher marginal
      likelihood wins), so a bad local optimum of the hyperparameters does not persist. Below
      `refit_all_below` observations they are refitted every episode; from there on every
      `refit_every` episodes, and in between the GP is conditioned on the new data with the last
@@ -53,13 +53,22 @@ Determinism: every random step (Sobol scramble, MC samples, acquisition starts, 
 seeded from (seed, episode count), so the asks are a pure function of the seed, the rewards and
 the stored warm-start hyperparameters; state_dict() carries the data, the trust-region state and
 those hyperparameters, and a restored optimiser asks exactly what the original would have.
-Torch's thread count is left to the caller (flaplab compare runs each process single-threaded).
+Threads: every ask and recommendation runs torch on one thread, whatever the caller set (the
+matrices are small: a second thread only adds synchronisation, ten times the CPU on a loaded
+2-core machine, and thread counts would change the float results).
+
+Asking ahead (flaplab.optim.base): the outstanding point is passed to qLogNEI as a pending point
+(X_pending: the candidate's improvement is judged jointly with it), so the next point is chosen
+knowing that the running one will be evaluated; its own reward is not known yet, so the run
+differs from the serial one by design.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -81,7 +90,8 @@ class BOConfig(OptimiserConfig):
     trust_region      TuRBO-style local box (True) or plain BO over the whole box (False)
     max_train_points  cap on the GP's training set
     fit_maxiter       cap on L-BFGS iterations of the hyperparameter fit (one attempt, no retries)
-    fresh_fit_every   every this many episodes the fit also starts from the prior's mode
+    fresh_fit_every   one fit in this many also starts from the prior's mode (every this many
+                      episodes below refit_all_below, every fresh_fit_every * refit_every above)
     refit_every       from refit_all_below observations on, hyperparameters are refitted every
                       this many episodes (1: every episode); in between the last ones are kept
     refit_all_below   below this many observations, every episode refits
@@ -104,8 +114,8 @@ class BOConfig(OptimiserConfig):
     refit_every: int = 5
     refit_all_below: int = 100
     num_restarts: int = 3
-    raw_samples: int = 256
-    acq_maxiter: int = 20
+    raw_samples: int = 128
+    acq_maxiter: int = 15
     mc_samples: int = 64
     baseline_points: int = 32
     noise_floor: float = 1e-8
@@ -147,6 +157,19 @@ class BOConfig(OptimiserConfig):
             raise FlaplabError(f"tr_failure_tol must be >= 1 or None, got {self.tr_failure_tol!r}")
 
 
+@contextlib.contextmanager
+def _one_torch_thread() -> Iterator[None]:
+    """torch on one thread inside the block, the caller's count restored after."""
+    before = torch.get_num_threads()
+    if before != 1:
+        torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        if before != 1:
+            torch.set_num_threads(before)
+
+
 class BayesOpt(Optimiser):
     """GP (ARD Matérn-5/2) + qLogNoisyExpectedImprovement, Sobol start, optional trust region."""
 
@@ -161,10 +184,13 @@ class BayesOpt(Optimiser):
         from torch.quasirandom import SobolEngine  # noqa: PLC0415 (heavy; loaded only when used)
 
         sobol = SobolEngine(self.dim, scramble=True, seed=self._seed_for(0, "sobol"))
-        self._init_u = sobol.draw(self.n_init, dtype=torch.float64).numpy()
+        # one point more than n_init: an ask ahead with fewer than two observations (n_init 2)
+        # takes it, there being no model yet (the first n_init are the same either way)
+        self._init_u = sobol.draw(self.n_init + 1, dtype=torch.float64).numpy()
         self._U = np.zeros((0, self.dim))  # observed points, unit cube
         self._Y = np.zeros(0)  # observed rewards
         self._outstanding: np.ndarray | None = None  # unit-cube point of the last ask
+        self._ahead: np.ndarray | None = None  # unit-cube point asked ahead of _outstanding
         self._hyper_init: dict[str, np.ndarray] | None = None  # warm start for the next fit
         self._tr = {"length": config.tr_length_init, "succ": 0, "fail": 0, "restarts": 0}
         self._centre: np.ndarray | None = None  # unit-cube trust-region centre
@@ -231,7 +257,10 @@ class BayesOpt(Optimiser):
         candidates: list[dict[str, np.ndarray] | None]
         if self._hyper_init is None:
             candidates = [None]
-        elif refit and n % cfg.fresh_fit_every == 0:
+        elif (
+            refit
+            and n % (cfg.fresh_fit_every * (1 if n < cfg.refit_all_below else cfg.refit_every)) == 0
+        ):
             candidates = [None, self._hyper_init]
         else:
             candidates = [self._hyper_init]
@@ -311,9 +340,26 @@ class BayesOpt(Optimiser):
         if n < self.n_init:
             u = self._init_u[n].copy()
         else:
-            u = self._next_model_point(n)
+            with _one_torch_thread():
+                u = self._next_model_point(n, pending=None)
         self._outstanding = np.clip(u, 0.0, 1.0)
         return np.clip(2.0 * self._outstanding - 1.0, -1.0, 1.0)
+
+    def can_ask_ahead(self) -> bool:
+        return self._outstanding is not None and self._ahead is None
+
+    def ask_ahead(self) -> np.ndarray:
+        if not self.can_ask_ahead():
+            raise RuntimeError("ask_ahead() needs exactly one outstanding action")
+        assert self._outstanding is not None
+        n = len(self._Y)
+        if n + 1 < self.n_init or n < 2:  # the Sobol start (no model from fewer than 2 points)
+            u = self._init_u[n + 1].copy()
+        else:
+            with _one_torch_thread():
+                u = self._next_model_point(n, pending=self._outstanding)
+        self._ahead = np.clip(u, 0.0, 1.0)
+        return np.clip(2.0 * self._ahead - 1.0, -1.0, 1.0)
 
     def _prepare_model_step(self, n: int) -> dict[str, Any]:
         """The state changes of a model-based ask: fit, trust-region update, new centre."""
@@ -323,7 +369,7 @@ class BayesOpt(Optimiser):
         self._centre = self._U[fitted["best"]].copy()
         return fitted
 
-    def _next_model_point(self, n: int) -> np.ndarray:
+    def _next_model_point(self, n: int, pending: np.ndarray | None) -> np.ndarray:
         from botorch.acquisition.logei import qLogNoisyExpectedImprovement  # noqa: PLC0415 (heavy; loaded only when used)
         from botorch.optim import optimize_acqf  # noqa: PLC0415 (heavy; loaded only when used)
         from botorch.sampling import SobolQMCNormalSampler  # noqa: PLC0415 (heavy; loaded only when used)
@@ -344,6 +390,9 @@ class BayesOpt(Optimiser):
                 X_baseline=fitted["X"][np.sort(top)],
                 sampler=sampler,
                 prune_baseline=True,
+                X_pending=None
+                if pending is None
+                else torch.tensor(pending[None, :], dtype=torch.float64),
             )
             cand, _ = optimize_acqf(
                 acq,
@@ -411,7 +460,7 @@ class BayesOpt(Optimiser):
             self._hyper_init = self._cache[1]["hyper"]
         self._U = np.vstack([self._U, self._outstanding[None, :]])
         self._Y = np.append(self._Y, reward)
-        self._outstanding = None
+        self._outstanding, self._ahead = self._ahead, None
         self._cache = None
 
     def recommend(self) -> np.ndarray:
@@ -420,7 +469,8 @@ class BayesOpt(Optimiser):
             return np.zeros(self.dim)
         if n < 2:
             return np.clip(2.0 * self._U[0] - 1.0, -1.0, 1.0)
-        best = self._fit()["best"]
+        with _one_torch_thread():
+            best = self._fit()["best"]
         return np.clip(2.0 * self._U[best] - 1.0, -1.0, 1.0)
 
     # ---- checkpoint ---------------------------------------------------------------------------
@@ -433,6 +483,7 @@ class BayesOpt(Optimiser):
             "U": self._U.copy(),
             "Y": self._Y.copy(),
             "outstanding": None if self._outstanding is None else self._outstanding.copy(),
+            "ahead": None if self._ahead is None else self._ahead.copy(),
             "hyper_init": None
             if self._hyper_init is None
             else {k: v.copy() for k, v in self._hyper_init.items()},
@@ -452,6 +503,8 @@ class BayesOpt(Optimiser):
         self._Y = np.asarray(state["Y"], dtype=float).reshape(-1).copy()
         out = state["outstanding"]
         self._outstanding = None if out is None else np.asarray(out, dtype=float).copy()
+        ahead = state.get("ahead")  # absent in checkpoints from before asking ahead
+        self._ahead = None if ahead is None else np.asarray(ahead, dtype=float).copy()
         hyper = state["hyper_init"]
         self._hyper_init = (
             None
