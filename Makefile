@@ -10,7 +10,7 @@
 #   make test-quick   the inner loop: pytest without the tests marked slow (make test runs all)
 #   make demo         a short energy-minimisation run on the SIL emulator, with progress and plots
 #   make fuzz         the long protocol fuzz run -> build/fuzz.json
-#   make bench        firmware tick cost, SIL speed, BO ask cost -> build/bench.json
+#   make bench        firmware tick cost, SIL speed, BO ask cost, rig utilisation -> build/bench.json
 #   make bench-optim  optimiser comparison over seeds -> build/optim.json
 #   make bench-sweep  a 24-trial SIL sweep, serial vs Ray on 2 cores -> build/sweep.json
 #   make firmware     native core + SIL library + Cortex-M0+ cross build of the core

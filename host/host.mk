@@ -73,3 +73,13 @@ BENCH_TARGETS += ddpg-bench
 
 ddpg-bench: setup
 	nice -n 10 $(PY) bench/ddpg.py --out $(BUILD)/bench.json
+
+# [rig] make bench (BENCH_TARGETS) rig-bench: bench/rig.py -> build/bench.json rig_utilisation
+# (a rig that never waits: 30 episodes of ratio_2 with BO asking ahead over `flaplab sil --speed 1`,
+# the time in episodes over the wall time; real time, ~2.5 min; not niced: the SIL keeps real time)
+BENCH_TARGETS += rig-bench
+
+.PHONY: rig-bench
+
+rig-bench: setup sil-lib
+	$(PY) bench/rig.py --out $(BUILD)/bench.json

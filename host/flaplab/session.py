@@ -33,6 +33,12 @@ run_episode(trajectory, timing):
     into the punishment; the trajectory was not executed); anything else -> RigError naming it.
   - result COMPLETE -> Episode; FAULTED -> EpisodeFaulted (faults named); ABORTED -> RigError.
 
+run_episode = collect(submit(...)). A host that never lets the rig wait (flaplab.train's ask
+ahead) submits the next episode with behind=True while one runs: the device queues it and chains
+into it when the running one ends, without HOLD in between; still_queued(sub) tells whether a
+STOP, a fault or a recovery has emptied the queue since (then it never ran and is submitted
+again, under a new id).
+
 Link faults are the link's, never the action's (LinkFault): a command the device does not answer
 after every retry, an EPISODE_RESULT that never comes, or a WATCHDOG the device latched because
 host frames were lost (or because the host was busy between episodes while the device held its
@@ -100,6 +106,13 @@ class OutOfBoundsNack(RigError):
             f"the device on {port} refused the trajectory as out of bounds: {code} "
             f"(detail_index {detail_index}, detail_value {detail_value:g})"
         )
+
+
+class HoldFault(RigError):
+    """A fault of the motion latched between episodes, before the next one was loaded: while the
+    device held the last trajectory (HOLD, SPEC §6.3) for a host that was not ready. Nothing of
+    it is recorded (the episode that trajectory belonged to is); an experiment whose faults are
+    part of the search (on_fault "punish") clears it and goes on, any other stops here."""
 
 
 class LinkFault(RigError):
@@ -206,6 +219,19 @@ class Episode:
         return self.telemetry if len(self.telemetry.get("sample_index", ())) else None
 
 
+@dataclass(frozen=True)
+class Submitted:
+    """An episode the device accepted (loaded, and started or queued): what collect() needs."""
+
+    episode_id: int
+    trajectory: Trajectory
+    unrecorded_half_periods: int
+    recorded_periods: int
+    t_wall: float  # perf_counter at its LOAD
+    t_link: float  # the link's clock at its LOAD
+    queue_epoch: int  # RigSession.queue_epoch when it was accepted
+
+
 def integrals_from_result(r, loop_rate_hz: float) -> Integrals:
     """EPISODE_RESULT wire sums -> integrals (SPEC §9, EPISODE_RESULT)."""
     return Integrals(
@@ -234,6 +260,10 @@ class RigSession:
         self._limits_rad: tuple[float, float] | None = None
         self.cleared_faults = 0
         self.cleared_link_faults = 0  # WATCHDOGs cleared by this session (never the motion's)
+        #: counts the events that empty the device's queue (STOP, a fault, recovery, a restart):
+        #: an episode queued behind a running one still runs only if it has not changed since
+        self.queue_epoch = 0
+        self._held: list[Any] = []  # telemetry that arrived for a later (queued) episode
 
     # ---------------------------------------------------------------- session
     @classmethod
@@ -354,6 +384,7 @@ class RigSession:
         every fault latched now) and wait until the device is at rest."""
         every = mask is None
         self._moving = False
+        self.queue_epoch += 1
         # a fault soft-stops to rest over blend_s: let that finish first, so the cause is gone
         self.link.pump(self._blend_s() + 0.25)
         for _attempt in range(4):
@@ -432,7 +463,15 @@ class RigSession:
 
     # ---------------------------------------------------------------- episodes
     def run_episode(self, trajectory: Trajectory, timing=None) -> Episode:
+        """One episode: submit() then collect() (see the module docstring)."""
+        return self.collect(self.submit(trajectory, timing))
 
+    def submit(self, trajectory: Trajectory, timing=None, behind: bool = False) -> Submitted:
+        """LOAD the trajectory under a fresh episode id, and START it when the device is at rest.
+        behind=True: an episode is running and this one is queued behind it, so the device
+        chains into it when the running one ends (SPEC §6.3: BLEND from the running trajectory);
+        the running episode's messages are left for its collect(). NACKs and faults as
+        run_episode's."""
         if not trajectory.is_finite():
             raise RigError(
                 "refusing to send a trajectory with a non-finite coefficient or frequency"
@@ -441,7 +480,8 @@ class RigSession:
         rp = getattr(timing, "recorded_periods", 1)
         q1, q2 = trajectory.wire_coeffs()
         t_wall, t_link = time.perf_counter(), self.link.clock()
-        self._discard_stale_messages()
+        if not behind:
+            self._discard_stale_messages()
         for attempt in range(2):
             eid = self._next_id
             load = P.LoadTrajectory(
@@ -469,13 +509,14 @@ class RigSession:
                 if code is P.NackCode.FAULT_ACTIVE:
                     status = self.link.request(P.GetStatus())
                     self._moving = False
+                    self.queue_epoch += 1
                     if link_fault_only(int(status.faults)):
                         raise LinkFault(
                             f"the device on {self.name} latched "
                             f"{', '.join(fault_names(status.faults))} before episode {eid} "
                             "(host frames lost, or the host silent too long)"
                         ) from None
-                    raise RigError(
+                    raise HoldFault(
                         f"the device on {self.name} has latched faults "
                         f"({', '.join(fault_names(status.faults))}); episode {eid} was not loaded; "
                         "inspect the rig, then continue with --clear-faults"
@@ -519,6 +560,23 @@ class RigSession:
                 if code is not P.NackCode.BUSY:  # BUSY: already moving, the load starts by itself
                     raise RigError(f"the device on {self.name} refused START: {code}") from None
             self._moving = True
+        return Submitted(eid, trajectory, uh, rp, t_wall, t_link, self.queue_epoch)
+
+    def still_queued(self, sub: Submitted) -> bool:
+        """Whether nothing has emptied the device's queue since `sub` was accepted (so it runs,
+        or ran, when the episode before it ended)."""
+        return sub.queue_epoch == self.queue_epoch
+
+    def collect(self, sub: Submitted) -> Episode:
+        """Wait for a submitted episode's EPISODE_RESULT and telemetry -> Episode; a FAULTED or
+        ABORTED result raises as run_episode does."""
+        eid, trajectory = sub.episode_id, sub.trajectory
+        uh, rp, t_wall, t_link = (
+            sub.unrecorded_half_periods,
+            sub.recorded_periods,
+            sub.t_wall,
+            sub.t_link,
+        )
         result, recovered = self._await_result(eid, trajectory.frequency_hz, uh, rp)
         telemetry = self._collect_telemetry(eid)
         status = str(result.status)  # the name, as recorded
@@ -540,6 +598,8 @@ class RigSession:
             link_s=self.link.clock() - t_link,
             recovered=recovered,
         )
+        if result.status is not P.ResultStatus.COMPLETE:
+            self.queue_epoch += 1  # a fault or an abort cleared the device's queue
         if result.status is P.ResultStatus.FAULTED:
             self._moving = False
             if link_fault_only(ep.fault_bits):
@@ -613,6 +673,7 @@ class RigSession:
 
     def _rebooted(self, when: str) -> None:
         self._moving = False
+        self.queue_epoch += 1
         raise RigError(
             f"the device on {self.name} restarted (an unsolicited HELLO) {when}: it lost this "
             "session's settings and the episode did not finish; nothing was recorded for it. "
@@ -622,23 +683,29 @@ class RigSession:
     def _discard_stale_messages(self) -> None:
         """Unsolicited messages between episodes: telemetry of HOLD is not recorded; a FAULT or a
         restart of the device is an error."""
+        self._held = []
         for m in self.link.drain():
             if isinstance(m, P.Hello):
                 self._rebooted("between episodes")
             if isinstance(m, P.Fault):
                 self._moving = False
+                self.queue_epoch += 1
                 if link_fault_only(int(m.new_faults)):
                     # the device held its trajectory while the host was busy (or its frames were
                     # lost) and its watchdog fired: the rig is at rest, nothing was running
                     raise LinkFault(f"the device on {self.name} latched WATCHDOG between episodes")
-                raise RigError(
+                raise HoldFault(
                     f"the device on {self.name} reported a fault between episodes: "
                     f"{', '.join(fault_names(m.new_faults))}; inspect the rig, then continue with "
                     "--clear-faults"
                 )
 
     def _collect_telemetry(self, eid: int) -> dict[str, np.ndarray]:
-        rows = [m for m in self.link.drain() if isinstance(m, P.Telemetry) and m.episode_id == eid]
+        """The episode's TELEMETRY; that of a later episode (queued behind it, already running)
+        is kept for its own collect()."""
+        arrived = self._held + self.link.drain()
+        self._held = [m for m in arrived if isinstance(m, P.Telemetry) and m.episode_id > eid]
+        rows = [m for m in arrived if isinstance(m, P.Telemetry) and m.episode_id == eid]
         rows.sort(key=lambda m: m.sample_index)
         return {
             "sample_index": np.array([m.sample_index for m in rows], dtype=np.uint32),
@@ -651,8 +718,10 @@ class RigSession:
     def recover(self) -> None:
         """After a LinkFault: bring the device to rest with no link fault latched, ready for the
         same trajectory again (a fresh episode id). Raises RigError if a fault of the motion or
-        the rig is latched (for the operator), LinkFault if the device still does not answer."""
+        the rig is latched (for the operator), LinkFault if the device still does not answer.
+        Anything queued is dropped (STOP empties the queue)."""
         self._moving = False
+        self.queue_epoch += 1
         try:
             # STOP in every state: a moving device soft-stops, and a load whose reply was lost
             # leaves nothing queued behind
@@ -682,6 +751,7 @@ class RigSession:
         """Soft stop to rest (STOP) and wait for IDLE."""
         self.link.request(P.Stop())
         self._moving = False
+        self.queue_epoch += 1
         self._wait_state(AT_REST, timeout_s=self._blend_s() + 5.0)
 
     def _stop_quietly(self) -> None:
@@ -690,6 +760,7 @@ class RigSession:
         except Exception:  # noqa: BLE001 - best effort on the way out
             pass
         self._moving = False
+        self.queue_epoch += 1
 
     def close(self) -> None:
         try:

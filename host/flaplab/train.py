@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -36,11 +37,18 @@ from .action import Trajectory
 from .errors import FlaplabError
 from .experiments import Experiment
 from .link import HelloTimeout, LinkTimeout
-from .optim import REGISTRY, Optimiser
+from .optim import REGISTRY, AskQueue, Optimiser
 from .paths import runs_dir
 from .rewards import SquareWave
 from .runs import LOCK, RunDir, lock_differences
-from .session import EpisodeFaulted, LinkFault, OutOfBoundsNack, RigSession
+from .session import (
+    EpisodeFaulted,
+    HoldFault,
+    LinkFault,
+    OutOfBoundsNack,
+    RigSession,
+    Submitted,
+)
 
 #: A replayed ask may differ from the recorded action by this much (float64 noise) and still match.
 REPLAY_ATOL = 1e-9
@@ -105,6 +113,22 @@ LINK_ATTEMPTS = 8
 SAME_FAULT_LIMIT = 100
 
 
+@dataclass
+class _Prepared:
+    """An action on its way to the rig: its trajectory, bounds check, record so far, and the
+    episode submitted for it (None: not yet, or not any more)."""
+
+    z: np.ndarray
+    traj: Trajectory
+    check: Any
+    record: dict[str, Any]
+    t0: float
+    started: float
+    submitted: Submitted | None = None
+    error: BaseException | None = None  # what submitting it raised (finish() handles it)
+    chained: bool = False  # submitted behind the episode before it (chain())
+
+
 class RigEvaluator:
     """A rig experiment: out-of-bounds actions get the punishment and never reach the rig; the
     rest run one episode each (flaplab.session) and score the episode's integrals.
@@ -142,6 +166,9 @@ class RigEvaluator:
         self.clear_faults = clear_faults
         self.segment_start = segment_start
         self.segment_episodes = experiment.checkpoint_every if is_inprocess_sil(url) else None
+        self.hold_faults = 0  # faults latched while the rig held between episodes (cleared)
+        self._queued: _Prepared | None = None  # the action chain() prepared (and queued)
+        self._queue_unknown = False  # a chained load was lost: the device's queue is unknown
 
     def before_episode(self, episode: int) -> None:
         """Called by the run loop before episode `episode`: on the in-process SIL, the first
@@ -153,14 +180,27 @@ class RigEvaluator:
         self.rig = open_session(sil_url_at(self.url, episode), self.experiment, self.clear_faults)
         self.segment_start = episode
 
-    def fast_forward(self, records: list[dict[str, Any]], say: Callable[[str], None]) -> int:
+    def fast_forward(
+        self,
+        records: list[dict[str, Any]],
+        say: Callable[[str], None],
+        next_action: np.ndarray | None = None,
+    ) -> int:
         """Run the recorded episodes of the current segment again on its SIL (nothing recorded,
         nothing told), so the SIL is where the uninterrupted run left it. Each must earn its
         recorded reward bit for bit; returns how many did not (said once: a run recorded by an
-        older flaplab or resumed before keyed SILs existed continues, but not bit-identically)."""
+        older flaplab or resumed before keyed SILs existed continues, but not bit-identically).
+        A run that asked ahead chained the next episode wherever a record says
+        "next_asked_ahead": so does this (after the last record: `next_action`, left queued for
+        the run loop's next begin())."""
         differ = 0
-        for rec in records:
-            reward = float(self(np.asarray(rec["action"], dtype=np.float64)).reward)
+        for i, rec in enumerate(records):
+            prep = self.begin(np.asarray(rec["action"], dtype=np.float64))
+            if rec.get("next_asked_ahead"):
+                nxt = records[i + 1]["action"] if i + 1 < len(records) else next_action
+                if nxt is not None:
+                    self.chain(np.asarray(nxt, dtype=np.float64), behind=prep)
+            reward = float(self.finish(prep).reward)
             if reward != float(rec["reward"]):
                 if not differ:
                     say(
@@ -191,22 +231,119 @@ class RigEvaluator:
         return self.rig.session_record()
 
     def __call__(self, z: np.ndarray) -> Outcome:
+        """Evaluate one action (serially: the rig is at rest or holding before and after)."""
+        prep = self._prepare(z)
+        return self.finish(prep)
 
+    def _prepare(self, z: np.ndarray) -> _Prepared:
         exp = self.experiment
-        assert exp.punishment is not None  # Experiment: a rig experiment has a punishment
         t0 = time.perf_counter()
         started = time.time()
         traj = exp.action.to_trajectory(z)
         check = exp.action.check(traj, self.rig.device_freq_range_hz)
         record = _trajectory_fields(exp, z, traj, check)
+        return _Prepared(np.array(z, dtype=np.float64), traj, check, record, t0, started)
+
+    def begin(self, z: np.ndarray) -> _Prepared:
+        """Start evaluating z: the episode chain() queued for it if it is still queued, else its
+        episode is submitted now (loaded and started); an out-of-bounds z never reaches the rig.
+        What the submission raised is raised by finish(), which handles it as __call__ does."""
+        queued, self._queued = self._queued, None
+        prep = None
+        if queued is not None:
+            sub = queued.submitted
+            if sub is not None and not self.rig.still_queued(sub):
+                queued.submitted = sub = None  # emptied from the device's queue: run it afresh
+                queued.chained = False
+            if np.array_equal(queued.z, z):
+                prep = queued
+            elif sub is not None:  # queued for another action than the one asked: never run it
+                self.rig.recover()
+        if prep is None:
+            prep = self._prepare(z)
+        if prep.submitted is None and not prep.check.out_of_bounds:
+            try:
+                prep.submitted = self.rig.submit(prep.traj, self.experiment.episode_timing)
+            except (FlaplabError, LinkTimeout) as exc:
+                prep.error = exc
+        return prep
+
+    def chain(self, z: np.ndarray, behind: _Prepared) -> None:
+        """While `behind`'s episode runs (begun, not finished): load the next action z into the
+        device's queue so the rig goes on to it without waiting (SPEC §6.3 chaining). If
+        `behind` is not running on the rig (out of bounds, refused), z is not loaded yet. Out of
+        bounds, or refused by the device: nothing is queued and begin(z) / finish() handle it in
+        its turn. A load the link lost leaves the queue unknown: finish() then stops the rig
+        (STOP) after the running episode, so an episode is never run twice."""
+        prep = self._prepare(z)
+        self._queued = prep
+        # never ahead of an episode still to run: only behind one running, or one that never
+        # runs (out of bounds: the rig is free, so z starts at once)
+        if prep.check.out_of_bounds or behind.error is not None:
+            return
+        if behind.submitted is None and not behind.check.out_of_bounds:
+            return
+        try:
+            prep.submitted = self.rig.submit(prep.traj, self.experiment.episode_timing, behind=True)
+            prep.chained = True
+        except (LinkFault, LinkTimeout):
+            self._queue_unknown = True
+        except FlaplabError:
+            pass  # refused (a NACK, a fault meanwhile): evaluated serially in its turn
+
+    def while_running(self, fn: Callable[[], Any]) -> Any:
+        """fn() while an episode runs. On a rig with a wall clock (a board, a pty) the host
+        keeps talking meanwhile (fn runs on a thread, this one pumps the link: keepalives, the
+        running episode's messages), so a long ask never starves the device's watchdog. On the
+        in-process SIL fn runs here: its clock advances only while the host reads, so the run
+        does not depend on how long fn takes."""
+        if (
+            is_inprocess_sil(self.url)
+            or getattr(self.rig.link, "clock", None) is not time.monotonic
+        ):
+            return fn()
+        box: dict[str, Any] = {}
+
+        def work() -> None:
+            try:
+                box["value"] = fn()
+            except BaseException as exc:  # noqa: BLE001 - re-raised on the calling thread
+                box["error"] = exc
+
+        worker = threading.Thread(target=work, name="flaplab-ask-ahead", daemon=True)
+        worker.start()
+        worker.join(0.005)  # a quick ask (random search, CMA-ES) is back before any pumping
+        while worker.is_alive():
+            self.rig.link.pump(0.02)
+        worker.join()
+        if "error" in box:
+            raise box["error"]
+        return box.get("value")
+
+    def finish(self, prep: _Prepared) -> Outcome:
+        """The outcome of a begun action: its (chained or now started) episode's result, or the
+        punishment of an out-of-bounds action."""
+        try:
+            return self._finish(prep)
+        finally:
+            if self._queue_unknown:
+                self._queue_unknown = False
+                self._queued = None
+                self.rig.recover()  # STOP: whatever the lost load queued never runs
+
+    def _finish(self, prep: _Prepared) -> Outcome:
+        exp = self.experiment
+        assert exp.punishment is not None  # Experiment: a rig experiment has a punishment
+        traj, check, record, t0, started = prep.traj, prep.check, prep.record, prep.t0, prep.started
+        reruns_before = self.reruns
         if check.out_of_bounds:
             reward = exp.punishment.reward(check.degrees_out)
             record["punishment"] = reward
             record["timing"] = {"started_unix": started, "wall_s": time.perf_counter() - t0}
             return Outcome(reward, record)
-        retries0, reruns0 = self.rig.link.counters.retries, self.reruns
+        retries0, reruns0, holds0 = self.rig.link.counters.retries, self.reruns, self.hold_faults
         try:
-            ep = self._run_recovering(traj)
+            ep = self._run_recovering(traj, prep)
         except OutOfBoundsNack as nack:
             # the host decides with the core's own validator, so this means the device judges
             # with other limits or another core than the session set up: it was not run
@@ -237,10 +374,12 @@ class RigEvaluator:
             )
             record["result"] = fault.episode.result_dict() if fault.episode is not None else None
             record["timing"] = {"started_unix": started, "wall_s": time.perf_counter() - t0}
-            record["recovery"] = self._recovery(retries0, reruns0)
+            record["recovery"] = self._recovery(retries0, reruns0, holds0)
             return Outcome(reward, record)
         self._same_fault = ((), 0)
-        record["recovery"] = self._recovery(retries0, reruns0)
+        if prep.chained and self.reruns == reruns_before:
+            record["chained"] = True  # the rig went on to it from the episode before, no wait
+        record["recovery"] = self._recovery(retries0, reruns0, holds0)
         reward = exp.reward.reward(ep.integrals)
         record["integrals"] = ep.integrals_dict()
         record["result"] = ep.result_dict()
@@ -251,12 +390,25 @@ class RigEvaluator:
         }
         return Outcome(reward, record, ep.telemetry_arrays())
 
-    def _run_recovering(self, traj: Trajectory):
-        """run_episode, again (a new episode id) after each fault of the link."""
+    def _run_recovering(self, traj: Trajectory, prep: _Prepared | None = None):
+        """run_episode (or: what begin() started for traj, collected, or its submission's
+        error, raised), again (a new episode id) after each fault of the link."""
         last: Exception | None = None
         for _ in range(LINK_ATTEMPTS):
             try:
+                if prep is not None and prep.error is not None:
+                    error, prep.error = prep.error, None
+                    raise error
+                if prep is not None and prep.submitted is not None:
+                    sub, prep.submitted = prep.submitted, None
+                    return self.rig.collect(sub)
                 return self.rig.run_episode(traj, self.experiment.episode_timing)
+            except HoldFault:
+                if self.experiment.on_fault != "punish":
+                    raise
+                self.hold_faults += 1  # the last trajectory, held, faulted: clear and go on
+                self.rig.clear_faults_of_episode()
+                continue
             except (LinkFault, LinkTimeout) as fault:
                 self.reruns += 1
                 last = fault
@@ -285,11 +437,14 @@ class RigEvaluator:
                 "--clear-faults`"
             )
 
-    def _recovery(self, retries0: int, reruns0: int) -> dict[str, int]:
-        return {
+    def _recovery(self, retries0: int, reruns0: int, holds0: int) -> dict[str, int]:
+        out = {
             "retries": self.rig.link.counters.retries - retries0,
             "reruns": self.reruns - reruns0,
         }
+        if self.hold_faults > holds0:
+            out["hold_faults_cleared"] = self.hold_faults - holds0
+        return out
 
     def close(self) -> None:
         self.rig.close()
@@ -398,6 +553,21 @@ def open_session(url: str, experiment: Experiment, clear_faults: bool) -> RigSes
 # the loop
 
 
+def check_ask_ahead(experiment: Experiment, optimiser: Optimiser, url: str) -> None:
+    """A run may ask ahead only on a rig, without a twin, with an optimiser that asks ahead."""
+    if url == "shape":
+        raise FlaplabError(
+            f"--ask-ahead: experiment {experiment.name} runs no rig (nothing waits for the host)"
+        )
+    if experiment.twin is not None:
+        raise FlaplabError("--ask-ahead does not combine with --twin")
+    if type(optimiser).ask_ahead is Optimiser.ask_ahead:
+        raise FlaplabError(
+            f"--ask-ahead: optimiser {experiment.optimiser!r} cannot ask ahead "
+            "(bo, cmaes and random can)"
+        )
+
+
 def default_run_dir(experiment: Experiment, seed: int) -> Path:
 
     stamp = time.strftime("%Y%m%d-%H%M%S")
@@ -427,9 +597,12 @@ def start_run(
     log: Callable[[str], None] | None = None,
     twin: str | Path | None = None,
     refit_every: int | None = None,
+    ask_ahead: bool = False,
 ) -> Path:
     """Create a run directory and run the experiment to `episodes` (default: the experiment's).
-    twin: a rig.toml makes the run twin-assisted (flaplab.twin), refit_every its refit period."""
+    twin: a rig.toml makes the run twin-assisted (flaplab.twin), refit_every its refit period.
+    ask_ahead: the rig never waits for the host (see _loop; BO's asks then differ from a serial
+    run's by design, CMA-ES's and random search's do not)."""
     experiment = with_twin(experiment, twin, refit_every)
     seed = experiment.seed if seed is None else int(seed)
     budget = experiment.episodes if episodes is None else int(episodes)
@@ -440,6 +613,8 @@ def start_run(
     optimiser = build_optimiser(
         experiment, seed, budget
     )  # before creating anything: config errors first
+    if ask_ahead:
+        check_ask_ahead(experiment, optimiser, url)
     if experiment.twin is not None:
         from .twin import check_twin_file  # noqa: PLC0415 (flaplab.twin uses this module)
 
@@ -447,7 +622,9 @@ def start_run(
     evaluator = open_evaluator(experiment, url, clear_faults)
     runner = None
     try:
-        run = RunDir.create(path, run_config(experiment, seed, budget, url), target_episodes=budget)
+        extra = {"ask_ahead": True} if ask_ahead else {}
+        config = run_config(experiment, seed, budget, url, **extra)
+        run = RunDir.create(path, config, target_episodes=budget)
         run.add_session(
             {
                 "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
@@ -460,7 +637,7 @@ def start_run(
 
             prepare_run_twin(run.path, experiment.twin)
             runner = attach_twin(optimiser, run, experiment, lambda: evaluator.rig.config, log)
-        _loop(run, experiment, optimiser, evaluator, 0, budget, progress, log)
+        _loop(run, experiment, optimiser, evaluator, 0, budget, progress, log, ask_ahead=ask_ahead)
     finally:
         if runner is not None:
             runner.finish()
@@ -544,8 +721,10 @@ def resume_run(
         # the twin's recorded episodes are served back during the replay; a new twin episode
         # (after the replay) opens the twin with the rig's config, read when the rig is open
         runner = attach_twin(optimiser, run, experiment, lambda: session_holder[0].rig.config, log)
+    ask_ahead = bool(run.config.get("ask_ahead", False))
+    asked = AskQueue(optimiser)
     for rec in run.episodes[covered:]:
-        replay_episode(optimiser, rec, force=force, say=say)
+        replay_episode(optimiser, rec, force=force, say=say, asked=asked if ask_ahead else None)
     if partial:
         say(
             f"{run.path / 'episodes.jsonl'}: the last line was cut off when the run stopped "
@@ -571,7 +750,12 @@ def resume_run(
     try:
         if isinstance(evaluator, RigEvaluator):
             if evaluator.segment_start < done:
-                evaluator.fast_forward(run.episodes[evaluator.segment_start : done], say)
+                ahead_of = run.episodes[done - 1].get("next_asked_ahead") if done else False
+                evaluator.fast_forward(
+                    run.episodes[evaluator.segment_start : done],
+                    say,
+                    next_action=asked.current() if ask_ahead and ahead_of else None,
+                )
             evaluator.restore_fault_streak(run.episodes[:done])
         run.add_session(
             {
@@ -584,7 +768,18 @@ def resume_run(
             f"{run.path}: resuming at episode {done} of {target} (checkpoint at {covered}, "
             f"replayed {done - covered})"
         )
-        _loop(run, experiment, optimiser, evaluator, done, target, progress, log)
+        _loop(
+            run,
+            experiment,
+            optimiser,
+            evaluator,
+            done,
+            target,
+            progress,
+            log,
+            asked=asked,
+            ask_ahead=ask_ahead,
+        )
     finally:
         if runner is not None:
             runner.finish()
@@ -597,13 +792,24 @@ def replay_episode(
     rec: dict[str, Any],
     force: bool = False,
     say: Callable[[str], None] = print,
+    asked: AskQueue | None = None,
 ) -> None:
     """Replay one recorded episode through the optimiser: ask, check that it asks the recorded
     action (within REPLAY_ATOL), tell the recorded reward. A different ask is FlaplabError
     (nothing is changed), or with `force` a warning and the recorded action is told anyway.
-    The one replay of resume and of flaplab.compare."""
+    With `asked` (a run that asks ahead) the calls go through that queue, and a record whose
+    next action was asked ahead of its tell asks it ahead again. The one replay of resume and
+    of flaplab.compare."""
     z_rec = np.asarray(rec["action"], dtype=np.float64)
-    z_ask = optimiser.ask()
+    if asked is None:
+        z_ask = optimiser.ask()
+    else:
+        z_ask = asked.current()
+        if rec.get("next_asked_ahead") and asked.ahead() is None:
+            raise FlaplabError(
+                f"replaying episode {rec['episode']}: the run asked the next action ahead here, "
+                "the optimiser cannot (different software versions?); nothing was changed"
+            )
     if z_ask.shape != z_rec.shape or not np.allclose(z_ask, z_rec, rtol=0.0, atol=REPLAY_ATOL):
         diff = float(np.max(np.abs(z_ask - z_rec))) if z_ask.shape == z_rec.shape else math.inf
         msg = (
@@ -617,7 +823,10 @@ def replay_episode(
                 + " anyway"
             )
         say(f"warning: {msg}; continuing (--force)")
-    optimiser.tell(z_rec, float(rec["reward"]))
+    if asked is None:
+        optimiser.tell(z_rec, float(rec["reward"]))
+    else:
+        asked.tell(z_rec, float(rec["reward"]))
 
 
 def _stderr(msg: str) -> None:
@@ -633,8 +842,17 @@ def _loop(
     target: int,
     progress: bool,
     log,
+    asked: AskQueue | None = None,
+    ask_ahead: bool = False,
 ) -> None:
-
+    """Episodes start..target-1. ask_ahead (a rig evaluator only): while episode e runs, the
+    action of e + 1 is asked ahead (AskQueue.ahead) and chained behind it on the device, except
+    at a checkpoint (e + 1 a multiple of checkpoint_every: the checkpoint then holds no
+    outstanding action, and on the in-process SIL a new segment starts there). Each record says
+    whether the next action was asked ahead of its tell ("next_asked_ahead"), so a resume
+    replays the same calls. `asked`: the replay's queue (what it left outstanding)."""
+    asked = asked if asked is not None else AskQueue(optimiser)
+    ask_ahead = ask_ahead and isinstance(evaluator, RigEvaluator)
     rewards = run.rewards()
     best = float(np.max(rewards)) if len(rewards) else -math.inf
     bar = tqdm(
@@ -652,16 +870,34 @@ def _loop(
     try:
         for e in range(start, target):
             evaluator.before_episode(e)
-            z = optimiser.ask()
-            outcome = evaluator(z)
+            z = asked.current()
+            ahead = None
+            if ask_ahead:
+                begun = evaluator.begin(z)
+                if e + 1 < target and (e + 1) % exp.checkpoint_every:
+                    ahead = evaluator.while_running(asked.ahead)
+                    if ahead is not None:
+                        evaluator.chain(ahead, behind=begun)
+                outcome = evaluator.finish(begun)
+            else:
+                outcome = evaluator(z)
             reward = float(outcome.reward)
             if not math.isfinite(reward):
                 raise FlaplabError(
                     f"episode {e}: the reward is not finite ({reward}); nothing recorded"
                 )
             record = {"episode": e, **outcome.record, "reward": reward}
-            run.append_episode(record, outcome.telemetry)
-            optimiser.tell(z, reward)
+
+            def record_and_tell(record=record, outcome=outcome, z=z, reward=reward) -> None:
+                run.append_episode(record, outcome.telemetry)
+                asked.tell(z, reward)
+
+            if ask_ahead:
+                record["next_asked_ahead"] = ahead is not None
+                record.setdefault("chained", False)
+                evaluator.while_running(record_and_tell)  # the next episode may be running
+            else:
+                record_and_tell()
             best = max(best, reward)
             bar.update(1)
             bar.set_postfix(best=f"{best:.4g}", last=f"{reward:.4g}", refresh=False)

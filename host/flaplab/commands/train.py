@@ -53,6 +53,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="N",
         help="with --twin: refit the twin from the recorded rig episodes every N rig episodes",
     )
+    p.add_argument(
+        "--ask-ahead",
+        action="store_true",
+        help="a rig that never waits: ask the next action while an episode runs and chain it "
+        "on the device (bo, cmaes, random; BO's asks then differ from a serial run's by design; "
+        "resume keeps it)",
+    )
     live.add_arguments(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -81,6 +88,7 @@ def run(args: argparse.Namespace) -> int:
                 clear_faults=args.clear_faults,
                 twin=args.twin,
                 refit_every=args.refit_every,
+                ask_ahead=args.ask_ahead,
             )
     except KeyboardInterrupt:
         if (Path(run_dir) / "config.json").is_file():

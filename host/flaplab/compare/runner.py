@@ -18,7 +18,7 @@ import numpy as np
 from ..errors import FlaplabError
 from ..execute import Backend, Task, run_tasks
 from ..experiments import Experiment, load_experiment
-from ..optim import REGISTRY
+from ..optim import REGISTRY, AskQueue
 from ..runs import RunDir, atomic_write_json
 from ..sweep import check_same_run
 from ..train import build_optimiser, open_evaluator, replay_episode, resume_run, rig_url, run_config
@@ -211,9 +211,10 @@ def recommendations(run_dir: Path, grid: Sequence[int]) -> list[np.ndarray]:
             f"{run_dir} holds {len(run.episodes)} episodes, fewer than the budget {max(wanted)}"
         )
     out: list[np.ndarray] = []
+    asked = AskQueue(opt) if run.config.get("ask_ahead") else None  # as the run asked
     for rec in run.episodes[: max(wanted)]:
         try:
-            replay_episode(opt, rec)
+            replay_episode(opt, rec, asked=asked)
         except FlaplabError as exc:
             raise FlaplabError(f"{run_dir}: {exc}") from None
         if rec["episode"] + 1 in wanted:

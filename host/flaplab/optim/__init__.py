@@ -19,7 +19,7 @@ from __future__ import annotations
 import importlib
 from collections.abc import Iterator, Mapping
 
-from .base import Optimiser, OptimiserConfig
+from .base import AskQueue, Optimiser, OptimiserConfig
 
 # name -> (module, config class name, optimiser class name). Add a row for a new optimiser.
 _ENTRIES: dict[str, tuple[str, str, str]] = {
@@ -50,4 +50,4 @@ class _Registry(Mapping):
 
 REGISTRY: Mapping[str, tuple[type[OptimiserConfig], type[Optimiser]]] = _Registry()
 
-__all__ = ["Optimiser", "OptimiserConfig", "REGISTRY"]
+__all__ = ["AskQueue", "Optimiser", "OptimiserConfig", "REGISTRY"]

@@ -17,6 +17,14 @@ Contracts:
   - Deterministic: same config and seed -> same sequence of asks for the same rewards.
   - ask() may be called again only after tell() for the previous ask (one outstanding action);
     population methods buffer their population internally.
+  - Asking ahead (a real-time rig prepares the next episode while the current one runs): with
+    one action outstanding and can_ask_ahead() True, ask_ahead() returns the action after it;
+    tell() then reports the oldest outstanding action, and the one asked ahead becomes the
+    outstanding one. At most two actions are outstanding. CMA-ES and random search answer
+    can_ask_ahead() True only where the next action does not depend on the outstanding reward
+    (inside a generation; not before a re-evaluation), so their asks are the serial ones; BO
+    always can, treating the outstanding point as pending (its asks then differ by design).
+    Optimisers that cannot (the actor-critic) keep the defaults: False, NotImplementedError.
   - state_dict() returns plain data (numbers, lists, numpy arrays, bytes, nested dicts) that
     torch.save / pickle can store; load_state_dict(state) on a freshly constructed optimiser
     with the same config and dim restores it exactly, RNG state included, so a resumed run asks
@@ -61,6 +69,14 @@ class Optimiser(abc.ABC):
     def tell(self, z: np.ndarray, reward: float) -> None:
         """Report the reward of the action returned by the last ask()."""
 
+    def can_ask_ahead(self) -> bool:
+        """Whether ask_ahead() may be called now (see the contract above)."""
+        return False
+
+    def ask_ahead(self) -> np.ndarray:
+        """The action after the outstanding one, before its reward is known."""
+        raise NotImplementedError(f"{type(self).__name__} does not ask ahead")
+
     @abc.abstractmethod
     def recommend(self) -> np.ndarray:
         """The optimiser's current best guess, shape (dim,), inside [-1, 1]."""
@@ -72,3 +88,36 @@ class Optimiser(abc.ABC):
     @abc.abstractmethod
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore a state_dict() on a freshly constructed optimiser of the same config/dim."""
+
+
+class AskQueue:
+    """The actions of a run that were asked and not told yet, oldest first (at most two): the one
+    place the run loop and its replay ask, ask ahead and tell (see the contract above).
+
+        q = AskQueue(opt)
+        z = q.current()          # the oldest outstanding action (ask()s if there is none)
+        z_next = q.ahead()       # the action after it, or None where the optimiser cannot yet
+        q.tell(z, reward)        # tells the oldest; z_next (if any) is the current one then
+    """
+
+    def __init__(self, optimiser: Optimiser):
+        self.optimiser = optimiser
+        self._asked: list[np.ndarray] = []
+
+    def current(self) -> np.ndarray:
+        if not self._asked:
+            self._asked.append(self.optimiser.ask())
+        return self._asked[0]
+
+    def ahead(self) -> np.ndarray | None:
+        if len(self._asked) != 1 or not self.optimiser.can_ask_ahead():
+            return None
+        z = self.optimiser.ask_ahead()
+        self._asked.append(z)
+        return z
+
+    def tell(self, z: np.ndarray, reward: float) -> None:
+        if not self._asked:
+            raise RuntimeError("AskQueue.tell() with nothing asked")
+        self._asked.pop(0)
+        self.optimiser.tell(z, reward)

@@ -139,6 +139,7 @@ class CMAES(Optimiser):
         self._best_prev: tuple[float, np.ndarray] | None = None  # (score, mean) of ended runs
         self._score = -math.inf  # median reward of the current run's last generation
         self._outstanding: np.ndarray | None = None
+        self._ahead: np.ndarray | None = None  # asked ahead of _outstanding, same generation
         self._uh_gap = 1  # generations between two noise measurements
         self._uh_wait = 1  # generations until the next one
         self._noise = cma.NoiseHandler(
@@ -252,6 +253,27 @@ class CMAES(Optimiser):
         self._outstanding = z
         return z.copy()
 
+    def _open_queue(self) -> list[int]:
+        return self._queue if self._phase == "population" else self._reeval_queue
+
+    def can_ask_ahead(self) -> bool:
+        """Inside a generation (or a re-evaluation round): the next action is already drawn."""
+        return (
+            self._outstanding is not None
+            and getattr(self, "_ahead", None) is None
+            and len(self._open_queue()) >= 2
+        )
+
+    def ask_ahead(self) -> np.ndarray:
+        if not self.can_ask_ahead():
+            raise RuntimeError("ask_ahead(): not inside a generation with one action outstanding")
+        if self._phase == "population":
+            x = self._X[self._queue[1]]
+        else:
+            x = self._X[self._reeval_idx[self._reeval_queue[1]]]
+        self._ahead = np.clip(x, -1.0, 1.0).astype(np.float64, copy=True)
+        return self._ahead.copy()
+
     def tell(self, z: np.ndarray, reward: float) -> None:
         if self._outstanding is None:
             raise RuntimeError("tell() without a preceding ask()")
@@ -260,7 +282,9 @@ class CMAES(Optimiser):
         if not math.isfinite(reward):
             raise ValueError(f"tell(): reward must be finite, got {reward!r}")
         substituted = not np.array_equal(z, self._outstanding)
-        self._outstanding = None
+        # the action asked ahead (if any) is the outstanding one now (a state from before asking
+        # ahead existed has no _ahead)
+        self._outstanding, self._ahead = getattr(self, "_ahead", None), None
         self._evals += 1
         self._run_evals += 1
         if self._phase == "population":

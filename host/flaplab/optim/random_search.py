@@ -41,6 +41,7 @@ class RandomSearch(Optimiser):
         self._told = 0
         self._pending: np.ndarray | None = None
         self._pending_cand: int | None = None  # index in _cands when the ask re-evaluates
+        self._ahead: np.ndarray | None = None  # asked ahead of _pending (always a new point)
 
     @staticmethod
     def _mean(c: tuple[np.ndarray, float, int]) -> float:
@@ -52,14 +53,32 @@ class RandomSearch(Optimiser):
     def ask(self) -> np.ndarray:
         if self._pending is None:
             self._asked += 1
-            every = self.config.reevaluate_every
-            if every and self._asked % every == 0 and self._cands:
+            if self._reevaluates(self._asked) and self._cands:
                 self._pending_cand = self._incumbent()
                 self._pending = self._cands[self._pending_cand][0].copy()
             else:
                 self._pending_cand = None
                 self._pending = self._rng.uniform(-1.0, 1.0, size=self.dim)
         return self._pending.copy()
+
+    def _reevaluates(self, ask_number: int) -> bool:
+        every = self.config.reevaluate_every
+        return bool(every and ask_number % every == 0)
+
+    def can_ask_ahead(self) -> bool:
+        """Unless the next ask re-evaluates the incumbent (which the pending reward may change)."""
+        return (
+            self._pending is not None
+            and self._ahead is None
+            and not self._reevaluates(self._asked + 1)
+        )
+
+    def ask_ahead(self) -> np.ndarray:
+        if not self.can_ask_ahead():
+            raise RuntimeError("ask_ahead(): needs one pending action and a new point next")
+        self._asked += 1
+        self._ahead = self._rng.uniform(-1.0, 1.0, size=self.dim)
+        return self._ahead.copy()
 
     def tell(self, z: np.ndarray, reward: float) -> None:
         z = np.asarray(z, dtype=np.float64)
@@ -74,7 +93,7 @@ class RandomSearch(Optimiser):
         # keep the best keep_best by mean (stable: among equals the older point stays)
         order = sorted(range(len(self._cands)), key=lambda k: -self._mean(self._cands[k]))
         self._cands = [self._cands[k] for k in sorted(order[: self.config.keep_best])]
-        self._pending = None
+        self._pending, self._ahead = self._ahead, None
         self._pending_cand = None
         self._told += 1
 
@@ -98,6 +117,7 @@ class RandomSearch(Optimiser):
             "told": self._told,
             "pending": None if self._pending is None else self._pending.copy(),
             "pending_cand": self._pending_cand,
+            "ahead": None if self._ahead is None else self._ahead.copy(),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -113,3 +133,5 @@ class RandomSearch(Optimiser):
             None if state["pending"] is None else np.asarray(state["pending"], dtype=np.float64)
         )
         self._pending_cand = state["pending_cand"]
+        ahead = state.get("ahead")  # absent in checkpoints from before asking ahead
+        self._ahead = None if ahead is None else np.asarray(ahead, dtype=np.float64)

@@ -1,0 +1,143 @@
+"""A rig that never waits (make bench): rig_utilisation over a real-time SIL.
+
+    .venv/bin/python bench/rig.py [--episodes 30] [--seed 1] [--serial] [--out FILE]
+
+`flaplab sil --speed 1` serves the SIL on a pseudo-terminal at real time (it stands in for a
+board: its clock is the wall's, its watchdog fires on a host that stops talking). The report's
+ratio_2 experiment with Bayesian optimisation (flaplab.optim.bo, default settings) runs
+--episodes episodes on it through `flaplab.train.start_run(..., ask_ahead=True)`: while an
+episode runs, the next action is asked with the running one pending, loaded into the device's
+queue and chained, so the rig goes from one motion to the next (flaplab.train._loop).
+
+rig_utilisation = the time the rig spends in episodes (BLEND + SETTLE + RECORD: the device's
+episode_ticks / loop_rate_hz, summed over the executed episodes) / the wall time from the first
+episode's preparation to the last episode's end. HOLD between episodes (the rig waiting for the
+host) and out-of-bounds actions (which never reach the rig) count as idle. --serial also runs
+the same experiment without asking ahead (the host asks, records and loads between episodes
+while the rig holds) and writes its figure as rig_utilisation_serial. It takes real time: about
+4-5 s per episode (each mode). Only this script's keys in bench.json are updated.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from benchjson import merge_json
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def utilisation(records: list[dict]) -> dict:
+    """rig_utilisation and its parts from a run's episode records (see the module docstring)."""
+    moving = sum(
+        r["result"]["episode_ticks"] / r["result"]["loop_rate_hz"]
+        for r in records
+        if r.get("result") is not None
+    )
+    start = records[0]["timing"]["started_unix"]
+    end = max(r["timing"]["started_unix"] + r["timing"]["wall_s"] for r in records)
+    wall = end - start
+    return {
+        "utilisation": moving / wall if wall > 0 else None,
+        "episode_s": round(moving, 3),
+        "wall_s": round(wall, 3),
+        "episodes": len(records),
+        "executed": sum(r.get("result") is not None for r in records),
+        "out_of_bounds": sum(bool(r.get("out_of_bounds")) for r in records),
+        "chained": sum(bool(r.get("chained")) for r in records),
+        "reruns": sum((r.get("recovery") or {}).get("reruns", 0) for r in records),
+    }
+
+
+def run_on_pty(episodes: int, seed: int, ask_ahead: bool, run_dir: Path) -> dict:
+    os.environ.setdefault("FLAPLAB_ROOT", str(ROOT))
+    from flaplab.experiments import load_experiment  # noqa: PLC0415 (heavy; loaded only when used)
+    from flaplab.optim.bo import BOConfig  # noqa: PLC0415 (heavy; loaded only when used)
+    from flaplab.runs import RunDir  # noqa: PLC0415 (heavy; loaded only when used)
+    from flaplab.train import start_run  # noqa: PLC0415 (heavy; loaded only when used)
+
+    exp = load_experiment("ratio_2").replace(optimiser="bo", optimiser_config=BOConfig())
+    env = dict(os.environ, FLAPLAB_ROOT=str(ROOT))
+    cmd = [sys.executable, "-m", "flaplab.cli", "sil", "--speed", "1", "--seed", str(seed)]
+    cmd += ["--noise", "1"]
+    server = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env
+    )
+    try:
+        assert server.stdout is not None
+        path = server.stdout.readline().strip()
+        if not path.startswith("/dev/"):
+            raise SystemExit(f"bench/rig.py: `flaplab sil` did not give a pty ({path!r})")
+        shutil.rmtree(run_dir, ignore_errors=True)
+        t0 = time.process_time()
+        start_run(
+            exp,
+            rig=path,
+            episodes=episodes,
+            seed=seed,
+            run_dir=run_dir,
+            progress=False,
+            ask_ahead=ask_ahead,
+        )
+        cpu = time.process_time() - t0
+    finally:
+        server.terminate()
+        server.wait(10)
+    run, _ = RunDir.open(run_dir)
+    out = utilisation(run.episodes)
+    run.close()
+    out["host_cpu_s"] = round(cpu, 2)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--episodes", type=int, default=30)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--serial", action="store_true", help="also the serial run, for comparison")
+    ap.add_argument("--runs", type=Path, default=ROOT / "build" / "bench-rig")
+    ap.add_argument("--out", type=Path, default=ROOT / "build" / "bench.json")
+    args = ap.parse_args(argv)
+    if args.episodes < 2:
+        ap.error("--episodes must be >= 2")
+    load0 = os.getloadavg()[0]
+    ahead = run_on_pty(args.episodes, args.seed, True, args.runs / "ask-ahead")
+    out: dict = {
+        "rig_utilisation": round(ahead.pop("utilisation"), 4),
+        "rig_utilisation_detail": {
+            "experiment": "ratio_2",
+            "optimiser": "bo",
+            "sil": "flaplab sil --speed 1 (pty)",
+            "seed": args.seed,
+            **ahead,
+        },
+    }
+    if args.serial:
+        serial = run_on_pty(args.episodes, args.seed, False, args.runs / "serial")
+        out["rig_utilisation_serial"] = round(serial.pop("utilisation"), 4)
+        out["rig_utilisation_detail"]["serial"] = serial
+    out["rig_utilisation_detail"]["load_average_1min"] = [
+        round(load0, 2),
+        round(os.getloadavg()[0], 2),
+    ]
+    merge_json(args.out, out)
+    d = out["rig_utilisation_detail"]
+    line = (
+        f"rig_utilisation {out['rig_utilisation']}  ({d['episodes']} episodes of ratio_2 with BO "
+        f"at real time: {d['episode_s']} s in episodes of {d['wall_s']} s wall; {d['chained']} "
+        f"chained, {d['out_of_bounds']} out of bounds, {d['reruns']} reruns)"
+    )
+    if args.serial:
+        line += f"; serial {out['rig_utilisation_serial']}"
+    print(line)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,134 @@
+"""A rig that never waits (flaplab.train ask_ahead): the next action is asked while an episode
+runs and chained behind it on the device; every episode is still recorded once, in order, and a
+killed run resumes to the uninterrupted one."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flaplab.action import ActionSpace, AxisSpec
+from flaplab.errors import FlaplabError
+from flaplab.experiments import load_experiment
+from flaplab.optim import REGISTRY, AskQueue
+from flaplab.optim.bo import BOConfig
+from flaplab.optim.random_search import RandomSearchConfig
+from flaplab.train import RigEvaluator, resume_run, start_run
+
+RATIO = load_experiment("ratio_2")
+# small limits (as tests/sim/test_sim_sil_pty_time.py), so that most actions run on the rig
+SMALL = load_experiment("energy_sil").replace(
+    action=ActionSpace(
+        q1=AxisSpec(3, 40.0, 0.0, 180.0), q2=AxisSpec(2, 20.0, 20.0, 90.0), frequency_hz=1.0
+    ),
+)
+
+
+def _exp(optimiser: str, config, episodes: int = 24, checkpoint_every: int = 10):
+    return SMALL.replace(
+        name=f"ahead_{optimiser}",
+        optimiser=optimiser,
+        optimiser_config=config,
+        episodes=episodes,
+        checkpoint_every=checkpoint_every,
+    )
+
+
+def _records(run: Path) -> list[dict]:
+    return [json.loads(line) for line in (run / "episodes.jsonl").read_text().splitlines()]
+
+
+def _drive(opt, f, n: int, ahead: bool) -> list[np.ndarray]:
+    """n episodes through AskQueue, asking ahead whenever allowed (as the run loop does)."""
+    q, asked = AskQueue(opt), []
+    for k in range(n):
+        z = q.current()
+        if ahead and k + 1 < n:
+            q.ahead()
+        asked.append(z.copy())
+        q.tell(z, f(z))
+    return asked
+
+
+def _bowl(z: np.ndarray) -> float:
+    return -float(np.sum((z - 0.3) ** 2))
+
+
+@pytest.mark.parametrize(
+    "name, config",
+    [("random", RandomSearchConfig()), ("cmaes", REGISTRY["cmaes"][0]())],
+)
+def test_cmaes_and_random_search_asked_ahead_ask_exactly_the_serial_actions(name, config):
+    _, cls = REGISTRY[name]
+    serial = _drive(cls(config, 6, seed=2, budget=60), _bowl, 60, ahead=False)
+    ahead = _drive(cls(config, 6, seed=2, budget=60), _bowl, 60, ahead=True)
+    assert np.array_equal(np.array(serial), np.array(ahead))
+
+
+def test_bo_asked_ahead_proposes_a_new_point_inside_the_box_beside_the_pending_one():
+    opt = REGISTRY["bo"][1](BOConfig(n_init=4), 5, seed=1, budget=12)
+    asked = _drive(opt, _bowl, 12, ahead=True)
+    a = np.array(asked)
+    assert np.all(np.abs(a) <= 1.0)
+    assert len({tuple(r) for r in a}) == len(a), "an ask ahead repeated the pending point"
+
+
+def test_an_optimiser_that_cannot_ask_ahead_is_refused_before_anything_is_made(tmp_path):
+    exp = RATIO.replace(episodes=4)  # the report's actor-critic
+    with pytest.raises(FlaplabError, match="cannot ask ahead"):
+        start_run(exp, rig="sil", run_dir=tmp_path / "r", progress=False, ask_ahead=True)
+    assert not (tmp_path / "r").exists()
+
+
+def test_random_search_asked_ahead_on_the_sil_records_every_episode_once_with_the_serial_actions(
+    tmp_path,
+):
+    exp = _exp("random", RandomSearchConfig(reevaluate_every=0), episodes=20)
+    serial = start_run(exp, rig="sil", seed=5, run_dir=tmp_path / "s", progress=False)
+    ahead = start_run(
+        exp, rig="sil", seed=5, run_dir=tmp_path / "a", progress=False, ask_ahead=True
+    )
+    a, b = _records(serial), _records(ahead)
+    assert [r["episode"] for r in b] == list(range(20))
+    assert [r["action"] for r in b] == [r["action"] for r in a]
+    # asked ahead everywhere but before a checkpoint (episodes 10 and 20) and the last one
+    assert [r["next_asked_ahead"] for r in b] == [e not in (9, 19) for e in range(20)]
+    ran = [r for r in b if r["result"] is not None]
+    ids = [(r["episode"] >= 10, r["result"]["device_episode_id"]) for r in ran]
+    assert len(set(ids)) == len(ids), "a device episode id ran twice"
+    assert any(r["chained"] for r in ran), "no episode was chained behind the one before"
+    assert all(r["recovery"]["reruns"] == 0 for r in ran)
+
+
+def test_a_bo_run_asking_ahead_killed_mid_segment_resumes_to_the_uninterrupted_run(
+    tmp_path, monkeypatch
+):
+    exp = _exp("bo", BOConfig(n_init=5), episodes=16, checkpoint_every=8)
+    whole = start_run(
+        exp, rig="sil", seed=3, run_dir=tmp_path / "whole", progress=False, ask_ahead=True
+    )
+    finish = RigEvaluator.finish
+    calls = {"n": 0}
+
+    def dying(self, prep):
+        calls["n"] += 1
+        if calls["n"] == 12:  # episode 11: its record is never written
+            raise KeyboardInterrupt
+        return finish(self, prep)
+
+    monkeypatch.setattr(RigEvaluator, "finish", dying)
+    killed = tmp_path / "killed"
+    with pytest.raises(KeyboardInterrupt):
+        start_run(exp, rig="sil", seed=3, run_dir=killed, progress=False, ask_ahead=True)
+    monkeypatch.setattr(RigEvaluator, "finish", finish)
+    assert len(_records(killed)) == 11
+    resume_run(killed, progress=False, log=lambda m: None)
+    keep = ("episode", "action", "reward", "next_asked_ahead", "chained")
+    got = [{k: r.get(k) for k in keep} for r in _records(killed)]
+    want = [{k: r.get(k) for k in keep} for r in _records(whole)]
+    assert got == want
+    shutil.rmtree(whole)
