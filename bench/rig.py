@@ -1,6 +1,7 @@
 """A rig that never waits (make bench): rig_utilisation over a real-time SIL.
 
     .venv/bin/python bench/rig.py [--episodes 30] [--seed 1] [--serial] [--out FILE]
+    .venv/bin/python bench/rig.py --efficiency [--seeds 3] [--episodes 100]
 
 `flaplab sil --speed 1` serves the SIL on a pseudo-terminal at real time (it stands in for a
 board: its clock is the wall's, its watchdog fires on a host that stops talking). The report's
@@ -16,6 +17,13 @@ host) and out-of-bounds actions (which never reach the rig) count as idle. --ser
 the same experiment without asking ahead (the host asks, records and loads between episodes
 while the rig holds) and writes its figure as rig_utilisation_serial. It takes real time: about
 4-5 s per episode (each mode). Only this script's keys in bench.json are updated.
+
+--efficiency: BO's sample efficiency asking ahead against serially, at equal episode counts
+(asking ahead, BO chooses each point without the running episode's reward: the runs differ by
+design). ratio_2 with BO on the in-process SIL (deterministic, as fast as it goes), --seeds
+seeds x both modes, --episodes each; each run's final recommendation (BO's best posterior mean)
+judged on the noise-free SIL as flaplab compare judges (flaplab.compare.runner). Written as
+rig_ask_ahead_efficiency: the per-seed noise-free rewards and their medians.
 """
 
 from __future__ import annotations
@@ -96,16 +104,70 @@ def run_on_pty(episodes: int, seed: int, ask_ahead: bool, run_dir: Path) -> dict
     return out
 
 
+def efficiency(seeds: int, episodes: int, runs: Path) -> dict:
+    os.environ.setdefault("FLAPLAB_ROOT", str(ROOT))
+    import numpy as np  # noqa: PLC0415 (heavy; loaded only when used)
+
+    from flaplab.compare.runner import NoiseFreeEvaluator  # noqa: PLC0415 (heavy; loaded only when used)
+    from flaplab.experiments import load_experiment  # noqa: PLC0415 (heavy; loaded only when used)
+    from flaplab.optim.bo import BOConfig  # noqa: PLC0415 (heavy; loaded only when used)
+    from flaplab.runs import RunDir  # noqa: PLC0415 (heavy; loaded only when used)
+    from flaplab.train import build_optimiser, start_run  # noqa: PLC0415 (heavy; loaded only when used)
+
+    exp = load_experiment("ratio_2").replace(optimiser="bo", optimiser_config=BOConfig())
+    out: dict = {"experiment": "ratio_2", "optimiser": "bo", "episodes": episodes}
+    for mode, ahead in (("serial", False), ("ask_ahead", True)):
+        values = []
+        for seed in range(seeds):
+            d = runs / f"efficiency-{mode}-s{seed}"
+            shutil.rmtree(d, ignore_errors=True)
+            start_run(
+                exp,
+                rig="sil",
+                episodes=episodes,
+                seed=seed,
+                run_dir=d,
+                progress=False,
+                ask_ahead=ahead,
+            )
+            run, _ = RunDir.open(d)
+            _, state = run.load_checkpoint()
+            run.close()
+            opt = build_optimiser(exp, seed, episodes)
+            opt.load_state_dict(state)
+            ev = NoiseFreeEvaluator(exp, "sil", seed, 1)
+            try:
+                values.append(round(float(ev(np.asarray(opt.recommend()))), 5))
+            finally:
+                ev.close()
+        out[mode] = values
+        out[f"{mode}_median"] = float(np.median(values))
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--episodes", type=int, default=30)
+    ap.add_argument("--episodes", type=int, default=None, help="30 (--efficiency: 100)")
+    ap.add_argument("--efficiency", action="store_true", help="BO asking ahead vs serially")
+    ap.add_argument("--seeds", type=int, default=3, help="--efficiency: seeds per mode")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--serial", action="store_true", help="also the serial run, for comparison")
     ap.add_argument("--runs", type=Path, default=ROOT / "build" / "bench-rig")
     ap.add_argument("--out", type=Path, default=ROOT / "build" / "bench.json")
     args = ap.parse_args(argv)
-    if args.episodes < 2:
-        ap.error("--episodes must be >= 2")
+    if args.episodes is None:
+        args.episodes = 100 if args.efficiency else 30
+    if args.episodes < 2 or args.seeds < 1:
+        ap.error("--episodes must be >= 2 and --seeds >= 1")
+    if args.efficiency:
+        eff = efficiency(args.seeds, args.episodes, args.runs)
+        merge_json(args.out, {"rig_ask_ahead_efficiency": eff})
+        print(
+            f"rig_ask_ahead_efficiency: ratio_2, BO, {args.episodes} episodes, noise-free reward "
+            f"of the recommendation, median over {args.seeds} seeds: serial "
+            f"{eff['serial_median']:.4g}, asking ahead {eff['ask_ahead_median']:.4g}"
+        )
+        return 0
     load0 = os.getloadavg()[0]
     ahead = run_on_pty(args.episodes, args.seed, True, args.runs / "ask-ahead")
     out: dict = {
