@@ -12,14 +12,19 @@ each seed (3 x 3):
              (below 10 Hz, flaplab.identify). All 9 identifications run first, before any
              training (`--identify-only` stops there: `make bench-twin-identify`)
   twin       `flaplab train EXP --twin rig.toml` for the budget; its rig episodes count after the
-             3 identification episodes
+             identification's episodes (IDENTIFY_EPISODES, 8)
   bo         BO on the rig alone, the same budget
   ac         the report's actor-critic (the experiment's own optimiser), the same budget
 
 Experiments: energy (energy_sil, table 5.2 limits; budget 30, goal: within 10 % of the best known
 reward on that rig) and ratio_2 (table 5.3 II; budget 60, goal: 95 % of the best known, i.e.
-within 5 %). Best known on a rig: the best reward of a long CMA-ES run on it (`CMAES_EPISODES`
-on its SIL, noise on) or of any episode any method ran on it, whichever is higher. A method's
+within 5 %). Best known on a rig: the best reward of the reference searches on it
+(REFERENCE_SEARCHES: CMA-ES on its SIL, noise on, one from the centre with a small step for the
+experiment's "reference_episodes" and one from a random point with restarts; run once, then
+reused from --out) or of any episode any method ran on it, whichever is higher (twin.json gives
+both: "reference_best" and "best_known"). The reward's noise is small against the 5 % and 10 %
+of the goals (a ratio of ~12 repeats within ~0.1 %), so a best single draw is a fair best. A
+method's
 figure: the rig episodes (identification included for the twin) until the first episode whose
 reward reaches the goal; the median over rigs x seeds (null when fewer than half reach it within
 the budget). Rewards are the recorded episode rewards (one noisy draw each, as on a rig).
@@ -68,10 +73,20 @@ ROOT = Path(__file__).resolve().parents[1]
 FIRST_RIG_SEED = 9101
 MAX_GRAVITY_COUNTS = 0.7 * 115.0
 EXPERIMENTS = {
-    "energy": {"file": "energy_sil", "budget": 30, "within": 0.10},
-    "ratio_2": {"file": "ratio_2", "budget": 60, "within": 0.05},
+    "energy": {"file": "energy_sil", "budget": 30, "within": 0.10, "reference_episodes": 300},
+    "ratio_2": {"file": "ratio_2", "budget": 60, "within": 0.05, "reference_episodes": 3000},
 }
-CMAES_EPISODES = 600
+#: The reference searches on each rig (CMA-ES on the rig itself, noise on): one from the centre
+#: of the box with a small step for the experiment's "reference_episodes" (the small-motion basin
+#: the ratio's optimum lies in -- on rig 9101 a centre start found 22.4 in 2,000 episodes where
+#: 600 from a random point found 12.5 -- and the energy's no-motion optimum), one from a random
+#: point with cma's usual step and BIPOP restarts (at most 300 episodes: the previous
+#: reference's kind, kept as a check). Their best reward, or any method's best on that rig if
+#: higher, is the rig's best known.
+REFERENCE_SEARCHES = {
+    "centre": (CMAESConfig(x0="centre", sigma0=0.15), None),  # the experiment's reference_episodes
+    "random": (CMAESConfig(), 300),
+}
 IDENTIFY_EPISODES = 8
 
 
@@ -173,6 +188,34 @@ def ensure_identified(rdir: Path, truth, truth_toml: Path, seed: int, summary_on
     return info
 
 
+def reference_best(rdir: Path, key: str, exp, episodes: int) -> float:
+    """The best reward of the reference searches on one rig (REFERENCE_SEARCHES), run once and
+    reused from their run directories (a finished one is never run again). A reference search
+    the SIL stops early (a fault it cannot clear) still counts with the episodes it recorded."""
+    top = -math.inf
+    for name, (config, cap) in REFERENCE_SEARCHES.items():
+        n = episodes if cap is None else min(cap, episodes)
+        run = rdir / f"{key}-ref-{name}"
+        ref_exp = exp.with_optimiser("cmaes", config)
+        try:
+            r = ensure_run(
+                run,
+                lambda p, e=ref_exp, n=n: start_run(
+                    e, rig="sil", episodes=n, seed=1, run_dir=p, progress=False
+                ),
+                n,
+            )
+        except FlaplabError as exc:
+            r = rewards_of(run)
+            log(f"{rdir.name} {key}: reference {name} stopped at {len(r)} episodes ({exc})")
+        if r:
+            top = max(top, max(r))
+            log(f"{rdir.name} {key}: reference {name} best {max(r):.4g} over {len(r)} episodes")
+    if not math.isfinite(top):
+        raise SystemExit(f"{rdir.name} {key}: no reference episode recorded")
+    return top
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=str(ROOT / "build" / "bench-twin"))
@@ -198,14 +241,14 @@ def main() -> int:
     out = Path(args.out + ("-quick" if args.quick else ""))
     out.mkdir(parents=True, exist_ok=True)
     n_rigs, n_seeds = (1, 1) if args.quick else (args.rigs, args.seeds)
-    cmaes_episodes = 60 if args.quick else CMAES_EPISODES
     t_start = time.time()
     ident: list[dict] = []
     runs: dict[str, dict[str, dict]] = {k: {} for k in EXPERIMENTS}
     best: dict[str, dict[str, float]] = {k: {} for k in EXPERIMENTS}
+    refs: dict[str, dict[str, float]] = {k: {} for k in EXPERIMENTS}
 
     def write() -> None:
-        result = summarise(ident, runs, best, n_rigs, n_seeds, THETA_NAMES)
+        result = summarise(ident, runs, best, refs, n_rigs, n_seeds, THETA_NAMES)
         result["wall_s"] = time.time() - t_start
         result["out_dir"] = str(out)
         Path(args.result).parent.mkdir(parents=True, exist_ok=True)
@@ -241,22 +284,14 @@ def main() -> int:
     if args.identify_only:
         print(Path(args.result).read_text())
         return 0
-    # the best known reward on each rig: a long CMA-ES run on its SIL
+    # the best known reward on each rig: the reference searches on its SIL (run once, reused)
     for rig_name, (rdir, _truth, truth_toml) in rigs.items():
         for key, spec in EXPERIMENTS.items():
             base = load_experiment(spec["file"])
             exp = base.replace(sil_options=f"noise=1&rig={truth_toml}")
-            cma_run = rdir / f"{key}-cmaes"
-            cma_exp = exp.with_optimiser("cmaes", CMAESConfig())
-            r = ensure_run(
-                cma_run,
-                lambda p, e=cma_exp, n=cmaes_episodes: start_run(
-                    e, rig="sil", episodes=n, seed=1, run_dir=p, progress=False
-                ),
-                cmaes_episodes,
-            )
-            best[key][rig_name] = max(best[key].get(rig_name, -math.inf), max(r))
-            log(f"{rig_name} {key}: CMA-ES best {max(r):.4g} over {len(r)} episodes")
+            n_ref = 60 if args.quick else spec["reference_episodes"]
+            refs[key][rig_name] = reference_best(rdir, key, exp, n_ref)
+            best[key][rig_name] = refs[key][rig_name]
     # seeds outside, rigs inside: an interrupted bench has every rig at its first seeds
     for s in seeds:
         for rig_name, (rdir, _truth, truth_toml) in rigs.items():
@@ -304,7 +339,7 @@ def main() -> int:
     return 0
 
 
-def summarise(ident, runs, best, n_rigs, n_seeds, theta_names) -> dict:
+def summarise(ident, runs, best, refs, n_rigs, n_seeds, theta_names) -> dict:
     result: dict = {"rigs": n_rigs, "seeds": n_seeds, "updated": time.strftime("%Y-%m-%dT%H:%M:%S")}
     if ident:
         per = {n: max(i["param_rel_err"][n] for i in ident) for n in theta_names}
@@ -333,7 +368,13 @@ def summarise(ident, runs, best, n_rigs, n_seeds, theta_names) -> dict:
                 n: float(np.median([i["param_rel_std"][n] for i in with_std])) for n in theta_names
             }
     for key, spec in EXPERIMENTS.items():
-        entry: dict = {"budget": spec["budget"], "within": spec["within"], "best_known": best[key]}
+        entry: dict = {
+            "budget": spec["budget"],
+            "within": spec["within"],
+            "best_known": best[key],
+            "reference_best": refs[key],
+            "reference_episodes": spec["reference_episodes"],
+        }
         to_goal: dict = {}
         per_run: dict = {}
         for method, rs in runs[key].items():

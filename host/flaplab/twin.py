@@ -5,9 +5,11 @@
 The run loop (flaplab.train) is unchanged: every rig episode is one ask -> rig episode -> record ->
 tell, stored and resumable like any other. The optimiser "twin" (TwinAssisted) owns the twin: a
 SIL of the identified rig.toml (flaplab identify) running the same firmware core with the rig's
-own controller config (read back from the device), sensor noise off. Its episodes are stored as
-such in <run>/twin/episodes/ (a run directory of kind "twin": episodes.jsonl, no telemetry), beside
-the run's own copy of rig.toml (<run>/twin/rig.toml) and of its identification episodes.
+own controller config (read back from the device), with the SIL's sensor model on (below). Its
+episodes are stored as such in <run>/twin/episodes/ (a run directory of kind "twin":
+episodes.jsonl, no telemetry), beside the run's own copy of rig.toml (<run>/twin/rig.toml) and of
+its identification episodes. Each twin episode runs on a fresh twin keyed by its index
+(TwinRunner), so it depends on its action and index only.
 
 The model (a GP on the rig-minus-twin residual, "transfer" in the multi-fidelity sense):
 
@@ -15,29 +17,36 @@ The model (a GP on the rig-minus-twin residual, "transfer" in the multi-fidelity
 
 fitted to the residuals of the rig episodes so far (with fewer than 3, r is a constant: their mean).
 The corrected objective R_twin(z) + mu_r(z) is searched on the twin by CMA-ES (pycma): a first
-search of `twin_init_episodes` from the centre of the box, then `twin_round_episodes` per round
-from the best corrected point. The rig episode goes to the twin-evaluated point with the highest
-upper confidence bound R_twin + mu_r + beta sigma_r.
+search of `twin_init_episodes` from the centre of the box (restarting from the best point with
+half the step whenever cma stops), then `twin_round_episodes` per round from the best corrected
+point. The rig episode goes to one of the `candidates` best twin points by corrected mean that
+the rig has not run yet: the one of highest expected improvement over the best rig reward so far
+under the residual GP (the first rig episode: the twin's best). A point the rig already ran is
+never sent again (the rig's reward noise is small: a repeat teaches almost nothing; the previous
+version, choosing by UCB over every twin point, re-ran the rig's best point in most of its rig
+episodes).
 
-When is a rig episode worth it: when that candidate's expected improvement over the best rig
-reward so far (under the residual GP) is at least `min_gain_fraction` of the reward scale; if not,
-the twin searches another round first (at most `max_rounds` rounds per rig episode; then the best
-candidate goes to the rig anyway, since the loop asks for one).
+When is a rig episode worth it: when that candidate's expected improvement is at least
+`min_gain_fraction` of the twin rewards' spread; if not, the twin searches another round first
+(at most `max_rounds` rounds per rig episode; then the best candidate goes to the rig anyway,
+since the loop asks for one).
 
-The twin's sensor: ideal by default (`twin_noise` 0: deterministic, noise-free rewards); X > 0
-gives it the SIL's AS5047 model (14-bit quantisation, X x 0.01 deg rms) -- the rig's effort
-carries its encoder's noise, which the ratio reward (integral u / integral u^2) feels strongly.
+The twin's sensor (`twin_noise`, default 1): the SIL's AS5047 model (14-bit quantisation,
+`twin_noise` x 0.01 deg rms), as on the rig -- the rig's effort carries its encoder's noise
+through the PID, which the ratio reward (integral u / integral u^2) feels strongly: a noise-free
+twin rates small-effort motions about twice as high as the rig does. 0: an ideal, noise-free
+sensor.
 
 Refit (`refit_every` N > 0): after every N rig episodes the twin is refitted from the recorded
 rig episodes' telemetry together with the identification episodes beside rig.toml
-(flaplab_sim.identify.fit), written as <run>/twin/rig-<n>.toml, and the twin reopened on it; the
-twin's values at the rig points are then re-evaluated (the residuals must refer to the new twin)
-and the twin search restarts from them. With refits the rig's telemetry is recorded at the
+(flaplab_sim.identify.fit), written as <run>/twin/rig-<n>.toml, and later twin episodes run on it;
+the twin's values at the rig points are then re-evaluated (the residuals must refer to the new
+twin) and the twin search restarts from them. With refits the rig's telemetry is recorded at the
 identification rate (telemetry_decimation 13).
 
 Resume: the twin episodes recorded in <run>/twin/ are served back in order (their actions must
 match, as for rig episodes), so a resumed run asks exactly the rig actions of the uninterrupted
-one; twin episodes after the resume point run on a freshly opened twin (which starts at rest).
+one; later twin episodes run on their own fresh twins as in the uninterrupted run.
 """
 
 from __future__ import annotations
@@ -63,8 +72,8 @@ from .errors import FlaplabError
 from .identify import controller_of, episodes_path, twin_url
 from .optim.base import Optimiser, OptimiserConfig
 from .runs import RunDir
-from .session import RigSession
-from .train import RigEvaluator
+from .session import RigError, RigSession
+from .train import RigEvaluator, sil_url_at
 
 TWIN_DIR = "twin"
 TWIN_TOML = "rig.toml"
@@ -77,7 +86,7 @@ class TwinConfig(OptimiserConfig):
     """Settings of the twin-assisted optimiser (see the module docstring)."""
 
     name: ClassVar[str] = "twin"
-    twin_init_episodes: int = 240
+    twin_init_episodes: int = 2000
     twin_round_episodes: int = 24
     max_rounds: int = 3
     sigma_init: float = 0.15
@@ -85,10 +94,11 @@ class TwinConfig(OptimiserConfig):
     beta: float = 1.0
     min_gain_fraction: float = 0.002
     refit_every: int = 0
-    twin_noise: float = 0.0
+    twin_noise: float = 1.0
+    candidates: int = 32
 
     def __post_init__(self) -> None:
-        for name in ("twin_init_episodes", "twin_round_episodes", "max_rounds"):
+        for name in ("twin_init_episodes", "twin_round_episodes", "max_rounds", "candidates"):
             if getattr(self, name) < 1:
                 raise FlaplabError(f"{name} must be >= 1, got {getattr(self, name)!r}")
         if self.refit_every < 0:
@@ -103,10 +113,27 @@ class TwinConfig(OptimiserConfig):
 
 class TwinRunner:
     """Runs twin episodes, records them in <run>/twin/episodes/, serves recorded ones back on
-    resume. rig_config: a callable returning the rig's CONFIG (its session opens after replay)."""
+    resume. rig_config: a callable returning the rig's CONFIG (its session opens after replay).
 
-    def __init__(self, run_dir: Path, experiment, rig_config, twin_toml: Path, noise: float = 0.0):
+    Every twin episode runs on a fresh twin (`sil://...&episode=INDEX`, about a millisecond to
+    open): it starts at rest, its sensor noise is keyed by the run's seed and the twin episode's
+    index, so a twin episode's reward depends on nothing but its action and index (a resumed run
+    gets the uninterrupted run's twin rewards bit for bit), and no twin episode inherits a state
+    an earlier one left (a wing wrapped past +-180 deg after a RUNAWAY, a tracking error that
+    outlives CLEAR_FAULTS). A twin episode whose fault the twin cannot clear scores the flat
+    fault punishment and says so in its record ("twin_error")."""
+
+    def __init__(
+        self,
+        run_dir: Path,
+        experiment,
+        rig_config,
+        twin_toml: Path,
+        noise: float = 1.0,
+        seed: int = 0,
+    ):
         self.noise = float(noise)
+        self.seed = int(seed)
         self.run_dir = Path(run_dir)
         self.path = self.run_dir / TWIN_DIR / "episodes"
         self.experiment = experiment
@@ -120,24 +147,37 @@ class TwinRunner:
             self.run = RunDir.create(
                 self.path, {"kind": "twin", "rig": str(self.toml)}, target_episodes=0
             )
-        self._evaluator = None
+        self._twin_experiment = None
         self.current_toml = self.toml
 
     @property
     def recorded(self) -> int:
         return len(self.run.episodes)
 
-    def _open(self):
-        if self._evaluator is None:
+    def _experiment(self):
+        """The experiment as the twin runs it: the rig's own controller config (read once)."""
+        if self._twin_experiment is None:
             ctl = controller_of(self.rig_config())
             ctl = ctl.__class__(**{**ctl.overrides(), "telemetry_decimation": 0})
-            exp = self.experiment.replace(controller=ctl, on_fault="punish")
-            session = RigSession.open(twin_url(self.current_toml, noise=self.noise), exp)
-            self._evaluator = RigEvaluator(exp, session)
-        return self._evaluator
+            self._twin_experiment = self.experiment.replace(controller=ctl, on_fault="punish")
+        return self._twin_experiment
+
+    def _evaluate(self, index: int, z: np.ndarray) -> tuple[float, dict[str, Any]]:
+        exp = self._experiment()
+        url = sil_url_at(twin_url(self.current_toml, seed=self.seed, noise=self.noise), index)
+        evaluator = RigEvaluator(exp, RigSession.open(url, exp))
+        try:
+            outcome = evaluator(np.asarray(z, dtype=np.float64))
+            return float(outcome.reward), outcome.record
+        except RigError as exc:  # a fault the fresh twin could not clear: that episode's score
+            assert exp.punishment is not None  # a rig experiment has one
+            reward = exp.punishment.reward(0.0)
+            return reward, {"action": [float(v) for v in z], "twin_error": str(exc)}
+        finally:
+            evaluator.close()
 
     def reopen(self, toml: Path) -> None:
-        self.close()
+        """Later twin episodes run on the twin of `toml` (a refit)."""
         self.current_toml = Path(toml)
 
     def __call__(self, index: int, z: np.ndarray, purpose: str) -> float:
@@ -152,11 +192,10 @@ class TwinRunner:
             return float(rec["reward"])
         if index != self.recorded:
             raise FlaplabError(f"twin episode {index} asked with {self.recorded} recorded")
-        outcome = self._open()(np.asarray(z, dtype=np.float64))
-        reward = float(outcome.reward)
+        reward, fields = self._evaluate(index, z)
         record = {
             "episode": index,
-            **outcome.record,
+            **fields,
             "reward": reward,
             "fidelity": "twin",
             "purpose": purpose,
@@ -166,13 +205,9 @@ class TwinRunner:
         return reward
 
     def close(self) -> None:
-        """Close the twin's session (a later episode reopens it)."""
-        if self._evaluator is not None:
-            self._evaluator.close()
-            self._evaluator = None
+        """Nothing stays open between twin episodes (each has its own twin)."""
 
     def finish(self) -> None:
-        self.close()
         self.run.close()
 
 
@@ -248,32 +283,41 @@ class TwinAssisted(Optimiser):
 
     # ---- the twin search ------------------------------------------------------------------------
     def _search(self, predict, episodes: int, sigma: float, round_: int) -> None:
-        if len(self._Yt):
+        """`episodes` twin episodes of CMA-ES on the corrected objective, from the best corrected
+        point so far (the first search: from the centre, which it evaluates too). When cma's own
+        termination criteria fire, it restarts from the best corrected point with half the step
+        (so a long first search keeps refining instead of asking a collapsed distribution)."""
+
+        def best_point() -> np.ndarray:
             mean, _ = predict(self._Zt)
-            x0 = self._Zt[int(np.argmax(self._Yt + mean))]
-        else:
-            x0 = np.zeros(self.dim)
-        opts = {
-            "bounds": [-1.0, 1.0],
-            "seed": int(np.random.SeedSequence([self.seed, round_]).generate_state(1)[0] % 2**31)
-            + 1,
-            "verbose": -9,
-            "popsize": max(6, 4 + int(3 * math.log(self.dim))),
-        }
-        es = cma.CMAEvolutionStrategy(np.clip(x0, -1, 1), sigma, opts)
+            return self._Zt[int(np.argmax(self._Yt + mean))]
+
+        x0 = best_point() if len(self._Yt) else np.zeros(self.dim)
         done = 0
         if len(self._Yt) == 0:  # the first search looks at its starting point too
             self._twin(np.clip(np.asarray(x0, dtype=np.float64), -1.0, 1.0), "search")
             done = 1
+        restart = 0
         while done < episodes:
-            X = es.ask()
-            X = [np.clip(np.asarray(x, dtype=np.float64), -1.0, 1.0) for x in X]
-            X = X[: episodes - done]
-            ys = np.array([self._twin(x, "search") for x in X])
-            done += len(X)
-            corr, _ = predict(np.array(X))
-            if len(X) == es.popsize:
-                es.tell(X, list(-(ys + corr)))
+            seed = np.random.SeedSequence([self.seed, round_, restart]).generate_state(1)[0]
+            opts = {
+                "bounds": [-1.0, 1.0],
+                "seed": int(seed % 2**31) + 1,
+                "verbose": -9,
+                "popsize": max(6, 4 + int(3 * math.log(self.dim))),
+            }
+            es = cma.CMAEvolutionStrategy(np.clip(x0, -1, 1), sigma / 2**restart, opts)
+            while done < episodes and not es.stop():
+                X = es.ask()
+                X = [np.clip(np.asarray(x, dtype=np.float64), -1.0, 1.0) for x in X]
+                X = X[: episodes - done]
+                ys = np.array([self._twin(x, "search") for x in X])
+                done += len(X)
+                corr, _ = predict(np.array(X))
+                if len(X) == es.popsize:
+                    es.tell(X, list(-(ys + corr)))
+            restart = min(restart + 1, 6)
+            x0 = best_point()
 
     def ask(self) -> np.ndarray:
         if self._outstanding is not None:
@@ -288,7 +332,8 @@ class TwinAssisted(Optimiser):
         predict = self._residual_model()
         if len(self._Yt) == 0:
             self._search(predict, self.config.twin_init_episodes, self.config.sigma_init, 0)
-        decision = {}
+        decision: dict[str, Any] = {}
+        k = -1
         for round_ in range(self.config.max_rounds):
             if round_ > 0 or n_rig > 0:
                 self._search(
@@ -297,26 +342,50 @@ class TwinAssisted(Optimiser):
                     self.config.sigma_round,
                     1 + n_rig * self.config.max_rounds + round_,
                 )
-            mean, std = predict(self._Zt)
-            std = np.where(np.isfinite(std), std, 0.0)
-            ucb = self._Yt + mean + self.config.beta * std
-            k = int(np.argmax(ucb))
-            gain = self._expected_improvement(self._Yt[k] + mean[k], std[k])
-            scale = max(1e-9, float(np.std(self._Yt)) if len(self._Yt) > 1 else 1.0)
-            decision = {
-                "rig_episode": n_rig,
-                "rounds": round_ + 1,
-                "twin_episodes": int(self._twin_calls),
-                "predicted": float(self._Yt[k] + mean[k]),
-                "residual_std": float(std[k]),
-                "expected_improvement": gain,
-            }
-            if n_rig == 0 or gain >= self.config.min_gain_fraction * scale:
+            k, decision = self._choose(predict, n_rig, round_)
+            if (
+                n_rig == 0
+                or decision["expected_improvement"]
+                >= self.config.min_gain_fraction * (decision["scale"])
+            ):
                 break
         self.decisions.append(decision)
         z = self._Zt[k].copy()
         self._outstanding = (z, float(self._Yt[k]))
         return z
+
+    def _choose(self, predict, n_rig: int, round_: int) -> tuple[int, dict[str, Any]]:
+        """The twin point for the next rig episode: among the `candidates` best twin points by
+        corrected mean (R_twin + mu_r) that the rig has not run yet, the one of highest expected
+        improvement over the best rig reward (the first rig episode: the best corrected mean).
+        A point the rig already ran is never sent again: its rig reward is known to the rig's
+        noise, so running it again would teach (almost) nothing."""
+        mean, std = predict(self._Zt)
+        std = np.where(np.isfinite(std), std, 0.0)
+        corrected = self._Yt + mean
+        fresh = np.ones(len(self._Zt), dtype=bool)
+        for zr in self._Zr:
+            fresh &= np.abs(self._Zt - zr).max(axis=1) > 1e-12
+        if not fresh.any():  # every twin point ran on the rig (tiny twin searches)
+            fresh[:] = True
+        order = [int(i) for i in np.argsort(-corrected, kind="stable") if fresh[i]]
+        top = order[: self.config.candidates]
+        if n_rig == 0:
+            k = top[0]
+            gains = [math.inf]
+        else:
+            gains = [self._expected_improvement(corrected[i], std[i]) for i in top]
+            k = top[int(np.argmax(gains))]
+        scale = max(1e-9, float(np.std(self._Yt)) if len(self._Yt) > 1 else 1.0)
+        return k, {
+            "rig_episode": n_rig,
+            "rounds": round_ + 1,
+            "twin_episodes": int(self._twin_calls),
+            "predicted": float(corrected[k]),
+            "residual_std": float(std[k]),
+            "expected_improvement": float(max(gains)),
+            "scale": scale,
+        }
 
     def _expected_improvement(self, mu: float, sigma: float) -> float:
         if len(self._Yr) == 0:
@@ -419,7 +488,12 @@ def attach_twin(optimiser, run, experiment, rig_config, log=None) -> TwinRunner:
     """Give a TwinAssisted optimiser its twin (the run's copy of rig.toml) and its refit."""
     twin_toml = Path(run.path) / TWIN_DIR / TWIN_TOML
     runner = TwinRunner(
-        run.path, experiment, rig_config, twin_toml, noise=optimiser.config.twin_noise
+        run.path,
+        experiment,
+        rig_config,
+        twin_toml,
+        noise=optimiser.config.twin_noise,
+        seed=optimiser.seed,
     )
 
     def refit(n_rig: int) -> Path | None:

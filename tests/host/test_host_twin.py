@@ -12,8 +12,9 @@ import pytest
 from flaplab.cli import main
 from flaplab.errors import FlaplabError
 from flaplab.experiments import load_experiment
+from flaplab.session import RigSession
 from flaplab.train import resume_run, start_run
-from flaplab.twin import TwinConfig
+from flaplab.twin import TwinConfig, TwinRunner
 from flaplab_sim.identify import perturbed_rig
 from flaplab_sim.rigfile import dump_rig
 
@@ -22,7 +23,8 @@ pytestmark = pytest.mark.slow
 
 SMALL = """
 from flaplab.experiments import load_experiment
-from flaplab.twin import TwinConfig
+from flaplab.session import RigSession
+from flaplab.twin import TwinConfig, TwinRunner
 
 BASE = load_experiment("energy_sil")
 EXPERIMENT = BASE.replace(
@@ -135,3 +137,25 @@ def test_refit_every_refits_the_twin_from_the_recorded_rig_episodes(small_twin, 
     config = json.loads((run / "config.json").read_text())["experiment"]
     assert config["optimiser_config"]["refit_every"] == 2
     assert config["controller"]["telemetry_decimation"] == 13
+
+
+def test_the_rig_never_runs_an_action_it_already_ran(uninterrupted):
+    actions = np.array([r["action"] for r in _lines(uninterrupted / "episodes.jsonl")])
+    for i in range(len(actions)):
+        for j in range(i):
+            assert np.abs(actions[i] - actions[j]).max() > 0.0, (i, j)
+
+
+def test_a_twin_episode_depends_only_on_its_action_and_index(small_twin, tmp_path):
+    d, exp = small_twin
+    rig = RigSession.open(f"sil://?rig={d / 'truth.toml'}", exp)
+    config = rig.config
+    rig.close()
+    z = np.full(exp.action.dim, 0.05)
+    rewards = []
+    for name in ("a", "b"):
+        runner = TwinRunner(tmp_path / name, exp, lambda: config, d / "twin.toml", seed=3)
+        rewards.append([runner(i, z, "search") for i in range(2)])
+        runner.finish()
+    assert rewards[0] == rewards[1]  # fresh twins keyed by the index: bit for bit
+    assert rewards[0][0] != rewards[0][1]  # another index, another draw of the sensor noise
