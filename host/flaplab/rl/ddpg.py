@@ -192,10 +192,10 @@ class SplitRateDDPG(DDPG):
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         actor, critic = self.actor, self.critic
-        critic_params = list(critic.parameters())
-        pairs = (
-            (critic_params, list(self.critic_target.parameters())),
-            (list(actor.parameters()), list(self.actor_target.parameters())),
+        critic_params: list[th.Tensor] = list(critic.parameters())
+        pairs: tuple[tuple[list[th.Tensor], list[th.Tensor]], ...] = (
+            (critic_params, [*self.critic_target.parameters()]),
+            ([*actor.parameters()], [*self.actor_target.parameters()]),
             (self.critic_batch_norm_stats, self.critic_batch_norm_stats_target),
             (self.actor_batch_norm_stats, self.actor_batch_norm_stats_target),
         )
