@@ -42,7 +42,8 @@ Written after every finished unit, so an interrupted bench leaves what it measur
 again reuses every finished run in --out.
 
     python bench/twin.py [--out DIR] [--result FILE] [--rigs 3] [--seeds 3] [--quick]
-                         [--only-seed K]  (one seed: a second process)  [--summary-only]
+                         [--only-seed K] [--only-rig K]  (one seed / rig: another process)
+                         [--summary-only]
                          [--identify-only]
 """
 
@@ -81,11 +82,14 @@ EXPERIMENTS = {
 #: the ratio's optimum lies in -- on rig 9101 a centre start found 22.4 in 2,000 episodes where
 #: 600 from a random point found 12.5 -- and the energy's no-motion optimum), one from a random
 #: point with cma's usual step and BIPOP restarts (at most 300 episodes: the previous
-#: reference's kind, kept as a check). Their best reward, or any method's best on that rig if
-#: higher, is the rig's best known.
+#: reference's kind, kept as a check), and 30 episodes around the centre with a tiny step (the
+#: energy's optimum is no motion: a step of 0.15 in 29 dimensions never comes close to it in 300
+#: episodes). Their best reward, or any method's best on that rig if higher, is the rig's best
+#: known.
 REFERENCE_SEARCHES = {
     "centre": (CMAESConfig(x0="centre", sigma0=0.15), None),  # the experiment's reference_episodes
     "random": (CMAESConfig(), 300),
+    "polish": (CMAESConfig(x0="centre", sigma0=0.01), 30),  # the centre itself (energy: no motion)
 }
 IDENTIFY_EPISODES = 8
 
@@ -227,6 +231,9 @@ def main() -> int:
         "--only-seed", type=int, default=None, help="run only this seed index (a second process)"
     )
     ap.add_argument(
+        "--only-rig", type=int, default=None, help="run only this rig index (a second process)"
+    )
+    ap.add_argument(
         "--identify-only",
         action="store_true",
         help="identify every rig x seed (and validate), then stop: the identification figures",
@@ -255,7 +262,9 @@ def main() -> int:
         Path(args.result).write_text(json.dumps(result, indent=1) + "\n")
 
     rigs = {}
-    for rig_seed in rig_seeds(n_rigs):
+    for i, rig_seed in enumerate(rig_seeds(n_rigs)):
+        if args.only_rig is not None and i != args.only_rig:
+            continue
         rig_name = f"rig{rig_seed}"
         rdir = out / rig_name
         rdir.mkdir(exist_ok=True)

@@ -17,8 +17,9 @@ The model (a GP on the rig-minus-twin residual, "transfer" in the multi-fidelity
 
 fitted to the residuals of the rig episodes so far (with fewer than 3, r is a constant: their mean).
 The corrected objective R_twin(z) + mu_r(z) is searched on the twin by CMA-ES (pycma): a first
-search of `twin_init_episodes` from the centre of the box (restarting from the best point with
-half the step whenever cma stops), then `twin_round_episodes` per round from the best corrected
+search of at most `twin_init_episodes` from the centre of the box (restarting from the best point
+with half the step whenever cma stops; ending early after `twin_patience` episodes without a
+better value), then `twin_round_episodes` per round from the best corrected
 point. The rig episode goes to one of the `candidates` best twin points by corrected mean that
 the rig has not run yet: the one of highest expected improvement over the best rig reward so far
 under the residual GP (the first rig episode: the twin's best). A point the rig already ran is
@@ -87,8 +88,9 @@ class TwinConfig(OptimiserConfig):
 
     name: ClassVar[str] = "twin"
     twin_init_episodes: int = 2000
+    twin_patience: int = 400
     twin_round_episodes: int = 24
-    max_rounds: int = 3
+    max_rounds: int = 1
     sigma_init: float = 0.15
     sigma_round: float = 0.08
     beta: float = 1.0
@@ -101,6 +103,8 @@ class TwinConfig(OptimiserConfig):
         for name in ("twin_init_episodes", "twin_round_episodes", "max_rounds", "candidates"):
             if getattr(self, name) < 1:
                 raise FlaplabError(f"{name} must be >= 1, got {getattr(self, name)!r}")
+        if self.twin_patience < 0:
+            raise FlaplabError(f"twin_patience must be >= 0, got {self.twin_patience!r}")
         if self.refit_every < 0:
             raise FlaplabError(f"refit_every must be >= 0, got {self.refit_every!r}")
         if not (0 < self.sigma_init <= 1 and 0 < self.sigma_round <= 1):
@@ -282,11 +286,14 @@ class TwinAssisted(Optimiser):
         return predict
 
     # ---- the twin search ------------------------------------------------------------------------
-    def _search(self, predict, episodes: int, sigma: float, round_: int) -> None:
+    def _search(self, predict, episodes: int, sigma: float, round_: int, patience: int = 0) -> None:
         """`episodes` twin episodes of CMA-ES on the corrected objective, from the best corrected
         point so far (the first search: from the centre, which it evaluates too). When cma's own
         termination criteria fire, it restarts from the best corrected point with half the step
-        (so a long first search keeps refining instead of asking a collapsed distribution)."""
+        (so a long first search keeps refining instead of asking a collapsed distribution).
+        patience > 0: it also ends once `patience` episodes in a row brought no better corrected
+        value than the best so far by 0.1 % of its magnitude (the energy's no-motion optimum is
+        the centre itself: searching 2,000 episodes around it teaches nothing)."""
 
         def best_point() -> np.ndarray:
             mean, _ = predict(self._Zt)
@@ -298,7 +305,8 @@ class TwinAssisted(Optimiser):
             self._twin(np.clip(np.asarray(x0, dtype=np.float64), -1.0, 1.0), "search")
             done = 1
         restart = 0
-        while done < episodes:
+        top, since = float(np.max(self._Yt + predict(self._Zt)[0])), 0
+        while done < episodes and not (patience and since >= patience):
             seed = np.random.SeedSequence([self.seed, round_, restart]).generate_state(1)[0]
             opts = {
                 "bounds": [-1.0, 1.0],
@@ -307,13 +315,18 @@ class TwinAssisted(Optimiser):
                 "popsize": max(6, 4 + int(3 * math.log(self.dim))),
             }
             es = cma.CMAEvolutionStrategy(np.clip(x0, -1, 1), sigma / 2**restart, opts)
-            while done < episodes and not es.stop():
+            while done < episodes and not es.stop() and not (patience and since >= patience):
                 X = es.ask()
                 X = [np.clip(np.asarray(x, dtype=np.float64), -1.0, 1.0) for x in X]
                 X = X[: episodes - done]
                 ys = np.array([self._twin(x, "search") for x in X])
                 done += len(X)
                 corr, _ = predict(np.array(X))
+                gen_best = float(np.max(ys + corr))
+                if not math.isfinite(top) or gen_best > top + 1e-3 * abs(top):
+                    top, since = gen_best, 0
+                else:
+                    since += len(X)
                 if len(X) == es.popsize:
                     es.tell(X, list(-(ys + corr)))
             restart = min(restart + 1, 6)
@@ -331,7 +344,13 @@ class TwinAssisted(Optimiser):
                 self._do_refit(n_rig)
         predict = self._residual_model()
         if len(self._Yt) == 0:
-            self._search(predict, self.config.twin_init_episodes, self.config.sigma_init, 0)
+            self._search(
+                predict,
+                self.config.twin_init_episodes,
+                self.config.sigma_init,
+                0,
+                self.config.twin_patience,
+            )
         decision: dict[str, Any] = {}
         k = -1
         for round_ in range(self.config.max_rounds):

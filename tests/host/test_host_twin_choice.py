@@ -88,9 +88,33 @@ def test_a_seed_gives_one_sequence_of_rig_actions(five):
     assert np.array_equal(a, b)
 
 
+def test_the_first_twin_search_ends_once_it_stops_improving():
+    """The energy's case: the best is the centre itself, which the search looks at first."""
+
+    class CentreTwin(ToyTwin):
+        def __call__(self, index, z, purpose):
+            super().__call__(index, z, purpose)
+            return float(-np.sum(np.asarray(z) ** 2))
+
+    for patience, most in [(60, 200), (0, 2000)]:
+        cfg = TwinConfig(twin_init_episodes=2000, twin_patience=patience, max_rounds=1)
+        opt = TwinAssisted(cfg, dim=DIM, seed=1, budget=1)
+        twin = CentreTwin()
+        opt.attach(twin)
+        z = opt.ask()
+        assert np.array_equal(z, np.zeros(DIM))
+        assert len(twin.calls) <= most and (patience or len(twin.calls) == 2000)
+
+
 @pytest.mark.parametrize(
     "field, value",
-    [("candidates", 0), ("twin_init_episodes", 0), ("twin_noise", -1.0), ("refit_every", -1)],
+    [
+        ("candidates", 0),
+        ("twin_init_episodes", 0),
+        ("twin_patience", -1),
+        ("twin_noise", -1.0),
+        ("refit_every", -1),
+    ],
 )
 def test_a_bad_twin_setting_is_one_clear_error(field, value):
     with pytest.raises(FlaplabError, match=field):
