@@ -60,6 +60,20 @@ void fill_record(const sil_device* d, double q1_seen, sil_tick_record* r) {
   r->state = c.state();
   r->faults = c.faults();
 }
+
+// One lockstep tick (sil_api.h, sil_run: core tick, plant step, core poll); returns the
+// measurement the core saw in it.
+inline double lockstep_tick(sil_device* dev, double dt) {
+  SilBoard& b = dev->board;
+  const double q1_seen = b.q1_meas_rad;
+  dev->core.tick();
+  const double u = b.u_q8_ / 256.0;
+  const double q2 = b.q2_q16_ / kQ16;
+  dev->plant(dev->plant_ctx, u, q2, dt, &b.q1_meas_rad);
+  dev->core.poll();
+  ++dev->ticks;
+  return q1_seen;
+}
 }  // namespace
 
 extern "C" {
@@ -122,13 +136,7 @@ uint64_t sil_run(sil_device* dev, uint64_t max_ticks, size_t tx_threshold, sil_t
   const double dt = 1.0 / kLoopRateHz;
   uint64_t done = 0;
   while (done < max_ticks) {
-    const double q1_seen = b.q1_meas_rad;
-    dev->core.tick();
-    const double u = b.u_q8_ / 256.0;
-    const double q2 = b.q2_q16_ / kQ16;
-    dev->plant(dev->plant_ctx, u, q2, dt, &b.q1_meas_rad);
-    dev->core.poll();
-    ++dev->ticks;
+    const double q1_seen = lockstep_tick(dev, dt);
     if (trace != nullptr && done < trace_cap) fill_record(dev, q1_seen, &trace[done]);
     ++done;
     if (tx_threshold != 0 && b.tx_pending() >= tx_threshold) {
@@ -160,12 +168,15 @@ int sil_resting(const sil_device* dev) {
 uint32_t sil_watchdog_ms(const sil_device* dev) { return dev->core.controller().config().watchdog_ms; }
 
 uint64_t sil_run_active(sil_device* dev, uint64_t max_ticks, size_t tx_threshold) {
+  const double dt = 1.0 / kLoopRateHz;
   uint64_t done = 0;
+  double q1_seen = 0.0;
   while (done < max_ticks && !sil_resting(dev)) {
-    const uint64_t step = sil_run(dev, 1, tx_threshold, nullptr, 0);
-    done += step;
+    q1_seen = lockstep_tick(dev, dt);
+    ++done;
     if (tx_threshold != 0 && dev->board.tx_pending() >= tx_threshold) break;
   }
+  if (done != 0) fill_record(dev, q1_seen, &dev->last);  // sil_last: the last tick run
   return done;
 }
 

@@ -145,6 +145,11 @@ class LinkCounters:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
+_VERSION = P.PROTOCOL_VERSION
+_UNSOLICITED = P.RE_SEQ_UNSOLICITED
+_Hello = P.Hello
+_decode_message = P.decode_message
+
 #: keepalive PINGs per watchdog period: the watchdog fires only if this many frames in a row
 #: (KEEPALIVES_PER_WATCHDOG - 1 lost, and the next late) never reach the device.
 KEEPALIVES_PER_WATCHDOG = 8
@@ -163,6 +168,7 @@ class Link:
         clock = getattr(port, "clock", None)
         self.clock: Callable[[], float] = clock if callable(clock) else time.monotonic
         self._read_slice_s = math.inf if callable(clock) else self.options.read_slice_s
+        self._flush: Callable[[], None] | None = getattr(port, "flush", None)
         self._decoder = P.FrameDecoder()
         self._queue: collections.deque = collections.deque()
         self._seq = 0
@@ -406,9 +412,8 @@ class Link:
     def _write(self, data: bytes) -> None:
         try:
             self.port.write(data)
-            flush = getattr(self.port, "flush", None)
-            if flush is not None:
-                flush()
+            if self._flush is not None:
+                self._flush()
         except Exception as exc:  # noqa: BLE001 - any transport failure is a link error
             raise LinkError(f"write to {self.name} failed: {exc}") from None
         if data != b"\x00":
@@ -446,38 +451,39 @@ class Link:
     def _feed(self, data: bytes) -> None:
         c = self.counters
         c.rx_bytes += len(data)
-        for ev in self._decoder.feed(data):
-            if ev.status is P.FrameStatus.FRAME_READY:
+        frame_ready = P.FrameStatus.FRAME_READY
+        for status, frame in self._decoder.feed(data):
+            if status is frame_ready:
                 c.rx_frames += 1
                 if self._after_error:
                     c.resyncs += 1
                     self._after_error = False
-                assert ev.frame is not None  # FRAME_READY carries its frame
-                self._frame(ev.frame)
+                assert frame is not None  # FRAME_READY carries its frame
+                self._frame(frame)
                 continue
             self._after_error = True
-            if ev.status is P.FrameStatus.CRC_ERROR:
+            if status is P.FrameStatus.CRC_ERROR:
                 c.crc_errors += 1
             else:
                 c.framing_errors += 1
 
     def _frame(self, frame: P.Frame) -> None:
         c = self.counters
-        if frame.version != P.PROTOCOL_VERSION:
+        if frame.version != _VERSION:
             c.rejected += 1
             if self._foreign is None:
                 self._foreign = (frame.version, frame.type, frame.payload)
             return
         try:
-            msg = P.decode_message(frame, sender="device")
+            msg = _decode_message(frame, "device")
         except P.MessageError:
             c.rejected += 1
             return
-        reboot = isinstance(msg, P.Hello) and msg.re_seq == P.RE_SEQ_UNSOLICITED
+        reboot = type(msg) is _Hello and msg.re_seq == _UNSOLICITED
         if not self._accept_seq(frame.seq, reboot):
             return
-        re_seq = getattr(msg, "re_seq", P.RE_SEQ_UNSOLICITED)
-        if re_seq != P.RE_SEQ_UNSOLICITED:
+        re_seq = getattr(msg, "re_seq", _UNSOLICITED)
+        if re_seq != _UNSOLICITED:
             if self._pending == re_seq and self._reply is None:
                 self._reply = msg
             elif re_seq in self._keepalive_seqs and isinstance(msg, P.Pong):
@@ -489,10 +495,11 @@ class Link:
         if reboot and self._handshaken:
             c.reboots += 1
             self._check_hello(msg)
-        if len(self._queue) >= self.options.max_queued:
-            self._queue.popleft()
+        queue = self._queue
+        if len(queue) >= self.options.max_queued:
+            queue.popleft()
             c.unsolicited_overflow += 1
-        self._queue.append(msg)
+        queue.append(msg)
 
     def _accept_seq(self, seq: int, reboot: bool) -> bool:
         last = self._last_rx_seq

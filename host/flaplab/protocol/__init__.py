@@ -100,7 +100,7 @@ def decode_message(frame: Frame, sender: str = "device") -> Message:
         cls is not None
         and frame.version == PROTOCOL_VERSION
         and cls.SENDER == sender
-        and cls.SPEC.length_ok(len(frame.payload))
+        and cls._min_bytes <= len(frame.payload) <= cls._max_bytes
     ):  # check_message's checks, passed: the common case, without building its answer
         return cls.from_payload(frame.payload)
     code = check_message(frame, sender)

@@ -69,6 +69,8 @@ class Message:
     # the field names when every field is a plain scalar (no array, bytes tail or enum): such a
     # message decodes by one zip of its names with struct.unpack's values
     _scalar_names: ClassVar[tuple[str, ...] | None]
+    _min_bytes: ClassVar[int]  # the payload lengths of the layout (SPEC.length_ok)
+    _max_bytes: ClassVar[int]
 
     def __post_init__(self) -> None:
         for f in self.SPEC.fields:
@@ -77,6 +79,10 @@ class Message:
 
     def payload(self) -> bytes:
         """The payload bytes (fields in wire order, little-endian)."""
+        names = self._scalar_names
+        if names is not None:  # plain scalars: already checked ints and float32 values
+            d = self.__dict__
+            return self._struct.pack(*[d[n] for n in names])
         spec = self.SPEC
         values: list[Any] = []
         tail = b""
@@ -96,9 +102,9 @@ class Message:
         flaplab.protocol.decode_message is the receiver-side entry point). The values come from
         struct.unpack of the layout, so they are in range by construction: the object is filled
         directly, without the checks of __post_init__ (enum fields still become members)."""
-        spec = cls.SPEC
         n = len(payload)
-        if not spec.fixed_bytes <= n <= spec.max_bytes:
+        if not cls._min_bytes <= n <= cls._max_bytes:
+            spec = cls.SPEC
             raise EncodeError(
                 f"{cls.NAME}: payload of {n} bytes, layout needs "
                 f"{spec.fixed_bytes}" + (f"..{spec.max_bytes}" if spec.tail else "")
@@ -110,6 +116,7 @@ class Message:
         if names is not None:
             d.update(zip(names, flat, strict=True))
             return obj
+        spec = cls.SPEC
         i = 0
         for name, kind, count, enum_cls in cls._plan:
             if kind == _SCALAR:
@@ -226,6 +233,7 @@ def bind_messages(schema: Schema, module: Any) -> None:
         )
         plain = all(kind == _SCALAR and e is None for _n, kind, _c, e in cls._plan)
         cls._scalar_names = tuple(f.name for f in spec.fields) if plain else None
+        cls._min_bytes, cls._max_bytes = spec.fixed_bytes, spec.max_bytes
 
 
 def is_finite_message(msg: Message) -> bool:

@@ -406,8 +406,7 @@ class SilPort(SerialBase):
         self._to_device += data
         dev = self.device
         while self._to_device:
-            room = dev.rx_room() if isinstance(dev, SilDevice) else len(self._to_device)
-            k = dev.rx(bytes(self._to_device[:room]))
+            k = dev.rx(bytes(self._to_device))  # takes what its buffer has room for
             del self._to_device[:k]
             self.poll_device()
             if k == 0:
