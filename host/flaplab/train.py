@@ -491,7 +491,8 @@ def _trajectory_fields(exp: Experiment, z, traj: Trajectory, check) -> dict[str,
 
 
 def rig_url(experiment: Experiment, rig: str | None, seed: int) -> str:
-    """'shape' for the square wave; 'sil' -> a sil:// URL with the run's seed; else a port."""
+    """'shape' for the square wave; 'sil' -> a sil:// URL with the run's seed (delivering in
+    batches); else a port."""
     if not experiment.needs_rig:
         if rig not in (None, "shape"):
             raise FlaplabError(
@@ -505,8 +506,10 @@ def rig_url(experiment: Experiment, rig: str | None, seed: int) -> str:
             f"experiment {experiment.name} runs on a board: give --rig PORT (e.g. /dev/ttyACM0)"
         )
     if rig == "sil":
+        # deliver=batch: the link gets the frames of a whole read at once; a session drives the
+        # device exactly as over deliver=first (flaplab_sim.sil.port), several times cheaper
         opts = f"&{experiment.sil_options}" if experiment.sil_options else ""
-        return f"sil://?seed={seed}{opts}"
+        return f"sil://?seed={seed}&deliver=batch{opts}"
     return rig
 
 

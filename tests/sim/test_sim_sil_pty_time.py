@@ -80,3 +80,24 @@ def test_a_run_over_a_fast_pty_sil_equals_the_same_run_in_process(pty_sil, tmp_p
         for line in (run / "episodes.jsonl").read_text().splitlines()
         if json.loads(line)["result"] is not None
     )
+
+
+def test_a_run_over_a_batch_delivering_sil_equals_the_same_run_over_one_that_delivers_at_once(
+    tmp_path,
+):
+    runs = [
+        start_run(
+            EXP,
+            rig=f"sil://?seed=4&noise=1&deliver={deliver}",
+            seed=4,
+            run_dir=tmp_path / deliver,
+            progress=False,
+        )
+        for deliver in ("first", "batch")
+    ]
+    a, b = (_records(r) for r in runs)
+    assert sum(r["result"] is not None for r in a) >= 2, "the test needs executed episodes"
+    assert b == a
+    tel = [sorted((r / "telemetry").iterdir()) for r in runs]
+    assert len(tel[0]) >= 2 and [p.name for p in tel[0]] == [p.name for p in tel[1]]
+    assert all(x.read_bytes() == y.read_bytes() for x, y in zip(*tel, strict=True))

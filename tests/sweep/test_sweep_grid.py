@@ -88,7 +88,9 @@ def test_the_grid_has_one_named_run_directory_per_trial_with_its_overrides_appli
         if t.optimiser == "ac":
             assert exp["optimiser_config"]["warmup_episodes"] == t.overrides["warmup_episodes"]
         assert t.url == (
-            "shape" if t.experiment == "square_fixed" else f"sil://?seed={t.seed}&noise=1"
+            "shape"
+            if t.experiment == "square_fixed"
+            else f"sil://?seed={t.seed}&deliver=batch&noise=1"
         )
         assert not t.needs_board
 
@@ -115,7 +117,7 @@ def test_a_board_experiment_in_a_sweep_needs_the_boards_port(tmp_path):
     grid = trials(SweepSpec(("energy_board", "energy_sil"), (0,), tmp_path, board="/dev/ttyACM7"))
     assert [(t.experiment, t.url, t.needs_board) for t in grid] == [
         ("energy_board", "/dev/ttyACM7", True),
-        ("energy_sil", "sil://?seed=0&noise=1", False),
+        ("energy_sil", "sil://?seed=0&deliver=batch&noise=1", False),
     ]
 
 
