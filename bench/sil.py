@@ -25,6 +25,8 @@ cfunc instead of the plant) plus the plant step alone (the same inputs through t
 in a numba loop), each in a tight native loop, real time over the sum of their CPU times.
 sil_native_realtime_factor: the C++ lockstep (core + the plant's cfunc) on the same episodes,
 without the link. sil_cpu_over_floor: how much the link-driven run costs over the floor.
+sil_bench_detail.host_us_per_frame: the link-driven run's CPU time less the native lockstep's
+for the same ticks, per frame received or sent (the host's cost: reading, decoding, keepalives).
 
 sil_batch_realtime_factor: --batch-rigs independent SIL devices (one seed each) through the same
 episodes, stepped together segment by segment, rigs x simulated seconds per CPU second of one
@@ -125,6 +127,9 @@ def bench_sil(episodes: int, frequency_hz: float, seed: int, deliver: str = "bat
         "incomplete": len(bad),
         "link_crc_errors": counters["crc_errors"],
         "link_dropped": counters["dropped"],
+        "link_rx_frames": counters["rx_frames"],
+        "link_tx_frames": counters["tx_frames"],
+        "link_keepalives": counters["keepalives"],
     }
 
 
@@ -425,6 +430,14 @@ def main(argv=None) -> int:
             "plant_ns_per_step": round(floor["plant_ns_per_step"], 1),
             "native_ns_per_tick": round(floor["native_ns_per_tick"], 1),
             "link_ns_per_tick": round(sil["cpu_s"] / floor["ticks"] * 1e9, 1),
+            # the host's share: the run's CPU time less the native lockstep's for its ticks, per
+            # frame the link received (telemetry, PONGs, ACKs, results) and per frame it sent
+            "host_us_per_frame": round(
+                (sil["cpu_s"] - floor["native_ns_per_tick"] * floor["ticks"] * 1e-9)
+                / (sil["link_rx_frames"] + sil["link_tx_frames"])
+                * 1e6,
+                2,
+            ),
             "batch_rigs": args.batch_rigs,
             "batch_1_thread_wall_realtime_factor": round(batch1["realtime_factor_wall"], 1),
             "batch_2_threads_wall_realtime_factor": round(batch2["realtime_factor_wall"], 1),

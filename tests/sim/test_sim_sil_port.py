@@ -90,7 +90,12 @@ def test_a_batch_read_runs_a_moving_device_to_its_timeout_and_returns_at_once_at
     assert isinstance(c.request(trajectory(1, frequency_hz=1.0)), P.Ack)  # at rest: at once
     assert isinstance(c.request(P.Start()), P.Ack)
     port = c.port
-    port.advance(1.7)  # 1 s blend, half a period, then the recorded one: telemetry every 10 ms
+    port.reset_input_buffer()
+    port.timeout = 0.1
+    t0 = port.clock()
+    assert port.read(1) == b""  # the blend sends nothing: the read ends at its timeout, not later
+    assert port.clock() - t0 == pytest.approx(0.1, abs=1e-3)
+    port.advance(1.6)  # 1 s blend, half a period, then the recorded one: telemetry every 10 ms
     port.reset_input_buffer()
     port.timeout = 0.2
     t0 = port.clock()
@@ -107,6 +112,25 @@ def test_a_batch_read_runs_a_moving_device_to_its_timeout_and_returns_at_once_at
     t1 = port.clock()
     c.send(P.GetStatus())
     assert port.read(1) and port.clock() == t1  # the reply is there, the device rests: at once
+
+
+@pytest.mark.parametrize("deliver", ["first", "batch"])
+def test_the_link_feeds_the_watchdog_every_keepalive_period_whatever_the_delivery(deliver):
+    from flaplab.link import Link  # noqa: PLC0415
+
+    link = Link.open(f"sil://?seed=3&deliver={deliver}")
+    port, sent = link.port, []
+    write = port.write
+    port.write = lambda data: (sent.append(port.clock()), write(data))[1]
+    link.request(trajectory(1, frequency_hz=1.0))
+    link.request(P.Start())
+    res = link.wait_for(P.EpisodeResult, timeout_s=10.0)
+    assert res.status == P.ResultStatus.COMPLETE and port.clock() > 2.4
+    gaps = [b - a for a, b in zip(sent, sent[1:], strict=False)]
+    # watchdog_ms / 8, overshot by at most the link's shortest read and a tick
+    assert max(gaps) <= link.keepalive_s + link.options.min_read_s + 1 / 6500
+    assert link.counters.keepalives >= 2.4 / link.keepalive_s - 2
+    link.close()
 
 
 def test_the_watchdog_stops_the_trajectory_when_the_host_goes_silent():

@@ -474,12 +474,10 @@ class SilPort(SerialBase):
             return b""
         timeout = self._timeout
         self._pull(self._now)
-        if self._batch and timeout and len(self._rx) < size:
-            self._advance(
-                self._now + max(1, int(math.ceil(timeout * self.rate_hz))),
-                stop_on_bytes=False,
-                batch=True,
-            )
+        if timeout:  # the end of this read's wait, on the port's clock
+            limit = self._now + max(1, int(math.ceil(timeout * self.rate_hz)))
+            if self._batch and len(self._rx) < size:
+                self._advance(limit, stop_on_bytes=False, batch=True)
         if len(self._rx) < size and timeout != 0:
             if timeout is None:
                 while len(self._rx) < size:
@@ -488,7 +486,6 @@ class SilPort(SerialBase):
                     if self.resting() and not self._rx and before[1] == self.device.ticks:
                         break  # at rest with nothing to say: nothing will ever come
             else:
-                limit = self._now + max(1, int(math.ceil(timeout * self.rate_hz)))
                 while len(self._rx) < size and self._now < limit:
                     self._advance(limit, stop_on_bytes=True)
         out = bytes(self._rx[:size])
