@@ -503,6 +503,9 @@ class Link:
 
     def _accept_seq(self, seq: int, reboot: bool) -> bool:
         last = self._last_rx_seq
+        if not reboot and last is not None and seq == (last + 1) & 0xFFFF:  # the common case
+            self._last_rx_seq = seq
+            return True
         if last is None or reboot:
             self._last_rx_seq = seq
             return True

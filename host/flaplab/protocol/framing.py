@@ -174,10 +174,16 @@ class FrameDecoder:
             else:
                 chunks[0] = bytes(self._partial) + first
             self.reset()
-        one = self._one
+        decode = self._framer.decode_raw
+        counters = self.counters
         for chunk in chunks:
             if chunk:
-                events.append(one(chunk))
+                got = decode(chunk)
+                if isinstance(got, Frame):
+                    counters.frames += 1
+                    events.append(FrameEvent(_READY, got))
+                else:
+                    events.append(self._refused(got))
         if tail and not self._overflow:
             self._partial += tail
             if len(self._partial) > limit:
@@ -185,23 +191,21 @@ class FrameDecoder:
                 self._partial.clear()
         return events
 
-    def _one(self, chunk: bytes) -> FrameEvent:
-        got = self._framer.decode_raw(chunk)
+    def _refused(self, status: FrameStatus) -> FrameEvent:
+        """Count a refused frame; its event."""
         c = self.counters
-        if isinstance(got, Frame):
-            c.frames += 1
-            return FrameEvent(FrameStatus.FRAME_READY, got)
-        if got is FrameStatus.COBS_ERROR:
+        if status is FrameStatus.COBS_ERROR:
             c.cobs_errors += 1
-        elif got is FrameStatus.LENGTH_ERROR:
+        elif status is FrameStatus.LENGTH_ERROR:
             c.length_errors += 1
-        elif got is FrameStatus.CRC_ERROR:
+        elif status is FrameStatus.CRC_ERROR:
             c.crc_errors += 1
         else:
             c.overflows += 1
-        return _EVENTS[got]
+        return _EVENTS[status]
 
 
+_READY = FrameStatus.FRAME_READY
 _EVENTS: dict[FrameStatus, FrameEvent] = {
     s: FrameEvent(s) for s in FrameStatus if s is not FrameStatus.FRAME_READY
 }
