@@ -120,14 +120,20 @@ def test_an_encoder_fault_latches_encoder_and_cuts_the_coil_current(fault):
         link.request(P.Start())
         link.pump(0.1)  # blending: the coils carry the effort
         assert coil_current_a(board) > 0
+        # The fault arrives between two ticks (just after a handler returned); the handler that
+        # runs next is the first to read a bad frame and must cut the current before it returns.
+        board.m.cycles.trace(TC5_EXC, capacity=64)
+        step = 7385 // 100  # cycles: the board alone, finer than the end of a handler
+        while int(board.m.cycles.state.trace_n) == 0:
+            board.m.run_until(board.m.now + step)
         board.encoder.set_fault(fault)
-        cut_after = None
-        for tick in range(1, 11):
-            link.port.advance(1 / 6499.66)
+        cut_while = None  # how many handlers had returned since the fault when the cut came
+        for _ in range(300):
+            board.m.run_until(board.m.now + step)
             if coil_current_a(board) == 0.0:
-                cut_after = tick
+                cut_while = int(board.m.cycles.state.trace_n) - 1
                 break
-        assert cut_after == 1, cut_after
+        assert cut_while == 0, cut_while
         link.port.advance(3 / 6499.66)  # the third bad frame latches
         status = link.request(P.GetStatus())
         assert status.faults & (1 << P.FaultBit.ENCODER)

@@ -8,11 +8,11 @@ endpoint descriptors live in the device's RAM at DESCADD (per endpoint two banks
 ADDR, PCKSIZE = BYTE_COUNT | MULTI_PACKET_SIZE << 14 | SIZE << 28 | AUTO_ZLP << 31).
 
 The bus side is what a host controller does, one transaction at a time (`usbhost.UsbHost` calls
-it): `bus_reset`, `start_of_frame`, `setup` (always accepted, RXSTP), `out` (accepted when BK0RDY
-is 0: data to bank 0's buffer, BYTE_COUNT, BK0RDY, TRCPT0; else NAK), `in_` (when BK1RDY is 1:
-BYTE_COUNT bytes from bank 1's buffer, several packets if larger than the endpoint, BK1RDY
-cleared, TRCPT1; else NAK), STALL when STALLRQ is set. The interrupt line (IRQ 7) is high while
-any INTFLAG & INTEN or EPINTFLAG & EPINTEN bit is.
+it): `bus_reset`, `start_of_frame`, `setup` (always accepted, RXSTP; clears BK1RDY), `out`
+(accepted when BK0RDY is 0: data to bank 0's buffer, BYTE_COUNT, BK0RDY, TRCPT0; else NAK),
+`in_` (when BK1RDY is 1: BYTE_COUNT bytes from bank 1's buffer, several packets if larger than
+the endpoint, BK1RDY cleared, TRCPT1; else NAK), STALL when STALLRQ is set. The interrupt line
+(IRQ 7) is high while any INTFLAG & INTEN or EPINTFLAG & EPINTEN bit is.
 """
 
 from __future__ import annotations
@@ -173,7 +173,9 @@ class UsbDevice(Peripheral):
         self.m.uc.mem_write(addr, bytes(packet))
         self._set_pcksize(desc, (pck & ~0x3FFF) | len(packet))
         self.epstatus[0] |= BK0RDY
-        self.epstatus[0] &= ~(STALLRQ0 | STALLRQ1)  # a SETUP clears a stall
+        # a SETUP clears a stall and drops what bank 1 held (datasheet 31.6.2.6: BK1RDY and
+        # STALLRQ0/1 are cleared on receiving it): a stale status ZLP is never sent as data
+        self.epstatus[0] &= ~(STALLRQ0 | STALLRQ1 | BK1RDY)
         self.epintflag[0] |= RXSTP
         self.update_line()
         return "ACK"

@@ -4,7 +4,8 @@ It enumerates the device as an operating system does, one transaction at a time 
 clock: bus reset, GET_DESCRIPTOR(device, 64), SET_ADDRESS, GET_DESCRIPTOR(device),
 GET_DESCRIPTOR(configuration, 9) then the whole configuration, the language and product strings,
 SET_CONFIGURATION(1), and the CDC class requests SET_LINE_CODING (115200 8N1) and
-SET_CONTROL_LINE_STATE (DTR | RTS) on the communication interface it found in the configuration.
+SET_CONTROL_LINE_STATE (DTR | RTS) on the communication interface it found in the configuration
+(a control OUT's data stage one frame after its SETUP: see _control).
 Each stage is retried while the device NAKs (its interrupt handler prepares the answer); a STALL or
 a malformed descriptor stops the emulation with what went wrong.
 
@@ -108,6 +109,12 @@ class UsbHost:
                 yield TRANSACTION
         else:
             if length:
+                # The data stage one frame after the SETUP: the Arduino core (1.8.13) re-arms EP0
+                # in recvControl after its ISR already freed the bank, and drops data that came
+                # in between (ArduinoCore-samd issue #482: the ISR then waits for ever, until the
+                # host's next SETUP). A host sending it at once meets that window whenever TC5
+                # preempts the USB interrupt there; the emulator's timing must not decide it.
+                yield FRAME
                 while (st := self.dev.out(self.address, 0, data_out)) == "NAK":
                     yield TRANSACTION
                 if st != "ACK":
