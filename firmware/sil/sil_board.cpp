@@ -72,6 +72,7 @@ inline double lockstep_tick(sil_device* dev, double dt) {
   dev->plant(dev->plant_ctx, u, q2, dt, &b.q1_meas_rad);
   dev->core.poll();
   ++dev->ticks;
+  b.sim_ticks = dev->ticks;
   return q1_seen;
 }
 }  // namespace
@@ -85,6 +86,7 @@ sil_device* sil_create(sil_plant_step_fn plant, double* plant_ctx, double q1_ini
   sil_device* d = new (std::nothrow) sil_device(plant, plant_ctx, gravity_gain_counts);
   if (d == nullptr) return nullptr;
   d->board.q1_meas_rad = q1_initial_meas_rad;
+  d->board.loop_rate_hz = kLoopRateHz;
   d->board.rx.reserve(kRxCapacity);
   d->core.boot();
   fill_record(d, q1_initial_meas_rad, &d->last);

@@ -77,6 +77,12 @@ class SilBoard final : public flaplab::Board {
   void write_q1_effort(int32_t u_q8) override { u_q8_ = u_q8; }
   void write_q2_angle(int32_t q2_q16) override { q2_q16_ = q2_q16; }
   flaplab::Calibrator* calibrator() override { return &calib; }
+  // The SIL's clock is the simulation's: sim_ticks control periods (sil_run counts them). It has
+  // no encoder diagnostics.
+  bool clock_us(uint32_t* us) const override {
+    *us = static_cast<uint32_t>(static_cast<uint64_t>(llround(static_cast<double>(sim_ticks) * 1e6 / loop_rate_hz)));
+    return true;
+  }
 
   size_t serial_read(uint8_t* buf, size_t cap) override {
     const size_t avail = rx.size() - rx_head;
@@ -107,6 +113,8 @@ class SilBoard final : public flaplab::Board {
   }
 
   double q1_meas_rad = 0.0;
+  double loop_rate_hz = 6500.0;
+  uint64_t sim_ticks = 0;
   int32_t last_good_q16 = 0;
   int32_t u_q8_ = 0;
   int32_t q2_q16_ = 0;

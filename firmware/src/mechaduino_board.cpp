@@ -124,6 +124,11 @@ void MechaduinoBoard::lock() {
 
 void MechaduinoBoard::unlock() { __set_PRIMASK(primask_); }
 
+bool MechaduinoBoard::clock_us(uint32_t* us) const {
+  *us = static_cast<uint32_t>(micros());
+  return true;
+}
+
 bool MechaduinoBoard::calib_begin() {
   flaplab::CalibrationRun::Params p;
   p.steps_per_rev = kStepsPerRev;

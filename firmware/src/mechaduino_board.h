@@ -49,6 +49,11 @@ class MechaduinoBoard final : public flaplab::Board, public flaplab::Calibrator 
   size_t serial_write(const uint8_t* buf, size_t n) override;
   void lock() override;
   void unlock() override;
+  bool clock_us(uint32_t* us) const override;  // micros(): SysTick, not TC5
+  bool encoder_diagnostics(uint16_t* diag) const override {
+    *diag = encoder_.diagnostics();  // one aligned halfword, written by the tick
+    return true;
+  }
 
   flaplab::Calibrator* calibrator() override { return this; }
 

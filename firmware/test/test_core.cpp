@@ -63,6 +63,7 @@ class FakeBoard final : public Board {
     // Or one with inertia: acceleration = effort * accel_q8 / 256 (q32 rad per tick^2).
     v_q32 += (static_cast<int64_t>(u_q8) * accel_q8) >> 8;
     q1_q16 += static_cast<int32_t>(v_q32 >> 16);
+    q1_q16 += drift_q16;  // or turned by something else at a constant speed
     *q1 = q1_q16;
     return encoder_ok;
   }
@@ -81,7 +82,19 @@ class FakeBoard final : public Board {
     tx.insert(tx.end(), buf, buf + k);
     return k;
   }
+  bool clock_us(uint32_t* us) const override {
+    *us = clock;
+    return has_clock;
+  }
+  bool encoder_diagnostics(uint16_t* d) const override {
+    *d = diag;
+    return has_diag;
+  }
   int32_t q1_q16 = 0;
+  int32_t drift_q16 = 0;  // q16 rad per tick
+  bool has_clock = false, has_diag = false;
+  uint32_t clock = 0;
+  uint16_t diag = 0;
   int32_t ref_seen = 0;
   bool follow = true;
   int32_t plant_gain = 0;
@@ -757,7 +770,8 @@ TEST(malformed_commands_get_bad_length_unknown_type_and_bad_version) {
   r.send_raw(static_cast<uint8_t>(pr::MsgType::PING), 40, junk, 3);
   r.send_raw(0x7E, 41, nullptr, 0);
   r.send_raw(static_cast<uint8_t>(pr::MsgType::HELLO), 42, nullptr, 0);  // device-direction type
-  r.send_raw(static_cast<uint8_t>(pr::MsgType::PING), 43, junk, 4, 2);   // version 2
+  r.send_raw(static_cast<uint8_t>(pr::MsgType::PING), 43, junk, 4,
+             pr::PROTOCOL_VERSION + 1);  // the next version
   r.core.poll();
   r.drain();
   auto n = r.take<pr::Nack>();
@@ -996,6 +1010,171 @@ TEST(a_calibration_run_measures_every_step_or_reports_a_wrong_direction) {
   CHECK_EQ(run.result(), calib_result::DIRECTION);
   CHECK_EQ(run.finish(), calib_result::DIRECTION);
   CHECK_EQ(cmd.current_q8, 0);
+}
+
+// ---- RUNAWAY's velocity criterion --------------------------------------------------------------
+
+int32_t q16_per_tick(double rad_s) { return static_cast<int32_t>(rad_s / 6500.0 * 65536.0); }
+
+TEST(q1_moving_faster_than_the_runaway_velocity_at_rest_is_cut_within_two_windows) {
+  Rig r;
+  r.board.follow = false;
+  r.board.drift_q16 = q16_per_tick(25.0);  // default limit 20 rad/s
+  const uint32_t window = static_cast<uint32_t>(kRunawayVelocityWindowS * 6500.0f + 0.5f);
+  uint32_t ticks = 0;
+  while (!(r.ctl().faults() & fault::RUNAWAY) && ticks < 10 * window) {
+    r.run(1);
+    ++ticks;
+  }
+  CHECK(r.ctl().faults() & fault::RUNAWAY);
+  CHECK(ticks <= 2 * window + 2);
+  CHECK_EQ(r.board.u_q8, 0);
+}
+
+TEST(q1_moving_just_under_the_runaway_velocity_at_rest_is_no_runaway) {
+  Rig r;
+  r.board.follow = false;
+  r.board.drift_q16 = q16_per_tick(18.0);
+  r.run(650);  // 0.1 s: 1.8 rad, inside the position limit
+  CHECK_EQ(r.ctl().faults() & fault::RUNAWAY, 0);
+}
+
+TEST(the_runaway_velocity_is_a_config_field_and_applies_only_where_the_reference_is_rest) {
+  Rig r;
+  Config c = r.core.default_config();
+  c.blend_s = 0.1f;
+  c.runaway_velocity_rad_s = 5.0f;  // below the episode's ~9 rad/s
+  CHECK(is_ack(r.request(config_to_set_config(c))));
+  CHECK(is_ack(r.request(traj(1))));  // 5 Hz, a1 = 0.3 rad: up to 9.4 rad/s, followed
+  CHECK(is_ack(r.request(pr::Start{})));
+  r.run(2500);
+  CHECK(is_ack(r.request(pr::Stop{})));
+  r.run(2000);  // the stop's blend (from the running trajectory), then IDLE at rest
+  CHECK_EQ(r.ctl().faults(), 0);
+  CHECK_EQ(r.ctl().state(), state::IDLE);
+  r.board.follow = false;
+  r.board.drift_q16 = q16_per_tick(6.0);
+  r.run(300);
+  CHECK(r.ctl().faults() & fault::RUNAWAY);
+  c.runaway_velocity_rad_s = 0.0f;  // out of its range (0, 1000]
+  CHECK_EQ(nack_code(r.request(config_to_set_config(c))), nack::BAD_VALUE);
+}
+
+// ---- the open-loop step (OPEN_LOOP_STEP, STEPPING) and DIAG -------------------------------------
+
+pr::OpenLoopStep step_cmd(float effort, uint16_t ms) {
+  pr::OpenLoopStep m;
+  m.effort_counts = effort;
+  m.duration_ms = ms;
+  return m;
+}
+
+TEST(an_open_loop_step_drives_its_effort_for_its_duration_then_holds_rest_again) {
+  Rig r;
+  r.board.follow = false;
+  r.board.plant_gain = 1;
+  CHECK(is_ack(r.request(step_cmd(10.0f, 20))));  // 130 ticks
+  CHECK_EQ(r.ctl().state(), state::STEPPING);
+  r.run(130, false);
+  for (size_t i = 0; i < 130; ++i) CHECK_EQ(r.u_log[i], 10 * 256);
+  CHECK_EQ(r.ctl().state(), state::IDLE);
+  const int32_t moved = r.board.q1_q16;
+  CHECK(moved > 0);
+  auto d = as<pr::Diag>(r.request(pr::GetDiag{}));
+  CHECK_EQ(d.step_ticks, 130);
+  CHECK(d.step_status == pr::ResultStatus::COMPLETE);
+  CHECK(d.step_q1_end_rad > d.step_q1_start_rad);
+  CHECK(d.step_q1_start_rad < 0.001f);
+  r.run(1, false);
+  CHECK(r.u_log.back() < 0);  // the loop holds rest again: it pushes q1 back
+  CHECK_EQ(d.flags, 0);       // the fake board has no clock and no encoder diagnostics
+}
+
+TEST(an_open_loop_step_is_bounded_and_refused_outside_idle_or_with_a_fault) {
+  Rig r;
+  const struct {
+    float effort;
+    uint16_t ms;
+    uint8_t nack;
+    int16_t index;
+  } cases[] = {
+      {30.5f, 100, nack::BAD_VALUE, 0},   // above OPEN_LOOP_EFFORT_MAX_COUNTS
+      {-31.0f, 100, nack::BAD_VALUE, 0},
+      {10.0f, 0, nack::BAD_VALUE, 1},     // no duration
+      {10.0f, 501, nack::BAD_VALUE, 1},   // above OPEN_LOOP_DURATION_MAX_MS
+      {NAN, 100, nack::NOT_FINITE, 0},
+  };
+  for (const auto& c : cases) {
+    const Received rep = r.request(step_cmd(c.effort, c.ms));
+    CHECK_EQ(nack_code(rep), c.nack);
+    if (nack_code(rep)) CHECK_EQ(as<pr::Nack>(rep).detail_index, c.index);
+    CHECK_EQ(r.ctl().state(), state::IDLE);
+  }
+  Config cfg = r.core.default_config();
+  cfg.effort_limit_counts = 8.0f;  // the config's effort limit bounds it too
+  cfg.integral_limit_counts = 8.0f;
+  CHECK(is_ack(r.request(config_to_set_config(cfg))));
+  CHECK_EQ(nack_code(r.request(step_cmd(9.0f, 100))), nack::BAD_VALUE);
+  CHECK(is_ack(r.request(step_cmd(-8.0f, 500))));
+  CHECK_EQ(nack_code(r.request(step_cmd(1.0f, 10))), nack::BUSY);  // already stepping
+  CHECK_EQ(nack_code(r.request(pr::Start{})), nack::BUSY);
+  CHECK_EQ(nack_code(r.request(config_to_set_config(cfg))), nack::BUSY);
+  CHECK(is_ack(r.request(pr::Stop{})));  // STOP ends it
+  CHECK_EQ(r.ctl().state(), state::IDLE);
+  CHECK(as<pr::Diag>(r.request(pr::GetDiag{})).step_status == pr::ResultStatus::ABORTED);
+  short_blend(r);
+  CHECK(is_ack(r.request(traj(1))));
+  CHECK(is_ack(r.request(pr::Start{})));
+  r.run(10);
+  CHECK_EQ(nack_code(r.request(step_cmd(5.0f, 100))), nack::BUSY);  // in an episode
+  CHECK(is_ack(r.request(pr::Estop{})));
+  CHECK_EQ(nack_code(r.request(step_cmd(5.0f, 100))), nack::FAULT_ACTIVE);
+}
+
+TEST(any_fault_during_an_open_loop_step_cuts_its_effort_at_once) {
+  // A level-1 fault (the position limit), ESTOP, a bad encoder frame, the velocity criterion.
+  for (int kind = 0; kind < 4; ++kind) {
+    Rig r;
+    r.board.follow = false;
+    Config c = r.core.default_config();
+    if (kind == 0) c.q1_limit_rad = 0.05f;
+    CHECK(is_ack(r.request(config_to_set_config(c))));
+    CHECK(is_ack(r.request(step_cmd(20.0f, 500))));
+    r.run(10, false);
+    CHECK_EQ(r.u_log.back(), 20 * 256);
+    if (kind == 0) r.board.q1_q16 = static_cast<int32_t>(0.06 * 65536);
+    if (kind == 1) CHECK(is_ack(r.request(pr::Estop{})));
+    if (kind == 2) r.board.encoder_ok = false;
+    if (kind == 3) r.board.drift_q16 = q16_per_tick(30.0);
+    r.run(kind == 3 ? 160 : 2, false);
+    CHECK_EQ(r.u_log.back(), 0);
+    if (kind == 2) {
+      CHECK_EQ(r.ctl().state(), state::STEPPING);  // one bad frame: no effort that tick only
+      r.run(3, false);
+    }
+    CHECK_EQ(r.ctl().state(), state::FAULT);
+    const auto d = as<pr::Diag>(r.request(pr::GetDiag{}));
+    CHECK(d.step_status == (kind == 1 ? pr::ResultStatus::ABORTED : pr::ResultStatus::FAULTED));
+    const uint32_t expect[] = {fault::POSITION_LIMIT, fault::ESTOP, fault::ENCODER, fault::RUNAWAY};
+    CHECK(r.ctl().faults() & expect[kind]);
+    r.run(100, false);
+    CHECK_EQ(r.u_log.back(), 0);  // and stays cut
+  }
+}
+
+TEST(diag_reads_the_tick_count_with_the_boards_clock_and_its_encoder_diagnostics) {
+  Rig r;
+  r.board.has_clock = true;
+  r.board.has_diag = true;
+  r.board.clock = 123456789u;
+  r.board.diag = 0x0180;  // LF, AGC 128
+  r.run(77);
+  const auto d = as<pr::Diag>(r.request(pr::GetDiag{}));
+  CHECK_EQ(d.flags, 3);
+  CHECK_EQ(d.tick_count, 77);
+  CHECK_EQ(d.clock_us, 123456789u);
+  CHECK_EQ(d.encoder_diag, 0x0180);
+  CHECK_EQ(d.step_ticks, 0);
 }
 
 int main() {

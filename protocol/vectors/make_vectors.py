@@ -427,8 +427,8 @@ def vectors() -> list[dict]:
     )
     add(
         "wrong_version",
-        "a well-formed frame of protocol version 2: NACK(BAD_VERSION)",
-        msg_wire("PING", 11, {"token": 1}, version=2),
+        "a well-formed frame of the next protocol version: NACK(BAD_VERSION)",
+        msg_wire("PING", 11, {"token": 1}, version=SCHEMA.version + 1),
         "host",
         ["FRAME_READY:BAD_VERSION"],
     )

@@ -16,6 +16,8 @@ from flaplab.protocol import messages
 from flaplab.protocol.codec import bind_messages
 from flaplab.protocol.schema import SchemaError, parse_schema
 
+V = P.PROTOCOL_VERSION  # frames of this version, and V + 1: another one
+
 ROOT = repo_root()
 HEADER = ROOT / "firmware/lib/flaplab_core/src/protocol/protocol_schema.h"
 
@@ -130,13 +132,13 @@ def test_enum_fields_decode_to_their_names_and_unknown_values_stay_ints():
 @pytest.mark.parametrize(
     "frame, sender, code",
     [
-        (P.Frame(2, P.Ping.TYPE, 1, b"\0" * 4), "host", P.NackCode.BAD_VERSION),
-        (P.Frame(1, 0xEE, 1, b""), "host", P.NackCode.UNKNOWN_TYPE),
-        (P.Frame(1, P.Hello.TYPE, 1, b"\0" * 40), "host", P.NackCode.UNKNOWN_TYPE),
-        (P.Frame(1, P.Ping.TYPE, 1, b"\0" * 3), "host", P.NackCode.BAD_LENGTH),
-        (P.Frame(1, P.Log.TYPE, 1, b""), "device", P.NackCode.BAD_LENGTH),
-        (P.Frame(1, P.Log.TYPE, 1, b"\0" * 98), "device", P.NackCode.BAD_LENGTH),
-        (P.Frame(2, 0xEE, 1, b""), "device", P.NackCode.BAD_VERSION),
+        (P.Frame(V + 1, P.Ping.TYPE, 1, b"\0" * 4), "host", P.NackCode.BAD_VERSION),
+        (P.Frame(V, 0xEE, 1, b""), "host", P.NackCode.UNKNOWN_TYPE),
+        (P.Frame(V, P.Hello.TYPE, 1, b"\0" * 40), "host", P.NackCode.UNKNOWN_TYPE),
+        (P.Frame(V, P.Ping.TYPE, 1, b"\0" * 3), "host", P.NackCode.BAD_LENGTH),
+        (P.Frame(V, P.Log.TYPE, 1, b""), "device", P.NackCode.BAD_LENGTH),
+        (P.Frame(V, P.Log.TYPE, 1, b"\0" * 98), "device", P.NackCode.BAD_LENGTH),
+        (P.Frame(V + 1, 0xEE, 1, b""), "device", P.NackCode.BAD_VERSION),
     ],
 )
 def test_message_checks_give_the_nack_code_in_rule_order(frame, sender, code):
@@ -148,7 +150,7 @@ def test_message_checks_give_the_nack_code_in_rule_order(frame, sender, code):
 
 def test_a_bytes_tail_may_be_anywhere_from_empty_to_max_len():
     for n in (0, 1, 96):
-        f = P.Frame(1, P.Log.TYPE, 0, b"\x01" + b"a" * n)
+        f = P.Frame(V, P.Log.TYPE, 0, b"\x01" + b"a" * n)
         assert P.decode_message(f).text == b"a" * n
 
 
@@ -196,7 +198,7 @@ def test_a_malformed_config_declaration_is_refused_naming_the_problem(old, new, 
     [
         ('{ name = "token", type = "u32" }', '{ name = "cookie", type = "u32" }'),
         ('{ name = "token", type = "u32" }', '{ name = "token", type = "u16" }'),
-        ('name = "CALIB_DONE"\nid = 0x0C', 'name = "CALIB_DONE"\nid = 0x0D'),
+        ('name = "CALIB_DONE"\nid = 0x0C', 'name = "CALIB_DONE"\nid = 0x0E'),
     ],
 )
 def test_the_generated_messages_are_refused_when_the_schema_no_longer_matches(old, new):

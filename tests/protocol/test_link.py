@@ -59,11 +59,13 @@ def test_a_device_that_never_says_hello_times_out_with_an_error_naming_the_port(
 
 
 def test_a_device_of_another_protocol_version_is_refused_naming_both_versions_and_hashes():
-    dev = FakeDevice(protocol_version=2, header_version=2, schema_hash=0x12345678)
+    other = P.PROTOCOL_VERSION + 1
+    dev = FakeDevice(protocol_version=other, header_version=other, schema_hash=0x12345678)
     with pytest.raises(DeviceMismatch) as exc:
         link_to(dev)
     text = str(exc.value)
-    assert "fake://device" in text and "protocol version 2" in text and "0x12345678" in text
+    assert "fake://device" in text and f"protocol version {other}" in text
+    assert "0x12345678" in text
     assert f"protocol version {P.PROTOCOL_VERSION}" in text and f"0x{P.SCHEMA_HASH:08x}" in text
 
 

@@ -264,7 +264,13 @@ def test_the_firmwares_gravity_compensation_alone_holds_the_rig_with_zero_pid_ga
     port = serial.serial_for_url("sil://?rest=run")
     c = PlainClient(port)
     c.wait_for(lambda m: isinstance(m, P.Hello), 0.5)
-    c.configure(kp_counts_per_rad=0.0, ki_counts_per_rad_s=0.0, kd_counts_s_per_rad=0.0)
+    # the plant's reset teleports the wing: no runaway velocity limit is that fast
+    c.configure(
+        kp_counts_per_rad=0.0,
+        ki_counts_per_rad_s=0.0,
+        kd_counts_s_per_rad=0.0,
+        runaway_velocity_rad_s=1000.0,
+    )
     port.plant.reset(q1_0)  # then the wing is put at q1_0, at rest
     c.wait_for(lambda m: False, 1.0)  # IDLE for 1 s (pinging): only the gravity term acts
     # the firmware's fixed-point sine is good to ~1 %; without it the wing would fall ~1 rad

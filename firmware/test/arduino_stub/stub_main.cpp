@@ -149,7 +149,7 @@ int main() {
     g_stub.encoder_diag = 0x0180;
     check(all_bad, "MAGL, MAGH or COF in DIAAGC: a bad read, the last good angle kept");
     check(enc.read(&a) && a == 999 * 4, "a good magnet again: good reads");
-    g_stub.encoder_angle14 = 1000;
+    g_stub.encoder_angle14 = 0;  // back at the hanging rest (the boot reading)
   }
 
   // Import an ideal table: stored, used, NO_CALIBRATION cleared.

@@ -181,6 +181,20 @@ CONFIG_FIELDS: tuple[ConfigField, ...] = (
         host=None,
         doc="one TELEMETRY per this many RECORD ticks (65: 100 Hz at 6.5 kHz); 0: off",
     ),
+    ConfigField(
+        index=14,
+        name="runaway_velocity_rad_s",
+        type="f32",
+        unit="rad/s",
+        default=20.0,
+        range="(0, 1000]",
+        fixed_scale=None,
+        host=None,
+        doc=(
+            "RUNAWAY when q1 moves faster than this (over 10 ms) with the reference at rest or in"
+            " an open-loop step (ControlFx runaway_travel_q16)"
+        ),
+    ),
 )
 CONFIG_FIELD_NAMES: tuple[str, ...] = tuple(f.name for f in CONFIG_FIELDS)
 
@@ -232,3 +246,7 @@ class ControllerFields:
     # no unit, any, default 65: one TELEMETRY per this many RECORD ticks (65: 100 Hz at 6.5 kHz); 0:
     # off
     telemetry_decimation: int | None = None
+
+    # rad/s, (0, 1000], default 20.0: RUNAWAY when q1 moves faster than this (over 10 ms) with the
+    # reference at rest or in an open-loop step (ControlFx runaway_travel_q16)
+    runaway_velocity_rad_s: float | None = None

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 from .codec import Message, WireEnum
 
-PROTOCOL_VERSION = 1
-SCHEMA_HASH = 0xC78A95AB
+PROTOCOL_VERSION = 2
+SCHEMA_HASH = 0x166B3737
 MAX_PAYLOAD = 200
 
 # [constants]
@@ -29,6 +29,8 @@ LOG_MAX_TEXT = 96
 UNRECORDED_HALF_PERIODS_MAX = 8
 RECORDED_PERIODS_MIN = 1
 RECORDED_PERIODS_MAX = 8
+OPEN_LOOP_EFFORT_MAX_COUNTS = 30
+OPEN_LOOP_DURATION_MAX_MS = 500
 
 # [units]: what the device units are (not on the wire)
 AMPS_PER_COUNT = 0.0086
@@ -49,6 +51,7 @@ class State(WireEnum):
     STOPPING = 5  # soft stop: blending to rest
     FAULT = 6  # a latched fault stopped the motion; effort follows the fault rule (SPEC)
     CALIBRATING = 7
+    STEPPING = 8  # a bounded open-loop effort step (OPEN_LOOP_STEP): PIDF off; any fault cuts it
 
 
 class FaultBit(WireEnum):
@@ -60,7 +63,9 @@ class FaultBit(WireEnum):
     LOOP_OVERRUN = 5
     NO_CALIBRATION = 6
     INTERNAL = 7
-    RUNAWAY = 8  # q1 beyond the hard limit, or (at rest) saturated 0.1 s with |e| growing: cut
+    # q1 beyond the hard limit, saturated 0.1 s at rest with |e| growing, or too fast (SPEC 6.4):
+    # cut
+    RUNAWAY = 8
 
 
 class NackCode(WireEnum):
@@ -221,6 +226,9 @@ class Config(Message):
     watchdog_ms: int = 0
     # one TELEMETRY per this many RECORD ticks (65: 100 Hz at 6.5 kHz); 0: off
     telemetry_decimation: int = 0
+    # RUNAWAY when q1 moves faster than this (over 10 ms) with the reference at rest or in an open-
+    # loop step (ControlFx runaway_travel_q16)
+    runaway_velocity_rad_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -351,6 +359,41 @@ class CalibDone(Message):
 
 
 @dataclass(frozen=True)
+class Diag(Message):
+    """Reply to GET_DIAG: what a bring-up check needs (flaplab doctor). The measured loop rate is
+    (tick_count_2 - tick_count_1) / (clock_us_2 - clock_us_1) * 1e6 from two replies (u32
+    differences)."""
+
+    TYPE = 0x0D
+    NAME = "DIAG"
+    SENDER = "device"
+
+    re_seq: int = 0
+    # bit0: clock_us is the board's own clock; bit1: encoder_diag is the encoder's diagnostics
+    # register
+    flags: int = 0
+    # how the last open-loop step ended (COMPLETE: its whole duration; ABORTED: STOP or ESTOP;
+    # FAULTED: a fault cut it); valid when step_ticks > 0
+    step_status: ResultStatus | int = ResultStatus.COMPLETE
+    # control ticks since boot, read at the same moment as clock_us
+    tick_count: int = 0
+    # the board's free-running microsecond clock (wraps), independent of the control tick's timer
+    clock_us: int = 0
+    # AS5047 DIAAGC as last read: bit 11 MAGL (magnet too weak), 10 MAGH (too strong), 9 COF (CORDIC
+    # overflow), 8 LF (offset loop ready), 7..0 AGC (0 strong .. 255 weak field)
+    encoder_diag: int = 0
+    reserved: int = 0
+    # q1 as the last tick read it
+    q1_rad: float = 0.0
+    # ticks the last open-loop step drove (0: none since boot)
+    step_ticks: int = 0
+    # q1 at the step's first tick
+    step_q1_start_rad: float = 0.0
+    # q1 at the step's last tick
+    step_q1_end_rad: float = 0.0
+
+
+@dataclass(frozen=True)
 class GetInfo(Message):
     """GET_INFO message (sent by the host)."""
 
@@ -416,6 +459,9 @@ class SetConfig(Message):
     watchdog_ms: int = 0
     # one TELEMETRY per this many RECORD ticks (65: 100 Hz at 6.5 kHz); 0: off
     telemetry_decimation: int = 0
+    # RUNAWAY when q1 moves faster than this (over 10 ms) with the reference at rest or in an open-
+    # loop step (ControlFx runaway_travel_q16)
+    runaway_velocity_rad_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -496,6 +542,34 @@ class GetResult(Message):
 
 
 @dataclass(frozen=True)
+class GetDiag(Message):
+    """GET_DIAG message (sent by the host)."""
+
+    TYPE = 0x1B
+    NAME = "GET_DIAG"
+    SENDER = "host"
+
+
+@dataclass(frozen=True)
+class OpenLoopStep(Message):
+    """A bounded open-loop effort step (bring-up: which way the motor turns q1). The PIDF is off:
+    the board drives effort_counts (commutated as any effort) for duration_ms in state
+    STEPPING, then the device is IDLE holding rest again. Only in IDLE with no fault latched
+    (BUSY, FAULT_ACTIVE); |effort_counts| <= OPEN_LOOP_EFFORT_MAX_COUNTS and <=
+    effort_limit_counts, duration_ms in [1, OPEN_LOOP_DURATION_MAX_MS] (BAD_VALUE,
+    detail_index 0 / 1). Any fault cuts the effort at once; STOP ends the step. Its outcome:
+    DIAG's step fields."""
+
+    TYPE = 0x1C
+    NAME = "OPEN_LOOP_STEP"
+    SENDER = "host"
+
+    # the constant q1 effort, signed (positive pushes q1 positive)
+    effort_counts: float = 0.0
+    duration_ms: int = 0
+
+
+@dataclass(frozen=True)
 class CalibRun(Message):
     """CALIB_RUN message (sent by the host)."""
 
@@ -550,6 +624,7 @@ MESSAGE_CLASSES: tuple[type[Message], ...] = (
     Log,
     CalibData,
     CalibDone,
+    Diag,
     GetInfo,
     Ping,
     GetConfig,
@@ -561,6 +636,8 @@ MESSAGE_CLASSES: tuple[type[Message], ...] = (
     ClearFaults,
     GetStatus,
     GetResult,
+    GetDiag,
+    OpenLoopStep,
     CalibRun,
     CalibRead,
     CalibWrite,
@@ -579,6 +656,8 @@ __all__ = [
     "UNRECORDED_HALF_PERIODS_MAX",
     "RECORDED_PERIODS_MIN",
     "RECORDED_PERIODS_MAX",
+    "OPEN_LOOP_EFFORT_MAX_COUNTS",
+    "OPEN_LOOP_DURATION_MAX_MS",
     "AMPS_PER_COUNT",
     "EFFORT_MAX_COUNTS",
     "DeviceKind",
@@ -601,6 +680,7 @@ __all__ = [
     "Log",
     "CalibData",
     "CalibDone",
+    "Diag",
     "GetInfo",
     "Ping",
     "GetConfig",
@@ -612,6 +692,8 @@ __all__ = [
     "ClearFaults",
     "GetStatus",
     "GetResult",
+    "GetDiag",
+    "OpenLoopStep",
     "CalibRun",
     "CalibRead",
     "CalibWrite",

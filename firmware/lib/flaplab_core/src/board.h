@@ -21,6 +21,19 @@ class Board : public TickIo, public ByteChannel {
   // only for a few microseconds: a command's effect on the shared state, never a validation.
   virtual void lock() {}
   virtual void unlock() {}
+  // Loop context, under the lock (with the tick count it is compared with): the board's own
+  // free-running microsecond clock (wraps), independent of the tick's timer, for the measured
+  // loop rate (DIAG). false: the board has none.
+  virtual bool clock_us(uint32_t* us) const {
+    (void)us;
+    return false;
+  }
+  // Loop context: the encoder's diagnostics register as the tick last read it (the AS5047's
+  // DIAAGC, 14 bits: MAGL 11, MAGH 10, COF 9, LF 8, AGC 7..0; DIAG). false: the board has none.
+  virtual bool encoder_diagnostics(uint16_t* diag) const {
+    (void)diag;
+    return false;
+  }
   // The board's calibrator, or nullptr (the core answers calibration commands UNSUPPORTED).
   virtual Calibrator* calibrator() { return nullptr; }
   const Calibrator* calibrator() const { return const_cast<Board*>(this)->calibrator(); }

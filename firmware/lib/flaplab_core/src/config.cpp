@@ -29,6 +29,10 @@ ControlFx make_control_fx(const Config& c, float rate) {
   f.blend_inv = static_cast<uint32_t>(((uint64_t{1} << 31) + f.blend_ticks / 2) / f.blend_ticks);
   f.watchdog_ticks = static_cast<uint32_t>(lroundf(static_cast<float>(c.watchdog_ms) * rate / 1000.0f));
   f.telemetry_decimation = c.telemetry_decimation;
+  const long window = lroundf(kRunawayVelocityWindowS * rate);
+  f.velocity_window_ticks = window < 1 ? 1u : static_cast<uint32_t>(window);
+  const float travel = c.runaway_velocity_rad_s * static_cast<float>(f.velocity_window_ticks) / rate;
+  f.runaway_travel_q16 = travel * 65536.0f < 2.0e9f ? fx(travel, 65536.0f) : 2000000000;
   return f;
 }
 

@@ -27,7 +27,14 @@ struct ControlFx {
   uint32_t blend_inv;        // round(2^31 / blend_ticks): s_q15 = (k * blend_inv) >> 16
   uint32_t watchdog_ticks;
   uint32_t telemetry_decimation;
+  // RUNAWAY's velocity criterion: |q1 now - q1 velocity_window_ticks ago| > runaway_travel_q16
+  uint32_t velocity_window_ticks;  // round(kRunawayVelocityWindowS * rate), >= 1
+  int32_t runaway_travel_q16;      // runaway_velocity_rad_s * velocity_window_ticks / rate, q16
 };
+
+// The window of RUNAWAY's velocity criterion (config runaway_velocity_rad_s): q1's travel over
+// this long, checked once per window, so encoder noise (a count is 0.38 mrad) does not count.
+constexpr float kRunawayVelocityWindowS = 0.01f;
 
 // c must be valid. loop_rate_hz > 0.
 ControlFx make_control_fx(const Config& c, float loop_rate_hz);

@@ -46,10 +46,12 @@ struct Config {
   uint16_t watchdog_ms = 500;
   // no unit, any value: one TELEMETRY per this many RECORD ticks (65: 100 Hz at 6.5 kHz); 0: off
   uint16_t telemetry_decimation = 65;
+  // rad/s, (0, 1000]: RUNAWAY when q1 moves faster than this (over 10 ms) with the reference at rest or in an open-loop step (ControlFx runaway_travel_q16)
+  float runaway_velocity_rad_s = 20.0f;
 };
 
-constexpr int kConfigFields = 14;
-static_assert(protocol::SetConfig::FIXED_BYTES == 52u && protocol::Config::FIXED_BYTES == 54u,
+constexpr int kConfigFields = 15;
+static_assert(protocol::SetConfig::FIXED_BYTES == 56u && protocol::Config::FIXED_BYTES == 58u,
               "SET_CONFIG and CONFIG carry exactly the config fields");
 
 // Fixed-point scale of a field's ControlFx form.
@@ -102,6 +104,7 @@ inline Config config_from_wire(const protocol::SetConfig& m) {
   c.blend_s = m.blend_s;
   c.watchdog_ms = m.watchdog_ms;
   c.telemetry_decimation = m.telemetry_decimation;
+  c.runaway_velocity_rad_s = m.runaway_velocity_rad_s;
   return c;
 }
 
@@ -121,6 +124,7 @@ inline protocol::SetConfig config_to_set_config(const Config& c) {
   m.blend_s = c.blend_s;
   m.watchdog_ms = c.watchdog_ms;
   m.telemetry_decimation = c.telemetry_decimation;
+  m.runaway_velocity_rad_s = c.runaway_velocity_rad_s;
   return m;
 }
 
@@ -141,6 +145,7 @@ inline protocol::Config config_to_wire(const Config& c, uint16_t re_seq) {
   m.blend_s = c.blend_s;
   m.watchdog_ms = c.watchdog_ms;
   m.telemetry_decimation = c.telemetry_decimation;
+  m.runaway_velocity_rad_s = c.runaway_velocity_rad_s;
   return m;
 }
 
@@ -193,6 +198,10 @@ inline int config_invalid_field(const Config& c, const BoardLimits& b) {
     return 10;
   if (!(isfinite(c.blend_s) && c.blend_s >= 0.05f && c.blend_s <= 10.0f)) return 11;
   if (!(c.watchdog_ms >= 100 && c.watchdog_ms <= 10000)) return 12;
+  if (!(isfinite(c.runaway_velocity_rad_s) &&
+        c.runaway_velocity_rad_s > 0.0f &&
+        c.runaway_velocity_rad_s <= 1000.0f))
+    return 14;
   return -1;
 }
 
@@ -213,6 +222,7 @@ inline float config_field_value(const Config& c, int index) {
     case 11: return c.blend_s;
     case 12: return static_cast<float>(c.watchdog_ms);
     case 13: return static_cast<float>(c.telemetry_decimation);
+    case 14: return c.runaway_velocity_rad_s;
     default: return 0.0f;
   }
 }

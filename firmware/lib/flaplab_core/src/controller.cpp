@@ -163,12 +163,16 @@ void Controller::latch(uint32_t bits, int32_t detail_q16) {
     fault_detail_q16_ = detail_q16;
   }
   if (state_ == state::CALIBRATING) abort_calibration();
-  finish_episode((bits & fault::ESTOP) ? result_status::ABORTED : result_status::FAULTED);
+  const bool stepping = state_ == state::STEPPING;  // any fault cuts an open-loop step
+  const uint8_t ended = (bits & fault::ESTOP) ? result_status::ABORTED : result_status::FAULTED;
+  if (stepping) step_.status = ended;
+  finish_episode(ended);
   loaded_ = started_;  // the queue is cleared
-  if (bits & fault::kCutEffort) {
+  if ((bits & fault::kCutEffort) || stepping) {
     effort_cut_ = true;
     saturated_run_ticks_ = 0;
     stall_ticks_ = 0;
+    velocity_ticks_ = 0;  // the checks begin afresh when the current is back
     rest_blend_ = false;
     from_ = Source();
     state_ = state::FAULT;
@@ -206,8 +210,12 @@ void Controller::tick() {
   int32_t y = 0;
   const bool enc_ok = board_->read_q1(&y);
   snap_.q1_q16 = y;
-  if (state_ == state::CALIBRATING) {
-    calibration_step();
+  if (state_ >= state::CALIBRATING) {  // the rare states, one compare on the hot path
+    if (state_ == state::CALIBRATING) {
+      calibration_step();
+    } else {
+      step_tick(enc_ok, y);
+    }
     return;
   }
   latch_tick_faults(enc_ok, y);
@@ -243,11 +251,60 @@ void Controller::calibration_step() {
   if (!cal) o = CalibOutcome{calib_result::ABORTED, 0, 0.0f};
   calib_outcome_ = o;
   calib_done_pending_ = true;
+  velocity_ticks_ = 0;  // the board re-zeroes q1 after a run: no travel across it
   // A valid new table clears NO_CALIBRATION (Core, when it sends CALIB_DONE); any other
   // latched fault keeps the device in FAULT.
   const uint32_t cleared_by_run = o.result == calib_result::OK ? fault::NO_CALIBRATION : 0u;
   state_ = (faults_ & ~cleared_by_run) ? state::FAULT : state::IDLE;
   pid_.reset();
+}
+
+// STEPPING: the faults as in any tick, then the step's constant effort (none on a bad frame),
+// the position and velocity checks of rest, and the end of the step after its ticks.
+void Controller::step_tick(bool enc_ok, int32_t y) {
+  latch_tick_faults(enc_ok, y);
+  snap_.q1_ref_q16 = 0;
+  snap_.q2_ref_q16 = 0;
+  snap_.q2_cmd_q16 = q2_cmd_q16_;
+  snap_.saturated = false;
+  snap_.error_q16 = -y;
+  if (state_ != state::STEPPING) {  // a fault cut the step (latch(): FAULT, effort cut)
+    snap_.u_q8 = 0;
+    board_->write_q1_effort(0);
+    board_->write_q2_angle(q2_cmd_q16_);
+    return;
+  }
+  const int32_t u = enc_ok ? step_u_q8_ : 0;
+  snap_.u_q8 = u;
+  check_limits(y, 0);
+  if (abs_i32(y) > q1_hard_limit_q16_) {
+    limit_pending_ |= fault::RUNAWAY;
+    limit_detail_q16_ = y;
+  }
+  check_velocity(y);
+  board_->write_q1_effort(u);
+  board_->write_q2_angle(q2_cmd_q16_);
+  if (step_.ticks == 0) step_.q1_start_q16 = y;
+  step_.q1_end_q16 = y;
+  if (++step_.ticks >= step_ticks_total_) {
+    step_.status = result_status::COMPLETE;
+    state_ = state::IDLE;
+    velocity_ticks_ = 0;
+    pid_.reset();
+  }
+}
+
+// RUNAWAY's velocity criterion, once per window: |q1 travel| over fx_.velocity_window_ticks
+// beyond fx_.runaway_travel_q16 (latched next tick, like the limits).
+void Controller::check_velocity(int32_t y) {
+  if (velocity_ticks_ != 0 && velocity_ticks_ >= fx_.velocity_window_ticks) {
+    if (abs_i32(y - velocity_start_q16_) > fx_.runaway_travel_q16) {
+      limit_pending_ |= fault::RUNAWAY;
+      limit_detail_q16_ = y;
+    }
+    velocity_ticks_ = 0;
+  }
+  if (velocity_ticks_++ == 0) velocity_start_q16_ = y;
 }
 
 // Faults found before the reference is computed: encoder, overrun, the previous tick's limits,
@@ -370,7 +427,7 @@ void Controller::check_limits(int32_t y, int32_t error_q16) {
 void Controller::check_runaway(int32_t y, const PidfOut& o) {
   // Without a calibration table the board drives nothing (and q1 is the raw encoder angle): a
   // shaft turned by hand while calibrating the bare motor is no runaway.
-  if (faults_ & fault::NO_CALIBRATION) {
+  if (faults_ & fault::NO_CALIBRATION) {  // (a table's arrival restarts the velocity window)
     saturated_run_ticks_ = 0;
     stall_ticks_ = 0;
     return;
@@ -380,7 +437,18 @@ void Controller::check_runaway(int32_t y, const PidfOut& o) {
     limit_detail_q16_ = y;
     return;
   }
-  if (!o.saturated || moving()) {
+  if (moving()) {
+    saturated_run_ticks_ = 0;
+    stall_ticks_ = 0;
+    velocity_ticks_ = 0;
+    return;
+  }
+  if (rest_blend_) {
+    velocity_ticks_ = 0;  // the blend's source may be a running trajectory
+  } else {
+    check_velocity(y);
+  }
+  if (!o.saturated) {
     saturated_run_ticks_ = 0;
     stall_ticks_ = 0;
     return;
@@ -532,7 +600,12 @@ CommandReply Controller::start() {
 CommandReply Controller::stop() {
   CommandReply r;
   loaded_ = started_;
-  if (state_ == state::CALIBRATING) {
+  if (state_ == state::STEPPING) {
+    step_.status = result_status::ABORTED;
+    state_ = state::IDLE;
+    velocity_ticks_ = 0;
+    pid_.reset();
+  } else if (state_ == state::CALIBRATING) {
     abort_calibration();
   } else if (moving()) {
     finish_episode(result_status::ABORTED);
@@ -589,6 +662,28 @@ CommandReply Controller::calib_run() {
   } else {
     state_ = state::CALIBRATING;
     pid_.reset();
+  }
+  return r;
+}
+
+void Controller::q1_restarted() {
+  velocity_ticks_ = 0;
+  saturated_run_ticks_ = 0;
+  stall_ticks_ = 0;
+}
+
+CommandReply Controller::open_loop_step(int32_t u_q8, uint32_t ticks) {
+  CommandReply r;
+  if (faults_) {
+    r.nack = nack::FAULT_ACTIVE;
+  } else if (state_ != state::IDLE) {
+    r.nack = nack::BUSY;
+  } else {
+    step_ = StepOutcome();
+    step_u_q8_ = u_q8;
+    step_ticks_total_ = ticks < 1u ? 1u : ticks;
+    velocity_ticks_ = 0;
+    state_ = state::STEPPING;
   }
   return r;
 }

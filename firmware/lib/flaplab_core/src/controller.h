@@ -28,9 +28,18 @@
 // effort saturated for kRunawayWindowS without a break while |e| grew by kRunawayGrowthRad or
 // more, faster in the window's second half than in its first (q1 accelerating away from where
 // the loop pushes: another motor's CRC-valid table, reversed coils; a loop braking a fast swing
-// decelerates it and is not cut), or saturated for kStallS without a break (a stall). While a
-// trajectory runs, saturation with a growing error is the tracking limit's case (an aggressive
-// trajectory does that legitimately), and a runaway is caught in the soft stop that follows.
+// decelerates it and is not cut), or saturated for kStallS without a break (a stall); or, while
+// the reference is exactly rest (IDLE, FAULT after its soft stop: not during a blend, which
+// starts from a running trajectory) and in an open-loop step, q1 travelling faster than
+// config runaway_velocity_rad_s over a kRunawayVelocityWindowS window. While a trajectory runs,
+// saturation with a growing error is the tracking limit's case (an aggressive trajectory does
+// that legitimately), and a runaway is caught in the soft stop that follows.
+// Open-loop step (open_loop_step, state STEPPING; the doctor's direction check): the PIDF is off
+// and the tick drives a constant effort for a bounded number of ticks (a bad encoder frame holds
+// it at zero that tick), then IDLE (PIDF restarted, holding rest). Any fault latched while
+// stepping cuts the effort at once (level 2 whatever the fault: FAULT); STOP ends it (IDLE).
+// The position limit, the hard limit and the velocity criterion run as at rest; the watchdog
+// does not (the step is bounded: OPEN_LOOP_DURATION_MAX_MS).
 #ifndef FLAPLAB_CONTROLLER_H
 #define FLAPLAB_CONTROLLER_H
 
@@ -51,6 +60,14 @@ constexpr uint32_t kEncoderFaultTicks = 3;
 constexpr float kRunawayWindowS = 0.1f;
 constexpr float kRunawayGrowthRad = 0.1f;
 constexpr float kStallS = 2.0f;
+
+// The last open-loop step (DIAG): ticks == 0 until the first.
+struct StepOutcome {
+  uint8_t status = 0;  // protocol enum result_status
+  uint32_t ticks = 0;
+  int32_t q1_start_q16 = 0;
+  int32_t q1_end_q16 = 0;
+};
 
 struct EpisodeResult {
   uint8_t status = 0;
@@ -147,6 +164,13 @@ class Controller {
   CommandReply clear_faults(uint32_t mask);
   CommandReply apply_config(const Config& cfg, const ControlFx& fx);  // BUSY while moving
   CommandReply calib_run();
+  // A constant effort u_q8 for `ticks` ticks (>= 1), PIDF off (the caller checked the bounds:
+  // SPEC OPEN_LOOP_STEP). FAULT_ACTIVE with any fault latched, BUSY outside IDLE.
+  CommandReply open_loop_step(int32_t u_q8, uint32_t ticks);
+  const StepOutcome& step_outcome() const { return step_; }
+  // The board's q1 jumped by design (a new calibration table re-zeroes it): the runaway checks
+  // begin afresh, so the jump is not counted as travel.
+  void q1_restarted();
   void host_frame_received() { last_rx_tick_ = tick_count_; }
   // The result of that episode while it is kept: *n is its number for posted_result().
   bool result_number(uint32_t episode_id, uint32_t* n) const;
@@ -229,6 +253,8 @@ class Controller {
   [[gnu::always_inline]] inline void check_limits(int32_t y_q16, int32_t error_q16);
   [[gnu::always_inline]] inline void check_runaway(int32_t y_q16, const PidfOut& o);
   [[gnu::always_inline]] inline void advance_timeline();
+  [[gnu::always_inline]] inline void check_velocity(int32_t y_q16);
+  void step_tick(bool enc_ok, int32_t y_q16);  // the tick in STEPPING (not the hot path)
 
   Board* board_;
   float rate_hz_;
@@ -277,8 +303,13 @@ class Controller {
   uint32_t stall_ticks_ = 0;            // ticks saturated in a row (rest-ward states)
   int32_t saturated_start_error_q16_ = 0;  // |e| when the window began
   int32_t saturated_mid_error_q16_ = 0;    // |e| half-way through it
+  uint32_t velocity_ticks_ = 0;          // ticks into the velocity window (0: none begun)
+  int32_t velocity_start_q16_ = 0;       // q1 when it began
   bool calib_done_pending_ = false;
   CalibOutcome calib_outcome_{};
+  StepOutcome step_;                     // the running or last open-loop step
+  int32_t step_u_q8_ = 0;
+  uint32_t step_ticks_total_ = 0;
 
   uint32_t tick_count_ = 0;
   uint32_t last_rx_tick_ = 0;

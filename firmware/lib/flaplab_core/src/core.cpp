@@ -219,6 +219,8 @@ void Core::execute(const pr::FrameView& f) {
     case pr::MsgType::CLEAR_FAULTS: return on_clear_faults(decoded<pr::ClearFaults>(f));
     case pr::MsgType::CALIB_RUN: return reply_command(locked(&Controller::calib_run));
     case pr::MsgType::GET_STATUS: return on_get_status();
+    case pr::MsgType::GET_DIAG: return on_get_diag();
+    case pr::MsgType::OPEN_LOOP_STEP: return on_open_loop_step(decoded<pr::OpenLoopStep>(f));
     case pr::MsgType::GET_RESULT: return on_get_result(decoded<pr::GetResult>(f));
     case pr::MsgType::CALIB_READ: return on_calib_read(decoded<pr::CalibRead>(f));
     case pr::MsgType::CALIB_WRITE: return on_calib_write(decoded<pr::CalibWrite>(f));
@@ -354,6 +356,62 @@ void Core::on_get_status() {
   reply(s);
 }
 
+void Core::on_get_diag() {
+  constexpr uint8_t kDiagHasClock = 0x01, kDiagHasEncoder = 0x02;
+  pr::Diag d;
+  d.re_seq = cmd_seq_;
+  d.flags = 0;
+  uint32_t us = 0;
+  int32_t q1 = 0;
+  StepOutcome step;
+  bool have_clock;
+  {
+    Lock lock(board_);  // the tick count and the clock at one moment
+    d.tick_count = ctl_.tick_count();
+    have_clock = board_.clock_us(&us);
+    q1 = ctl_.last().q1_q16;
+    step = ctl_.step_outcome();
+  }
+  if (have_clock) d.flags |= kDiagHasClock;
+  d.clock_us = us;
+  uint16_t diag = 0;
+  if (board_.encoder_diagnostics(&diag)) d.flags |= kDiagHasEncoder;
+  d.encoder_diag = diag;
+  d.reserved = 0;
+  d.q1_rad = q16(q1);
+  d.step_status = static_cast<pr::ResultStatus>(step.status);
+  d.step_ticks = step.ticks;
+  d.step_q1_start_rad = q16(step.q1_start_q16);
+  d.step_q1_end_rad = q16(step.q1_end_q16);
+  reply(d);
+}
+
+void Core::on_open_loop_step(const pr::OpenLoopStep& m) {
+  const float limit = ctl_.config().effort_limit_counts < static_cast<float>(pr::OPEN_LOOP_EFFORT_MAX_COUNTS)
+                          ? ctl_.config().effort_limit_counts
+                          : static_cast<float>(pr::OPEN_LOOP_EFFORT_MAX_COUNTS);
+  if (!isfinite(m.effort_counts)) {
+    reply_nack(nack::NOT_FINITE, 0);
+    return;
+  }
+  if (!(fabsf(m.effort_counts) <= limit)) {
+    reply_nack(nack::BAD_VALUE, 0, m.effort_counts);
+    return;
+  }
+  if (m.duration_ms < 1 || m.duration_ms > pr::OPEN_LOOP_DURATION_MAX_MS) {
+    reply_nack(nack::BAD_VALUE, 1, static_cast<float>(m.duration_ms));
+    return;
+  }
+  const int32_t u_q8 = static_cast<int32_t>(lroundf(m.effort_counts * config_scale::effort_limit_counts));
+  const float ticks = static_cast<float>(m.duration_ms) * info_.limits.loop_rate_hz * 0.001f + 0.5f;
+  CommandReply r;
+  {
+    Lock lock(board_);
+    r = ctl_.open_loop_step(u_q8, ticks < 1.0f ? 1u : static_cast<uint32_t>(ticks));
+  }
+  reply_command(r);
+}
+
 void Core::on_get_result(const pr::GetResult& m) {
   EpisodeResult r;
   uint32_t n = 0;
@@ -446,6 +504,7 @@ void Core::on_calib_write(const pr::CalibWrite& m) {
   {
     Lock lock(board_);
     clear_no_calibration();
+    ctl_.q1_restarted();  // the board re-zeroes q1 with a new table
   }
   reply_ack(false);
 }

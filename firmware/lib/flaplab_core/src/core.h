@@ -13,7 +13,7 @@
 //
 // Duplicates (SPEC 5): the seq and CRC of the last executed command and its reply are kept; the
 // same frame again is not executed, the reply is re-sent (ACK with flags bit0) as a new frame.
-// Queries (is_query: GET_INFO, PING, GET_CONFIG, GET_STATUS, GET_RESULT, CALIB_READ) change
+// Queries (is_query: GET_INFO, PING, GET_CONFIG, GET_STATUS, GET_RESULT, CALIB_READ, GET_DIAG) change
 // nothing and are answered afresh when retried, so no stale data reply is ever re-sent.
 // Back-pressure (poll): commands are read only while their replies fit the tx buffer, the boot
 // HELLO goes first, so every command gets exactly one reply and none is dropped.
@@ -88,6 +88,7 @@ class Core {
       case protocol::MsgType::GET_STATUS:
       case protocol::MsgType::GET_RESULT:
       case protocol::MsgType::CALIB_READ:
+      case protocol::MsgType::GET_DIAG:
         return true;
       default:
         return false;
@@ -111,6 +112,8 @@ class Core {
   void on_load_trajectory(const protocol::LoadTrajectory& m);
   void on_clear_faults(const protocol::ClearFaults& m);
   void on_get_status();
+  void on_get_diag();
+  void on_open_loop_step(const protocol::OpenLoopStep& m);
   void on_get_result(const protocol::GetResult& m);
   void on_calib_read(const protocol::CalibRead& m);
   void on_calib_write(const protocol::CalibWrite& m);

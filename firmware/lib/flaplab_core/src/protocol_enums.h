@@ -24,7 +24,11 @@ namespace state {
 #define FLAPLAB_STATE(name) constexpr uint8_t name = static_cast<uint8_t>(protocol::State::name);
 FLAPLAB_STATE(IDLE) FLAPLAB_STATE(BLEND) FLAPLAB_STATE(SETTLE) FLAPLAB_STATE(RECORD)
 FLAPLAB_STATE(HOLD) FLAPLAB_STATE(STOPPING) FLAPLAB_STATE(FAULT) FLAPLAB_STATE(CALIBRATING)
+FLAPLAB_STATE(STEPPING)
 #undef FLAPLAB_STATE
+// Controller::tick() tells the rare states (the board drives, or a bounded step) from the rest
+// with one compare: they are the highest (keep them last in messages.toml).
+static_assert(CALIBRATING + 1 == STEPPING, "CALIBRATING and STEPPING are the last states");
 }  // namespace state
 
 namespace fault {  // masks of the sticky fault word

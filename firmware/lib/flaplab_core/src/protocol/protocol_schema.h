@@ -86,6 +86,9 @@
 #ifdef DEBUG
 #error "macro DEBUG collides with a flaplab protocol enumerator; #undef it before protocol_schema.h"
 #endif
+#ifdef DIAG
+#error "macro DIAG collides with a flaplab protocol enumerator; #undef it before protocol_schema.h"
+#endif
 #ifdef DIRECTION
 #error "macro DIRECTION collides with a flaplab protocol enumerator; #undef it before protocol_schema.h"
 #endif
@@ -118,6 +121,9 @@
 #endif
 #ifdef GET_CONFIG
 #error "macro GET_CONFIG collides with a flaplab protocol enumerator; #undef it before protocol_schema.h"
+#endif
+#ifdef GET_DIAG
+#error "macro GET_DIAG collides with a flaplab protocol enumerator; #undef it before protocol_schema.h"
 #endif
 #ifdef GET_INFO
 #error "macro GET_INFO collides with a flaplab protocol enumerator; #undef it before protocol_schema.h"
@@ -173,6 +179,9 @@
 #ifdef OK
 #error "macro OK collides with a flaplab protocol enumerator; #undef it before protocol_schema.h"
 #endif
+#ifdef OPEN_LOOP_STEP
+#error "macro OPEN_LOOP_STEP collides with a flaplab protocol enumerator; #undef it before protocol_schema.h"
+#endif
 #ifdef PING
 #error "macro PING collides with a flaplab protocol enumerator; #undef it before protocol_schema.h"
 #endif
@@ -212,6 +221,9 @@
 #ifdef STATUS
 #error "macro STATUS collides with a flaplab protocol enumerator; #undef it before protocol_schema.h"
 #endif
+#ifdef STEPPING
+#error "macro STEPPING collides with a flaplab protocol enumerator; #undef it before protocol_schema.h"
+#endif
 #ifdef STOP
 #error "macro STOP collides with a flaplab protocol enumerator; #undef it before protocol_schema.h"
 #endif
@@ -242,8 +254,8 @@
 
 namespace flaplab::protocol {
 
-constexpr uint8_t PROTOCOL_VERSION = 1;
-constexpr uint32_t SCHEMA_HASH = 0xC78A95ABu;  // CRC-32 of the canonical schema (SPEC.md)
+constexpr uint8_t PROTOCOL_VERSION = 2;
+constexpr uint32_t SCHEMA_HASH = 0x166B3737u;  // CRC-32 of the canonical schema (SPEC.md)
 constexpr size_t MAX_PAYLOAD = 200;  // payload bytes per frame
 
 constexpr uint32_t MAX_HARMONICS = 8u;
@@ -257,6 +269,8 @@ constexpr uint32_t LOG_MAX_TEXT = 96u;
 constexpr uint32_t UNRECORDED_HALF_PERIODS_MAX = 8u;
 constexpr uint32_t RECORDED_PERIODS_MIN = 1u;
 constexpr uint32_t RECORDED_PERIODS_MAX = 8u;
+constexpr uint32_t OPEN_LOOP_EFFORT_MAX_COUNTS = 30u;
+constexpr uint32_t OPEN_LOOP_DURATION_MAX_MS = 500u;
 
 // What the device units are (messages.toml [units]; not on the wire).
 constexpr float AMPS_PER_COUNT = 0.0086f;
@@ -278,6 +292,7 @@ enum class MsgType : uint8_t {
   LOG = 0x0A,
   CALIB_DATA = 0x0B,
   CALIB_DONE = 0x0C,
+  DIAG = 0x0D,
   GET_INFO = 0x10,
   PING = 0x11,
   GET_CONFIG = 0x12,
@@ -289,6 +304,8 @@ enum class MsgType : uint8_t {
   CLEAR_FAULTS = 0x18,
   GET_STATUS = 0x19,
   GET_RESULT = 0x1A,
+  GET_DIAG = 0x1B,
+  OPEN_LOOP_STEP = 0x1C,
   CALIB_RUN = 0x20,
   CALIB_READ = 0x21,
   CALIB_WRITE = 0x22,
@@ -315,6 +332,7 @@ enum class State : uint8_t {
   STOPPING = 5,
   FAULT = 6,
   CALIBRATING = 7,
+  STEPPING = 8,
 };
 inline const char* to_string(State v) {
   switch (v) {
@@ -326,6 +344,7 @@ inline const char* to_string(State v) {
     case State::STOPPING: return "STOPPING";
     case State::FAULT: return "FAULT";
     case State::CALIBRATING: return "CALIBRATING";
+    case State::STEPPING: return "STEPPING";
   }
   return nullptr;  // a value with no name
 }
@@ -691,13 +710,13 @@ inline void for_each_field(const Pong& m, F&& f) {
   f("uptime_ms", m.uptime_ms);
 }
 
-// CONFIG (0x05), sent by the device; 54 payload bytes.
+// CONFIG (0x05), sent by the device; 58 payload bytes.
 // Reply to GET_CONFIG: re_seq, then the device config (the [[config]] fields, as in SET_CONFIG).
 struct Config {
   static constexpr MsgType TYPE = MsgType::CONFIG;
   static constexpr Sender SENDER = Sender::DEVICE;
-  static constexpr size_t FIXED_BYTES = 54;
-  static constexpr size_t MAX_BYTES = 54;
+  static constexpr size_t FIXED_BYTES = 58;
+  static constexpr size_t MAX_BYTES = 58;
   uint16_t re_seq = 0;
   float kp_counts_per_rad = 0;  // proportional gain
   float ki_counts_per_rad_s = 0;  // integral gain
@@ -713,9 +732,10 @@ struct Config {
   float blend_s = 0;  // BLEND and rest-blend length (ControlFx blend_ticks = round(blend_s * rate), >= 1)
   uint16_t watchdog_ms = 0;  // WATCHDOG fault after this long without a valid frame while moving
   uint16_t telemetry_decimation = 0;  // one TELEMETRY per this many RECORD ticks (65: 100 Hz at 6.5 kHz); 0: off
+  float runaway_velocity_rad_s = 0;  // RUNAWAY when q1 moves faster than this (over 10 ms) with the reference at rest or in an open-loop step (ControlFx runaway_travel_q16)
 };
 inline bool pack(const Config& m, uint8_t* out, size_t cap, size_t& len) {
-  if (cap < 54u) return false;
+  if (cap < 58u) return false;
   wire::put_u16(out + 0, m.re_seq);
   wire::put_f32(out + 2, m.kp_counts_per_rad);
   wire::put_f32(out + 6, m.ki_counts_per_rad_s);
@@ -731,11 +751,12 @@ inline bool pack(const Config& m, uint8_t* out, size_t cap, size_t& len) {
   wire::put_f32(out + 46, m.blend_s);
   wire::put_u16(out + 50, m.watchdog_ms);
   wire::put_u16(out + 52, m.telemetry_decimation);
-  len = 54u;
+  wire::put_f32(out + 54, m.runaway_velocity_rad_s);
+  len = 58u;
   return true;
 }
 inline bool unpack(const uint8_t* in, size_t len, Config& m) {
-  if (len != 54u) return false;
+  if (len != 58u) return false;
   m.re_seq = wire::get_u16(in + 0);
   m.kp_counts_per_rad = wire::get_f32(in + 2);
   m.ki_counts_per_rad_s = wire::get_f32(in + 6);
@@ -751,6 +772,7 @@ inline bool unpack(const uint8_t* in, size_t len, Config& m) {
   m.blend_s = wire::get_f32(in + 46);
   m.watchdog_ms = wire::get_u16(in + 50);
   m.telemetry_decimation = wire::get_u16(in + 52);
+  m.runaway_velocity_rad_s = wire::get_f32(in + 54);
   return true;
 }
 template <class F>
@@ -770,6 +792,7 @@ inline void for_each_field(Config& m, F&& f) {
   f("blend_s", m.blend_s);
   f("watchdog_ms", m.watchdog_ms);
   f("telemetry_decimation", m.telemetry_decimation);
+  f("runaway_velocity_rad_s", m.runaway_velocity_rad_s);
 }
 template <class F>
 inline void for_each_field(const Config& m, F&& f) {
@@ -788,6 +811,7 @@ inline void for_each_field(const Config& m, F&& f) {
   f("blend_s", m.blend_s);
   f("watchdog_ms", m.watchdog_ms);
   f("telemetry_decimation", m.telemetry_decimation);
+  f("runaway_velocity_rad_s", m.runaway_velocity_rad_s);
 }
 
 // STATUS (0x06), sent by the device; 48 payload bytes.
@@ -1199,6 +1223,86 @@ inline void for_each_field(const CalibDone& m, F&& f) {
   f("detail_value", m.detail_value);
 }
 
+// DIAG (0x0D), sent by the device; 32 payload bytes.
+// Reply to GET_DIAG: what a bring-up check needs (flaplab doctor). The measured loop rate is
+// (tick_count_2 - tick_count_1) / (clock_us_2 - clock_us_1) * 1e6 from two replies (u32 differences).
+struct Diag {
+  static constexpr MsgType TYPE = MsgType::DIAG;
+  static constexpr Sender SENDER = Sender::DEVICE;
+  static constexpr size_t FIXED_BYTES = 32;
+  static constexpr size_t MAX_BYTES = 32;
+  uint16_t re_seq = 0;
+  uint8_t flags = 0;  // bit0: clock_us is the board's own clock; bit1: encoder_diag is the encoder's diagnostics register
+  ResultStatus step_status = ResultStatus::COMPLETE;  // how the last open-loop step ended (COMPLETE: its whole duration; ABORTED: STOP or ESTOP; FAULTED: a fault cut it); valid when step_ticks > 0
+  uint32_t tick_count = 0;  // control ticks since boot, read at the same moment as clock_us
+  uint32_t clock_us = 0;  // the board's free-running microsecond clock (wraps), independent of the control tick's timer
+  uint16_t encoder_diag = 0;  // AS5047 DIAAGC as last read: bit 11 MAGL (magnet too weak), 10 MAGH (too strong), 9 COF (CORDIC overflow), 8 LF (offset loop ready), 7..0 AGC (0 strong .. 255 weak field)
+  uint16_t reserved = 0;
+  float q1_rad = 0;  // q1 as the last tick read it
+  uint32_t step_ticks = 0;  // ticks the last open-loop step drove (0: none since boot)
+  float step_q1_start_rad = 0;  // q1 at the step's first tick
+  float step_q1_end_rad = 0;  // q1 at the step's last tick
+};
+inline bool pack(const Diag& m, uint8_t* out, size_t cap, size_t& len) {
+  if (cap < 32u) return false;
+  wire::put_u16(out + 0, m.re_seq);
+  wire::put_u8(out + 2, m.flags);
+  wire::put_u8(out + 3, static_cast<uint8_t>(m.step_status));
+  wire::put_u32(out + 4, m.tick_count);
+  wire::put_u32(out + 8, m.clock_us);
+  wire::put_u16(out + 12, m.encoder_diag);
+  wire::put_u16(out + 14, m.reserved);
+  wire::put_f32(out + 16, m.q1_rad);
+  wire::put_u32(out + 20, m.step_ticks);
+  wire::put_f32(out + 24, m.step_q1_start_rad);
+  wire::put_f32(out + 28, m.step_q1_end_rad);
+  len = 32u;
+  return true;
+}
+inline bool unpack(const uint8_t* in, size_t len, Diag& m) {
+  if (len != 32u) return false;
+  m.re_seq = wire::get_u16(in + 0);
+  m.flags = wire::get_u8(in + 2);
+  m.step_status = static_cast<ResultStatus>(wire::get_u8(in + 3));
+  m.tick_count = wire::get_u32(in + 4);
+  m.clock_us = wire::get_u32(in + 8);
+  m.encoder_diag = wire::get_u16(in + 12);
+  m.reserved = wire::get_u16(in + 14);
+  m.q1_rad = wire::get_f32(in + 16);
+  m.step_ticks = wire::get_u32(in + 20);
+  m.step_q1_start_rad = wire::get_f32(in + 24);
+  m.step_q1_end_rad = wire::get_f32(in + 28);
+  return true;
+}
+template <class F>
+inline void for_each_field(Diag& m, F&& f) {
+  f("re_seq", m.re_seq);
+  f("flags", m.flags);
+  f("step_status", m.step_status);
+  f("tick_count", m.tick_count);
+  f("clock_us", m.clock_us);
+  f("encoder_diag", m.encoder_diag);
+  f("reserved", m.reserved);
+  f("q1_rad", m.q1_rad);
+  f("step_ticks", m.step_ticks);
+  f("step_q1_start_rad", m.step_q1_start_rad);
+  f("step_q1_end_rad", m.step_q1_end_rad);
+}
+template <class F>
+inline void for_each_field(const Diag& m, F&& f) {
+  f("re_seq", m.re_seq);
+  f("flags", m.flags);
+  f("step_status", m.step_status);
+  f("tick_count", m.tick_count);
+  f("clock_us", m.clock_us);
+  f("encoder_diag", m.encoder_diag);
+  f("reserved", m.reserved);
+  f("q1_rad", m.q1_rad);
+  f("step_ticks", m.step_ticks);
+  f("step_q1_start_rad", m.step_q1_start_rad);
+  f("step_q1_end_rad", m.step_q1_end_rad);
+}
+
 // GET_INFO (0x10), sent by the host, answered by HELLO; 0 payload bytes.
 struct GetInfo {
   static constexpr MsgType TYPE = MsgType::GET_INFO;
@@ -1287,13 +1391,13 @@ inline void for_each_field(const GetConfig& m, F&& f) {
   (void)f;
 }
 
-// SET_CONFIG (0x13), sent by the host, answered by ACK; 52 payload bytes.
+// SET_CONFIG (0x13), sent by the host, answered by ACK; 56 payload bytes.
 // The whole device config (the [[config]] fields); BAD_VALUE names the first field out of its range.
 struct SetConfig {
   static constexpr MsgType TYPE = MsgType::SET_CONFIG;
   static constexpr Sender SENDER = Sender::HOST;
-  static constexpr size_t FIXED_BYTES = 52;
-  static constexpr size_t MAX_BYTES = 52;
+  static constexpr size_t FIXED_BYTES = 56;
+  static constexpr size_t MAX_BYTES = 56;
   float kp_counts_per_rad = 0;  // proportional gain
   float ki_counts_per_rad_s = 0;  // integral gain
   float kd_counts_s_per_rad = 0;  // derivative gain, on the measurement
@@ -1308,9 +1412,10 @@ struct SetConfig {
   float blend_s = 0;  // BLEND and rest-blend length (ControlFx blend_ticks = round(blend_s * rate), >= 1)
   uint16_t watchdog_ms = 0;  // WATCHDOG fault after this long without a valid frame while moving
   uint16_t telemetry_decimation = 0;  // one TELEMETRY per this many RECORD ticks (65: 100 Hz at 6.5 kHz); 0: off
+  float runaway_velocity_rad_s = 0;  // RUNAWAY when q1 moves faster than this (over 10 ms) with the reference at rest or in an open-loop step (ControlFx runaway_travel_q16)
 };
 inline bool pack(const SetConfig& m, uint8_t* out, size_t cap, size_t& len) {
-  if (cap < 52u) return false;
+  if (cap < 56u) return false;
   wire::put_f32(out + 0, m.kp_counts_per_rad);
   wire::put_f32(out + 4, m.ki_counts_per_rad_s);
   wire::put_f32(out + 8, m.kd_counts_s_per_rad);
@@ -1325,11 +1430,12 @@ inline bool pack(const SetConfig& m, uint8_t* out, size_t cap, size_t& len) {
   wire::put_f32(out + 44, m.blend_s);
   wire::put_u16(out + 48, m.watchdog_ms);
   wire::put_u16(out + 50, m.telemetry_decimation);
-  len = 52u;
+  wire::put_f32(out + 52, m.runaway_velocity_rad_s);
+  len = 56u;
   return true;
 }
 inline bool unpack(const uint8_t* in, size_t len, SetConfig& m) {
-  if (len != 52u) return false;
+  if (len != 56u) return false;
   m.kp_counts_per_rad = wire::get_f32(in + 0);
   m.ki_counts_per_rad_s = wire::get_f32(in + 4);
   m.kd_counts_s_per_rad = wire::get_f32(in + 8);
@@ -1344,6 +1450,7 @@ inline bool unpack(const uint8_t* in, size_t len, SetConfig& m) {
   m.blend_s = wire::get_f32(in + 44);
   m.watchdog_ms = wire::get_u16(in + 48);
   m.telemetry_decimation = wire::get_u16(in + 50);
+  m.runaway_velocity_rad_s = wire::get_f32(in + 52);
   return true;
 }
 template <class F>
@@ -1362,6 +1469,7 @@ inline void for_each_field(SetConfig& m, F&& f) {
   f("blend_s", m.blend_s);
   f("watchdog_ms", m.watchdog_ms);
   f("telemetry_decimation", m.telemetry_decimation);
+  f("runaway_velocity_rad_s", m.runaway_velocity_rad_s);
 }
 template <class F>
 inline void for_each_field(const SetConfig& m, F&& f) {
@@ -1379,6 +1487,7 @@ inline void for_each_field(const SetConfig& m, F&& f) {
   f("blend_s", m.blend_s);
   f("watchdog_ms", m.watchdog_ms);
   f("telemetry_decimation", m.telemetry_decimation);
+  f("runaway_velocity_rad_s", m.runaway_velocity_rad_s);
 }
 
 // LOAD_TRAJECTORY (0x14), sent by the host, answered by ACK; 148 payload bytes.
@@ -1617,6 +1726,75 @@ inline void for_each_field(const GetResult& m, F&& f) {
   f("episode_id", m.episode_id);
 }
 
+// GET_DIAG (0x1B), sent by the host, answered by DIAG; 0 payload bytes.
+struct GetDiag {
+  static constexpr MsgType TYPE = MsgType::GET_DIAG;
+  static constexpr Sender SENDER = Sender::HOST;
+  static constexpr size_t FIXED_BYTES = 0;
+  static constexpr size_t MAX_BYTES = 0;
+};
+inline bool pack(const GetDiag& m, uint8_t* out, size_t cap, size_t& len) {
+  (void)m;
+  (void)out;
+  (void)cap;
+  len = 0;
+  return true;
+}
+inline bool unpack(const uint8_t* in, size_t len, GetDiag& m) {
+  (void)in;
+  (void)m;
+  return len == 0;
+}
+template <class F>
+inline void for_each_field(GetDiag& m, F&& f) {
+  (void)m;
+  (void)f;
+}
+template <class F>
+inline void for_each_field(const GetDiag& m, F&& f) {
+  (void)m;
+  (void)f;
+}
+
+// OPEN_LOOP_STEP (0x1C), sent by the host, answered by ACK; 6 payload bytes.
+// A bounded open-loop effort step (bring-up: which way the motor turns q1). The PIDF is off: the
+// board drives effort_counts (commutated as any effort) for duration_ms in state STEPPING, then the
+// device is IDLE holding rest again. Only in IDLE with no fault latched (BUSY, FAULT_ACTIVE);
+// |effort_counts| <= OPEN_LOOP_EFFORT_MAX_COUNTS and <= effort_limit_counts, duration_ms in
+// [1, OPEN_LOOP_DURATION_MAX_MS] (BAD_VALUE, detail_index 0 / 1). Any fault cuts the effort at once;
+// STOP ends the step. Its outcome: DIAG's step fields.
+struct OpenLoopStep {
+  static constexpr MsgType TYPE = MsgType::OPEN_LOOP_STEP;
+  static constexpr Sender SENDER = Sender::HOST;
+  static constexpr size_t FIXED_BYTES = 6;
+  static constexpr size_t MAX_BYTES = 6;
+  float effort_counts = 0;  // the constant q1 effort, signed (positive pushes q1 positive)
+  uint16_t duration_ms = 0;
+};
+inline bool pack(const OpenLoopStep& m, uint8_t* out, size_t cap, size_t& len) {
+  if (cap < 6u) return false;
+  wire::put_f32(out + 0, m.effort_counts);
+  wire::put_u16(out + 4, m.duration_ms);
+  len = 6u;
+  return true;
+}
+inline bool unpack(const uint8_t* in, size_t len, OpenLoopStep& m) {
+  if (len != 6u) return false;
+  m.effort_counts = wire::get_f32(in + 0);
+  m.duration_ms = wire::get_u16(in + 4);
+  return true;
+}
+template <class F>
+inline void for_each_field(OpenLoopStep& m, F&& f) {
+  f("effort_counts", m.effort_counts);
+  f("duration_ms", m.duration_ms);
+}
+template <class F>
+inline void for_each_field(const OpenLoopStep& m, F&& f) {
+  f("effort_counts", m.effort_counts);
+  f("duration_ms", m.duration_ms);
+}
+
 // CALIB_RUN (0x20), sent by the host, answered by ACK; 0 payload bytes.
 struct CalibRun {
   static constexpr MsgType TYPE = MsgType::CALIB_RUN;
@@ -1725,12 +1903,12 @@ struct MessageInfo {
   const char* name;
 };
 
-inline constexpr MessageInfo MESSAGES[26] = {
+inline constexpr MessageInfo MESSAGES[29] = {
     {MsgType::HELLO, Sender::DEVICE, 40, 40, "HELLO"},
     {MsgType::ACK, Sender::DEVICE, 4, 4, "ACK"},
     {MsgType::NACK, Sender::DEVICE, 10, 10, "NACK"},
     {MsgType::PONG, Sender::DEVICE, 10, 10, "PONG"},
-    {MsgType::CONFIG, Sender::DEVICE, 54, 54, "CONFIG"},
+    {MsgType::CONFIG, Sender::DEVICE, 58, 58, "CONFIG"},
     {MsgType::STATUS, Sender::DEVICE, 48, 48, "STATUS"},
     {MsgType::TELEMETRY, Sender::DEVICE, 24, 24, "TELEMETRY"},
     {MsgType::EPISODE_RESULT, Sender::DEVICE, 60, 60, "EPISODE_RESULT"},
@@ -1738,10 +1916,11 @@ inline constexpr MessageInfo MESSAGES[26] = {
     {MsgType::LOG, Sender::DEVICE, 1, 97, "LOG"},
     {MsgType::CALIB_DATA, Sender::DEVICE, 6, 38, "CALIB_DATA"},
     {MsgType::CALIB_DONE, Sender::DEVICE, 7, 7, "CALIB_DONE"},
+    {MsgType::DIAG, Sender::DEVICE, 32, 32, "DIAG"},
     {MsgType::GET_INFO, Sender::HOST, 0, 0, "GET_INFO"},
     {MsgType::PING, Sender::HOST, 4, 4, "PING"},
     {MsgType::GET_CONFIG, Sender::HOST, 0, 0, "GET_CONFIG"},
-    {MsgType::SET_CONFIG, Sender::HOST, 52, 52, "SET_CONFIG"},
+    {MsgType::SET_CONFIG, Sender::HOST, 56, 56, "SET_CONFIG"},
     {MsgType::LOAD_TRAJECTORY, Sender::HOST, 148, 148, "LOAD_TRAJECTORY"},
     {MsgType::START, Sender::HOST, 0, 0, "START"},
     {MsgType::STOP, Sender::HOST, 0, 0, "STOP"},
@@ -1749,6 +1928,8 @@ inline constexpr MessageInfo MESSAGES[26] = {
     {MsgType::CLEAR_FAULTS, Sender::HOST, 4, 4, "CLEAR_FAULTS"},
     {MsgType::GET_STATUS, Sender::HOST, 0, 0, "GET_STATUS"},
     {MsgType::GET_RESULT, Sender::HOST, 4, 4, "GET_RESULT"},
+    {MsgType::GET_DIAG, Sender::HOST, 0, 0, "GET_DIAG"},
+    {MsgType::OPEN_LOOP_STEP, Sender::HOST, 6, 6, "OPEN_LOOP_STEP"},
     {MsgType::CALIB_RUN, Sender::HOST, 0, 0, "CALIB_RUN"},
     {MsgType::CALIB_READ, Sender::HOST, 2, 2, "CALIB_READ"},
     {MsgType::CALIB_WRITE, Sender::HOST, 4, 36, "CALIB_WRITE"},
@@ -1777,6 +1958,7 @@ inline const MessageInfo* find_message(uint8_t type) {
   X(Log, LOG) \
   X(CalibData, CALIB_DATA) \
   X(CalibDone, CALIB_DONE) \
+  X(Diag, DIAG) \
   X(GetInfo, GET_INFO) \
   X(Ping, PING) \
   X(GetConfig, GET_CONFIG) \
@@ -1788,6 +1970,8 @@ inline const MessageInfo* find_message(uint8_t type) {
   X(ClearFaults, CLEAR_FAULTS) \
   X(GetStatus, GET_STATUS) \
   X(GetResult, GET_RESULT) \
+  X(GetDiag, GET_DIAG) \
+  X(OpenLoopStep, OPEN_LOOP_STEP) \
   X(CalibRun, CALIB_RUN) \
   X(CalibRead, CALIB_READ) \
   X(CalibWrite, CALIB_WRITE)
