@@ -8,7 +8,10 @@ import argparse
 from ..doctor import diagnose
 from ..link import Link
 
-HELP = "check a new board step by step: versions, calibration, encoder, direction, gravity, servo"
+HELP = (
+    "check a new board step by step: versions, loop rate, encoder, calibration, direction, "
+    "gravity, servo"
+)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
