@@ -13,7 +13,9 @@ run, one process, one core. The port delivers in batches (sil://?deliver=batch, 
 train --rig sil` opens it): a read that waits returns at its timeout (the link's next keepalive)
 with everything that arrived, so the link decodes several frames per read instead of one;
 sil_realtime_factor_cpu_first is the same run over the default port (every read returns at the
-tick of its first byte), for comparison.
+tick of its first byte), for comparison; sil_realtime_factor_cpu_watchdog_10s the same run with
+the floor's config (watchdog_ms 10000: the link's keepalive PINGs every 1.25 s instead of every
+62.5 ms of the default 500 ms watchdog; the floor replays none).
 
 peer_scipy_realtime_factor: the report's way in the same run: one episode of the same kind with
 scipy's ODE integrator (solve_ivp RK45, rtol 1e-6) and the continuous PIDF + gravity
@@ -88,12 +90,20 @@ def trajectories(n: int, seed: int, frequency_hz: float):
         )
 
 
-def bench_sil(episodes: int, frequency_hz: float, seed: int, deliver: str = "batch") -> dict:
+def bench_sil(
+    episodes: int,
+    frequency_hz: float,
+    seed: int,
+    deliver: str = "batch",
+    watchdog_ms: int | None = None,
+) -> dict:
     link = Link.open(f"sil://?seed={seed}&noise=1&deliver={deliver}")
     port = link.port
     cfg = link.request(P.GetConfig())
     values = {k: getattr(cfg, k) for k in P.SetConfig.__dataclass_fields__}
     values.update(rig.matched_gains())
+    if watchdog_ms is not None:
+        values["watchdog_ms"] = watchdog_ms
     link.request(P.SetConfig(**values))
     trajs = list(trajectories(episodes, seed, frequency_hz))
     sim0, wall0, cpu0 = port.clock(), time.perf_counter(), time.process_time()
@@ -382,6 +392,13 @@ def main(argv=None) -> int:
         ),
         key=lambda r: r["cpu_s"],
     )
+    quiet = min(
+        (
+            bench_sil(args.episodes, args.frequency_hz, args.seed, watchdog_ms=10000)
+            for _ in range(args.repeats)
+        ),
+        key=lambda r: r["cpu_s"],
+    )
     best_wall = min(r["wall_s"] for r in runs)
     ns_tick = bench_idle_ticks(10.0)
     config = link_config(args.seed)
@@ -408,6 +425,9 @@ def main(argv=None) -> int:
         "sil_realtime_factor_cpu": round(sil_cpu, 1),
         # the same over the port that returns every read at its first byte (deliver=first)
         "sil_realtime_factor_cpu_first": round(first["sim_s"] / first["cpu_s"], 1),
+        # the same with the floor's config, watchdog_ms 10000: keepalives every 1.25 s instead of
+        # every 62.5 ms (the floor replays no keepalive; this is what they cost the link)
+        "sil_realtime_factor_cpu_watchdog_10s": round(quiet["sim_s"] / quiet["cpu_s"], 1),
         # the core's tick alone + the plant step alone, each in a tight native loop, CPU time
         "sil_floor_realtime_factor": round(floor["floor_realtime_factor"], 1),
         # the C++ lockstep (core + plant cfunc) on the same episodes without the link, CPU time
@@ -461,6 +481,11 @@ def main(argv=None) -> int:
     print(
         f"sil_realtime_factor_cpu_first {out['sil_realtime_factor_cpu_first']}  (the same over "
         "sil://?deliver=first: every read returns at its first byte)"
+    )
+    print(
+        f"sil_realtime_factor_cpu_watchdog_10s {out['sil_realtime_factor_cpu_watchdog_10s']}  "
+        f"(the same with watchdog_ms 10000, the floor's: {quiet['link_keepalives']} keepalives "
+        f"instead of {sil['link_keepalives']})"
     )
     print(
         f"sil_floor_realtime_factor {out['sil_floor_realtime_factor']}  (core tick "
