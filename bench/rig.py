@@ -13,10 +13,12 @@ queue and chained, so the rig goes from one motion to the next (flaplab.train._l
 rig_utilisation = the time the rig spends in episodes (BLEND + SETTLE + RECORD: the device's
 episode_ticks / loop_rate_hz, summed over the executed episodes) / the wall time from the first
 episode's preparation to the last episode's end. HOLD between episodes (the rig waiting for the
-host) and out-of-bounds actions (which never reach the rig) count as idle. --serial also runs
-the same experiment without asking ahead (the host asks, records and loads between episodes
-while the rig holds) and writes its figure as rig_utilisation_serial. It takes real time: about
-4-5 s per episode (each mode). Only this script's keys in bench.json are updated.
+host), out-of-bounds actions (which never reach the rig) and the clearing of faults count as
+idle. ratio_2's exploration faults often (POSITION_LIMIT, RUNAWAY); a run that a lasting fault
+stops is resumed with clear_faults, as an operator would (counted: resumed_after_a_fault).
+--serial also runs the same experiment without asking ahead (the host asks, records and loads
+between episodes while the rig holds) and writes its figure as rig_utilisation_serial. It takes
+real time: about 4-5 s per episode (each mode). Only this script's keys in bench.json are updated.
 
 --efficiency: BO's sample efficiency asking ahead against serially, at equal episode counts
 (asking ahead, BO chooses each point without the running episode's reward: the runs differ by
@@ -39,6 +41,8 @@ from pathlib import Path
 from benchjson import merge_json
 
 ROOT = Path(__file__).resolve().parents[1]
+#: resumes (with --clear-faults) of a run that a lasting fault stopped, before the bench gives up
+MAX_RESUMES = 5
 
 
 def utilisation(records: list[dict]) -> dict:
@@ -68,7 +72,8 @@ def run_on_pty(episodes: int, seed: int, ask_ahead: bool, run_dir: Path) -> dict
     from flaplab.experiments import load_experiment  # noqa: PLC0415 (heavy; loaded only when used)
     from flaplab.optim.bo import BOConfig  # noqa: PLC0415 (heavy; loaded only when used)
     from flaplab.runs import RunDir  # noqa: PLC0415 (heavy; loaded only when used)
-    from flaplab.train import start_run  # noqa: PLC0415 (heavy; loaded only when used)
+    from flaplab.session import RigError  # noqa: PLC0415 (heavy; loaded only when used)
+    from flaplab.train import resume_run, start_run  # noqa: PLC0415 (heavy; loaded only when used)
 
     exp = load_experiment("ratio_2").replace(optimiser="bo", optimiser_config=BOConfig())
     env = dict(os.environ, FLAPLAB_ROOT=str(ROOT))
@@ -84,15 +89,31 @@ def run_on_pty(episodes: int, seed: int, ask_ahead: bool, run_dir: Path) -> dict
             raise SystemExit(f"bench/rig.py: `flaplab sil` did not give a pty ({path!r})")
         shutil.rmtree(run_dir, ignore_errors=True)
         t0 = time.process_time()
-        start_run(
-            exp,
-            rig=path,
-            episodes=episodes,
-            seed=seed,
-            run_dir=run_dir,
-            progress=False,
-            ask_ahead=ask_ahead,
-        )
+        resumes = 0
+        try:
+            start_run(
+                exp,
+                rig=path,
+                episodes=episodes,
+                seed=seed,
+                run_dir=run_dir,
+                progress=False,
+                ask_ahead=ask_ahead,
+            )
+        except RigError as exc:
+            # a fault whose cause outlasted the clearing (a runaway's free swing): as an
+            # operator would, resume with --clear-faults; the time it took counts as idle
+            while True:
+                resumes += 1
+                if resumes > MAX_RESUMES:
+                    raise SystemExit(
+                        f"bench/rig.py: the run stops again and again: {exc}"
+                    ) from None
+                try:
+                    resume_run(run_dir, progress=False, clear_faults=True, log=lambda m: None)
+                    break
+                except RigError as again:
+                    exc = again
         cpu = time.process_time() - t0
     finally:
         server.terminate()
@@ -101,6 +122,7 @@ def run_on_pty(episodes: int, seed: int, ask_ahead: bool, run_dir: Path) -> dict
     out = utilisation(run.episodes)
     run.close()
     out["host_cpu_s"] = round(cpu, 2)
+    out["resumed_after_a_fault"] = resumes
     return out
 
 
