@@ -38,6 +38,7 @@ from .errors import FlaplabError
 from .experiments import Experiment
 from .link import HelloTimeout, LinkTimeout
 from .optim import REGISTRY, AskQueue, Optimiser
+from .optim.base import MAX_AHEAD
 from .paths import runs_dir
 from .rewards import SquareWave
 from .runs import LOCK, RunDir, lock_differences
@@ -127,6 +128,7 @@ class _Prepared:
     submitted: Submitted | None = None
     error: BaseException | None = None  # what submitting it raised (finish() handles it)
     chained: bool = False  # submitted behind the episode before it (chain())
+    behind: _Prepared | None = None  # what chain() put it behind (None once begun)
 
 
 class RigEvaluator:
@@ -167,7 +169,7 @@ class RigEvaluator:
         self.segment_start = segment_start
         self.segment_episodes = experiment.checkpoint_every if is_inprocess_sil(url) else None
         self.hold_faults = 0  # faults latched while the rig held between episodes (cleared)
-        self._queued: _Prepared | None = None  # the action chain() prepared (and queued)
+        self._queued: list[_Prepared] = []  # the actions chain() prepared (and queued), in order
         self._queue_unknown = False  # a chained load was lost: the device's queue is unknown
 
     def before_episode(self, episode: int) -> None:
@@ -184,22 +186,24 @@ class RigEvaluator:
         self,
         records: list[dict[str, Any]],
         say: Callable[[str], None],
-        next_action: np.ndarray | None = None,
+        next_actions: list[np.ndarray] = (),  # type: ignore[assignment]
     ) -> int:
         """Run the recorded episodes of the current segment again on its SIL (nothing recorded,
         nothing told), so the SIL is where the uninterrupted run left it. Each must earn its
         recorded reward bit for bit; returns how many did not (said once: a run recorded by an
         older flaplab or resumed before keyed SILs existed continues, but not bit-identically).
-        A run that asked ahead chained the next episode wherever a record says
-        "next_asked_ahead": so does this (after the last record: `next_action`, left queued for
-        the run loop's next begin())."""
+        A run that asked ahead chained the next episodes as its records say ("next_asked_ahead":
+        how many were asked ahead of each record's tell): so does this (beyond the last record:
+        `next_actions`, the actions asked and not recorded yet, left queued for the run loop's
+        next begin())."""
         differ = 0
+        actions = [np.asarray(r["action"], dtype=np.float64) for r in records]
+        actions += [np.asarray(z, dtype=np.float64) for z in next_actions]
         for i, rec in enumerate(records):
-            prep = self.begin(np.asarray(rec["action"], dtype=np.float64))
-            if rec.get("next_asked_ahead"):
-                nxt = records[i + 1]["action"] if i + 1 < len(records) else next_action
-                if nxt is not None:
-                    self.chain(np.asarray(nxt, dtype=np.float64), behind=prep)
+            prep = self.begin(actions[i])
+            behind = prep
+            for z in actions[i + 1 : i + 1 + int(rec.get("next_asked_ahead") or 0)]:
+                behind = self.chain(z, behind=behind)
             reward = float(self.finish(prep).reward)
             if reward != float(rec["reward"]):
                 if not differ:
@@ -248,7 +252,7 @@ class RigEvaluator:
         """Start evaluating z: the episode chain() queued for it if it is still queued, else its
         episode is submitted now (loaded and started); an out-of-bounds z never reaches the rig.
         What the submission raised is raised by finish(), which handles it as __call__ does."""
-        queued, self._queued = self._queued, None
+        queued = self._queued.pop(0) if self._queued else None
         prep = None
         if queued is not None:
             sub = queued.submitted
@@ -257,10 +261,13 @@ class RigEvaluator:
                 queued.chained = False
             if np.array_equal(queued.z, z):
                 prep = queued
-            elif sub is not None:  # queued for another action than the one asked: never run it
-                self.rig.recover()
+            else:  # prepared for another action than the one asked: none of it may run
+                self._queued = []
+                if sub is not None:
+                    self.rig.recover()
         if prep is None:
             prep = self._prepare(z)
+        prep.behind = None  # begun: nothing before it is waiting any more
         if prep.submitted is None and not prep.check.out_of_bounds:
             try:
                 prep.submitted = self.rig.submit(prep.traj, self.experiment.episode_timing)
@@ -268,21 +275,25 @@ class RigEvaluator:
                 prep.error = exc
         return prep
 
-    def chain(self, z: np.ndarray, behind: _Prepared) -> None:
-        """While `behind`'s episode runs (begun, not finished): load the next action z into the
-        device's queue so the rig goes on to it without waiting (SPEC §6.3 chaining). If
-        `behind` is not running on the rig (out of bounds, refused), z is not loaded yet. Out of
-        bounds, or refused by the device: nothing is queued and begin(z) / finish() handle it in
-        its turn. A load the link lost leaves the queue unknown: finish() then stops the rig
-        (STOP) after the running episode, so an episode is never run twice."""
+    def chain(self, z: np.ndarray, behind: _Prepared) -> _Prepared:
+        """While `behind` (begun, or chained itself) is on its way: load the next action z into
+        the device's queue so the rig goes on to it without waiting (SPEC §6.3 chaining).
+        Out-of-bounds actions never reach the rig, so z goes behind the last one before it that
+        runs (or starts at once if none is left to run); if that one's submission failed, z is
+        not loaded yet. Out of bounds, or refused by the device: nothing is queued, and begin(z)
+        / finish() handle it in its turn. A load the link lost leaves the queue unknown:
+        finish() then stops the rig (STOP) after the running episode, so an episode is never
+        run twice. Returns z's preparation (to chain the next one behind it)."""
         prep = self._prepare(z)
-        self._queued = prep
-        # never ahead of an episode still to run: only behind one running, or one that never
-        # runs (out of bounds: the rig is free, so z starts at once)
-        if prep.check.out_of_bounds or behind.error is not None:
-            return
-        if behind.submitted is None and not behind.check.out_of_bounds:
-            return
+        prep.behind = behind
+        self._queued.append(prep)
+        if prep.check.out_of_bounds:
+            return prep
+        last: _Prepared | None = behind
+        while last is not None and last.check.out_of_bounds and last.error is None:
+            last = last.behind
+        if last is not None and (last.error is not None or last.submitted is None):
+            return prep  # never ahead of an episode still to run
         try:
             prep.submitted = self.rig.submit(prep.traj, self.experiment.episode_timing, behind=True)
             prep.chained = True
@@ -290,6 +301,7 @@ class RigEvaluator:
             self._queue_unknown = True
         except FlaplabError:
             pass  # refused (a NACK, a fault meanwhile): evaluated serially in its turn
+        return prep
 
     def while_running(self, fn: Callable[[], Any]) -> Any:
         """fn() while an episode runs. On a rig with a wall clock (a board, a pty) the host
@@ -328,7 +340,7 @@ class RigEvaluator:
         finally:
             if self._queue_unknown:
                 self._queue_unknown = False
-                self._queued = None
+                self._queued = []
                 self.rig.recover()  # STOP: whatever the lost load queued never runs
 
     def _finish(self, prep: _Prepared) -> Outcome:
@@ -753,11 +765,10 @@ def resume_run(
     try:
         if isinstance(evaluator, RigEvaluator):
             if evaluator.segment_start < done:
-                ahead_of = run.episodes[done - 1].get("next_asked_ahead") if done else False
                 evaluator.fast_forward(
                     run.episodes[evaluator.segment_start : done],
                     say,
-                    next_action=asked.current() if ask_ahead and ahead_of else None,
+                    next_actions=asked.outstanding(),
                 )
             evaluator.restore_fault_streak(run.episodes[:done])
         run.add_session(
@@ -808,11 +819,12 @@ def replay_episode(
         z_ask = optimiser.ask()
     else:
         z_ask = asked.current()
-        if rec.get("next_asked_ahead") and asked.ahead() is None:
-            raise FlaplabError(
-                f"replaying episode {rec['episode']}: the run asked the next action ahead here, "
-                "the optimiser cannot (different software versions?); nothing was changed"
-            )
+        for _ in range(int(rec.get("next_asked_ahead") or 0)):
+            if asked.ahead() is None:
+                raise FlaplabError(
+                    f"replaying episode {rec['episode']}: the run asked ahead here, the "
+                    "optimiser cannot (different software versions?); nothing was changed"
+                )
     if z_ask.shape != z_rec.shape or not np.allclose(z_ask, z_rec, rtol=0.0, atol=REPLAY_ATOL):
         diff = float(np.max(np.abs(z_ask - z_rec))) if z_ask.shape == z_rec.shape else math.inf
         msg = (
@@ -874,13 +886,23 @@ def _loop(
         for e in range(start, target):
             evaluator.before_episode(e)
             z = asked.current()
-            ahead = None
+            n_ahead = 0
             if ask_ahead:
                 begun = evaluator.begin(z)
-                if e + 1 < target and (e + 1) % exp.checkpoint_every:
-                    ahead = evaluator.while_running(asked.ahead)
-                    if ahead is not None:
-                        evaluator.chain(ahead, behind=begun)
+                behind = begun
+                # the next action, and past it while the one asked is out of bounds (it never
+                # occupies the rig), up to MAX_AHEAD; never one of a checkpoint's episode
+                while (
+                    asked.depth() == n_ahead < MAX_AHEAD
+                    and e + 1 + n_ahead < target
+                    and (e + 1 + n_ahead) % exp.checkpoint_every
+                    and (n_ahead == 0 or behind.check.out_of_bounds)
+                ):
+                    z_next = evaluator.while_running(asked.ahead)
+                    if z_next is None:
+                        break
+                    n_ahead += 1
+                    behind = evaluator.chain(z_next, behind=behind)
                 outcome = evaluator.finish(begun)
             else:
                 outcome = evaluator(z)
@@ -896,7 +918,7 @@ def _loop(
                 asked.tell(z, reward)
 
             if ask_ahead:
-                record["next_asked_ahead"] = ahead is not None
+                record["next_asked_ahead"] = n_ahead
                 record.setdefault("chained", False)
                 evaluator.while_running(record_and_tell)  # the next episode may be running
             else:

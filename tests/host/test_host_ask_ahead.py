@@ -42,13 +42,13 @@ def _records(run: Path) -> list[dict]:
     return [json.loads(line) for line in (run / "episodes.jsonl").read_text().splitlines()]
 
 
-def _drive(opt, f, n: int, ahead: bool) -> list[np.ndarray]:
-    """n episodes through AskQueue, asking ahead whenever allowed (as the run loop does)."""
+def _drive(opt, f, n: int, depth: int) -> list[np.ndarray]:
+    """n episodes through AskQueue, asking up to `depth` ahead whenever allowed."""
     q, asked = AskQueue(opt), []
     for k in range(n):
         z = q.current()
-        if ahead and k + 1 < n:
-            q.ahead()
+        while q.depth() < depth and k + 1 + q.depth() < n and q.ahead() is not None:
+            pass
         asked.append(z.copy())
         q.tell(z, f(z))
     return asked
@@ -59,19 +59,24 @@ def _bowl(z: np.ndarray) -> float:
 
 
 @pytest.mark.parametrize(
-    "name, config",
-    [("random", RandomSearchConfig()), ("cmaes", REGISTRY["cmaes"][0]())],
+    "name, config, depth",
+    [
+        ("random", RandomSearchConfig(), 1),
+        ("random", RandomSearchConfig(), 2),
+        ("cmaes", REGISTRY["cmaes"][0](), 1),
+        ("cmaes", REGISTRY["cmaes"][0](), 2),
+    ],
 )
-def test_cmaes_and_random_search_asked_ahead_ask_exactly_the_serial_actions(name, config):
+def test_cmaes_and_random_search_asked_ahead_ask_exactly_the_serial_actions(name, config, depth):
     _, cls = REGISTRY[name]
-    serial = _drive(cls(config, 6, seed=2, budget=60), _bowl, 60, ahead=False)
-    ahead = _drive(cls(config, 6, seed=2, budget=60), _bowl, 60, ahead=True)
+    serial = _drive(cls(config, 6, seed=2, budget=60), _bowl, 60, depth=0)
+    ahead = _drive(cls(config, 6, seed=2, budget=60), _bowl, 60, depth=depth)
     assert np.array_equal(np.array(serial), np.array(ahead))
 
 
-def test_bo_asked_ahead_proposes_a_new_point_inside_the_box_beside_the_pending_one():
-    opt = REGISTRY["bo"][1](BOConfig(n_init=4), 5, seed=1, budget=12)
-    asked = _drive(opt, _bowl, 12, ahead=True)
+def test_bo_asked_ahead_proposes_new_points_inside_the_box_beside_the_pending_ones():
+    opt = REGISTRY["bo"][1](BOConfig(n_init=3), 4, seed=1, budget=8)
+    asked = _drive(opt, _bowl, 8, depth=2)
     a = np.array(asked)
     assert np.all(np.abs(a) <= 1.0)
     assert len({tuple(r) for r in a}) == len(a), "an ask ahead repeated the pending point"
@@ -95,8 +100,15 @@ def test_random_search_asked_ahead_on_the_sil_records_every_episode_once_with_th
     a, b = _records(serial), _records(ahead)
     assert [r["episode"] for r in b] == list(range(20))
     assert [r["action"] for r in b] == [r["action"] for r in a]
-    # asked ahead everywhere but before a checkpoint (episodes 10 and 20) and the last one
-    assert [r["next_asked_ahead"] for r in b] == [e not in (9, 19) for e in range(20)]
+    # asked ahead everywhere but before a checkpoint (episodes 10 and 20) and the last one; a
+    # second one only past an out-of-bounds action, and then none in that action's turn
+    ahead = [r["next_asked_ahead"] for r in b]
+    assert ahead[9] == ahead[19] == 0
+    for e, n in enumerate(ahead):
+        if n == 2:
+            assert b[e + 1]["out_of_bounds"] and ahead[e + 1] == 0
+        elif e not in (9, 19) and not (e and ahead[e - 1] == 2):
+            assert n == 1
     ran = [r for r in b if r["result"] is not None]
     ids = [(r["episode"] >= 10, r["result"]["device_episode_id"]) for r in ran]
     assert len(set(ids)) == len(ids), "a device episode id ran twice"
@@ -104,10 +116,23 @@ def test_random_search_asked_ahead_on_the_sil_records_every_episode_once_with_th
     assert all(r["recovery"]["reruns"] == 0 for r in ran)
 
 
-def test_a_bo_run_asking_ahead_killed_mid_segment_resumes_to_the_uninterrupted_run(
-    tmp_path, monkeypatch
+@pytest.mark.parametrize(
+    "exp",
+    [
+        _exp("bo", BOConfig(n_init=4), episodes=12, checkpoint_every=6),
+        # ratio_2's actions are often out of bounds: asked two ahead past them
+        RATIO.replace(
+            optimiser="random",
+            optimiser_config=RandomSearchConfig(),
+            episodes=16,
+            checkpoint_every=8,
+        ),
+    ],
+    ids=["bo", "random-ratio_2"],
+)
+def test_a_run_asking_ahead_killed_mid_segment_resumes_to_the_uninterrupted_run(
+    tmp_path, monkeypatch, exp
 ):
-    exp = _exp("bo", BOConfig(n_init=5), episodes=16, checkpoint_every=8)
     whole = start_run(
         exp, rig="sil", seed=3, run_dir=tmp_path / "whole", progress=False, ask_ahead=True
     )
@@ -116,7 +141,7 @@ def test_a_bo_run_asking_ahead_killed_mid_segment_resumes_to_the_uninterrupted_r
 
     def dying(self, prep):
         calls["n"] += 1
-        if calls["n"] == 12:  # episode 11: its record is never written
+        if calls["n"] == 9:  # episode 8: its record is never written
             raise KeyboardInterrupt
         return finish(self, prep)
 
@@ -125,10 +150,12 @@ def test_a_bo_run_asking_ahead_killed_mid_segment_resumes_to_the_uninterrupted_r
     with pytest.raises(KeyboardInterrupt):
         start_run(exp, rig="sil", seed=3, run_dir=killed, progress=False, ask_ahead=True)
     monkeypatch.setattr(RigEvaluator, "finish", finish)
-    assert len(_records(killed)) == 11
+    assert len(_records(killed)) == 8
     resume_run(killed, progress=False, log=lambda m: None)
     keep = ("episode", "action", "reward", "next_asked_ahead", "chained")
     got = [{k: r.get(k) for k in keep} for r in _records(killed)]
     want = [{k: r.get(k) for k in keep} for r in _records(whole)]
     assert got == want
+    if exp.optimiser == "random":
+        assert 2 in [r["next_asked_ahead"] for r in want[:8]], "no ask two ahead to replay"
     shutil.rmtree(whole)

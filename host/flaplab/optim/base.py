@@ -18,12 +18,14 @@ Contracts:
   - ask() may be called again only after tell() for the previous ask (one outstanding action);
     population methods buffer their population internally.
   - Asking ahead (a real-time rig prepares the next episode while the current one runs): with
-    one action outstanding and can_ask_ahead() True, ask_ahead() returns the action after it;
-    tell() then reports the oldest outstanding action, and the one asked ahead becomes the
-    outstanding one. At most two actions are outstanding. CMA-ES and random search answer
-    can_ask_ahead() True only where the next action does not depend on the outstanding reward
-    (inside a generation; not before a re-evaluation), so their asks are the serial ones; BO
-    always can, treating the outstanding point as pending (its asks then differ by design).
+    an action outstanding and can_ask_ahead() True, ask_ahead() returns the action after the
+    last one asked; tell() then reports the oldest outstanding action, and the first one asked
+    ahead becomes the outstanding one. At most MAX_AHEAD actions are asked ahead of it (the
+    run loop asks a second only when the first is out of bounds and never occupies the rig).
+    CMA-ES and random search answer can_ask_ahead() True only where the next action does not
+    depend on the outstanding rewards (inside a generation; not before a re-evaluation), so
+    their asks are the serial ones; BO always can, treating the outstanding points as pending
+    (its asks then differ by design).
     Optimisers that cannot (the actor-critic) keep the defaults: False, NotImplementedError.
   - state_dict() returns plain data (numbers, lists, numpy arrays, bytes, nested dicts) that
     torch.save / pickle can store; load_state_dict(state) on a freshly constructed optimiser
@@ -40,6 +42,9 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
+
+#: at most this many actions asked ahead of the oldest outstanding one
+MAX_AHEAD = 2
 
 
 @dataclass(frozen=True)
@@ -91,12 +96,13 @@ class Optimiser(abc.ABC):
 
 
 class AskQueue:
-    """The actions of a run that were asked and not told yet, oldest first (at most two): the one
-    place the run loop and its replay ask, ask ahead and tell (see the contract above).
+    """The actions of a run that were asked and not told yet, oldest first (at most 1 +
+    MAX_AHEAD): the one place the run loop and its replay ask, ask ahead and tell (see the
+    contract above).
 
         q = AskQueue(opt)
         z = q.current()          # the oldest outstanding action (ask()s if there is none)
-        z_next = q.ahead()       # the action after it, or None where the optimiser cannot yet
+        z_next = q.ahead()       # the action after the last asked, or None where it cannot yet
         q.tell(z, reward)        # tells the oldest; z_next (if any) is the current one then
     """
 
@@ -110,11 +116,19 @@ class AskQueue:
         return self._asked[0]
 
     def ahead(self) -> np.ndarray | None:
-        if len(self._asked) != 1 or not self.optimiser.can_ask_ahead():
+        if not self._asked or len(self._asked) > MAX_AHEAD or not self.optimiser.can_ask_ahead():
             return None
         z = self.optimiser.ask_ahead()
         self._asked.append(z)
         return z
+
+    def depth(self) -> int:
+        """How many actions are asked ahead of the current one."""
+        return max(0, len(self._asked) - 1)
+
+    def outstanding(self) -> list[np.ndarray]:
+        """The actions asked and not told (copies), oldest (the current one) first."""
+        return [z.copy() for z in self._asked]
 
     def tell(self, z: np.ndarray, reward: float) -> None:
         if not self._asked:

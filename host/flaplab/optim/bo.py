@@ -76,7 +76,7 @@ import numpy as np
 import torch
 
 from ..errors import FlaplabError
-from .base import Optimiser, OptimiserConfig
+from .base import MAX_AHEAD, Optimiser, OptimiserConfig
 
 _WARPS = ("none", "power", "copula")
 
@@ -184,13 +184,14 @@ class BayesOpt(Optimiser):
         from torch.quasirandom import SobolEngine  # noqa: PLC0415 (heavy; loaded only when used)
 
         sobol = SobolEngine(self.dim, scramble=True, seed=self._seed_for(0, "sobol"))
-        # one point more than n_init: an ask ahead with fewer than two observations (n_init 2)
-        # takes it, there being no model yet (the first n_init are the same either way)
-        self._init_u = sobol.draw(self.n_init + 1, dtype=torch.float64).numpy()
+        # MAX_AHEAD points more than n_init: asks ahead with fewer than two observations (n_init
+        # 2) take them, there being no model yet (the first n_init are the same either way)
+        self._init_u = sobol.draw(self.n_init + MAX_AHEAD, dtype=torch.float64).numpy()
         self._U = np.zeros((0, self.dim))  # observed points, unit cube
         self._Y = np.zeros(0)  # observed rewards
         self._outstanding: np.ndarray | None = None  # unit-cube point of the last ask
-        self._ahead: np.ndarray | None = None  # unit-cube point asked ahead of _outstanding
+        self._ahead: list[np.ndarray] = []  # unit-cube points asked ahead of _outstanding
+        self._judged_n: int | None = None  # the episode count the trust region last judged
         self._hyper_init: dict[str, np.ndarray] | None = None  # warm start for the next fit
         self._tr = {"length": config.tr_length_init, "succ": 0, "fail": 0, "restarts": 0}
         self._centre: np.ndarray | None = None  # unit-cube trust-region centre
@@ -346,26 +347,31 @@ class BayesOpt(Optimiser):
         return np.clip(2.0 * self._outstanding - 1.0, -1.0, 1.0)
 
     def can_ask_ahead(self) -> bool:
-        return self._outstanding is not None and self._ahead is None
+        return self._outstanding is not None and len(self._ahead) < MAX_AHEAD
 
     def ask_ahead(self) -> np.ndarray:
         if not self.can_ask_ahead():
-            raise RuntimeError("ask_ahead() needs exactly one outstanding action")
+            raise RuntimeError(
+                f"ask_ahead() needs an outstanding action, at most {MAX_AHEAD} ahead"
+            )
         assert self._outstanding is not None
         n = len(self._Y)
-        if n + 1 < self.n_init or n < 2:  # the Sobol start (no model from fewer than 2 points)
-            u = self._init_u[n + 1].copy()
+        k = n + 1 + len(self._ahead)  # the episode this ask is for
+        if k < self.n_init or n < 2:  # the Sobol start (no model from fewer than 2 points)
+            u = self._init_u[k].copy()
         else:
+            pending = np.stack([self._outstanding, *self._ahead])
             with _one_torch_thread():
-                u = self._next_model_point(n, pending=self._outstanding)
-        self._ahead = np.clip(u, 0.0, 1.0)
-        return np.clip(2.0 * self._ahead - 1.0, -1.0, 1.0)
+                u = self._next_model_point(n, pending=pending)
+        self._ahead.append(np.clip(u, 0.0, 1.0))
+        return np.clip(2.0 * self._ahead[-1] - 1.0, -1.0, 1.0)
 
     def _prepare_model_step(self, n: int) -> dict[str, Any]:
         """The state changes of a model-based ask: fit, trust-region update, new centre."""
         fitted = self._fit()
-        if self.config.trust_region:
+        if self.config.trust_region and self._judged_n != n:  # asks ahead share n: judge once
             self._update_trust_region(n, fitted)
+            self._judged_n = n
         self._centre = self._U[fitted["best"]].copy()
         return fitted
 
@@ -392,7 +398,7 @@ class BayesOpt(Optimiser):
                 prune_baseline=True,
                 X_pending=None
                 if pending is None
-                else torch.tensor(pending[None, :], dtype=torch.float64),
+                else torch.tensor(pending.reshape(-1, self.dim), dtype=torch.float64),
             )
             cand, _ = optimize_acqf(
                 acq,
@@ -460,7 +466,7 @@ class BayesOpt(Optimiser):
             self._hyper_init = self._cache[1]["hyper"]
         self._U = np.vstack([self._U, self._outstanding[None, :]])
         self._Y = np.append(self._Y, reward)
-        self._outstanding, self._ahead = self._ahead, None
+        self._outstanding = self._ahead.pop(0) if self._ahead else None
         self._cache = None
 
     def recommend(self) -> np.ndarray:
@@ -483,7 +489,8 @@ class BayesOpt(Optimiser):
             "U": self._U.copy(),
             "Y": self._Y.copy(),
             "outstanding": None if self._outstanding is None else self._outstanding.copy(),
-            "ahead": None if self._ahead is None else self._ahead.copy(),
+            "ahead": [u.copy() for u in self._ahead],
+            "judged_n": self._judged_n,
             "hyper_init": None
             if self._hyper_init is None
             else {k: v.copy() for k, v in self._hyper_init.items()},
@@ -503,8 +510,10 @@ class BayesOpt(Optimiser):
         self._Y = np.asarray(state["Y"], dtype=float).reshape(-1).copy()
         out = state["outstanding"]
         self._outstanding = None if out is None else np.asarray(out, dtype=float).copy()
-        ahead = state.get("ahead")  # absent in checkpoints from before asking ahead
-        self._ahead = None if ahead is None else np.asarray(ahead, dtype=float).copy()
+        # absent in checkpoints from before asking ahead
+        self._ahead = [np.asarray(u, dtype=float).copy() for u in state.get("ahead") or []]
+        judged = state.get("judged_n")
+        self._judged_n = None if judged is None else int(judged)
         hyper = state["hyper_init"]
         self._hyper_init = (
             None

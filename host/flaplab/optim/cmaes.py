@@ -53,7 +53,7 @@ import numpy as np
 from cma.utilities.utils import SolutionDict
 
 from ..errors import FlaplabError
-from .base import Optimiser, OptimiserConfig
+from .base import MAX_AHEAD, Optimiser, OptimiserConfig
 
 _NOISE_MODES = ("uh", "none")
 _RESTART_MODES = ("none", "ipop", "bipop")
@@ -139,7 +139,7 @@ class CMAES(Optimiser):
         self._best_prev: tuple[float, np.ndarray] | None = None  # (score, mean) of ended runs
         self._score = -math.inf  # median reward of the current run's last generation
         self._outstanding: np.ndarray | None = None
-        self._ahead: np.ndarray | None = None  # asked ahead of _outstanding, same generation
+        self._ahead: list[np.ndarray] = []  # asked ahead of _outstanding, same generation
         self._uh_gap = 1  # generations between two noise measurements
         self._uh_wait = 1  # generations until the next one
         self._noise = cma.NoiseHandler(
@@ -260,19 +260,24 @@ class CMAES(Optimiser):
         """Inside a generation (or a re-evaluation round): the next action is already drawn."""
         return (
             self._outstanding is not None
-            and getattr(self, "_ahead", None) is None
-            and len(self._open_queue()) >= 2
+            and len(self._asked_ahead()) < MAX_AHEAD
+            and len(self._open_queue()) >= 2 + len(self._asked_ahead())
         )
 
     def ask_ahead(self) -> np.ndarray:
         if not self.can_ask_ahead():
             raise RuntimeError("ask_ahead(): not inside a generation with one action outstanding")
+        j = 1 + len(self._asked_ahead())
         if self._phase == "population":
-            x = self._X[self._queue[1]]
+            x = self._X[self._queue[j]]
         else:
-            x = self._X[self._reeval_idx[self._reeval_queue[1]]]
-        self._ahead = np.clip(x, -1.0, 1.0).astype(np.float64, copy=True)
-        return self._ahead.copy()
+            x = self._X[self._reeval_idx[self._reeval_queue[j]]]
+        self._ahead = [*self._asked_ahead(), np.clip(x, -1.0, 1.0).astype(np.float64, copy=True)]
+        return self._ahead[-1].copy()
+
+    def _asked_ahead(self) -> list[np.ndarray]:
+        # a state from before asking ahead existed has no _ahead
+        return list(getattr(self, "_ahead", None) or [])
 
     def tell(self, z: np.ndarray, reward: float) -> None:
         if self._outstanding is None:
@@ -282,9 +287,10 @@ class CMAES(Optimiser):
         if not math.isfinite(reward):
             raise ValueError(f"tell(): reward must be finite, got {reward!r}")
         substituted = not np.array_equal(z, self._outstanding)
-        # the action asked ahead (if any) is the outstanding one now (a state from before asking
-        # ahead existed has no _ahead)
-        self._outstanding, self._ahead = getattr(self, "_ahead", None), None
+        # the first action asked ahead (if any) is the outstanding one now
+        ahead = self._asked_ahead()
+        self._outstanding = ahead.pop(0) if ahead else None
+        self._ahead = ahead
         self._evals += 1
         self._run_evals += 1
         if self._phase == "population":

@@ -17,7 +17,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .base import Optimiser, OptimiserConfig
+from .base import MAX_AHEAD, Optimiser, OptimiserConfig
 
 
 @dataclass(frozen=True)
@@ -41,7 +41,7 @@ class RandomSearch(Optimiser):
         self._told = 0
         self._pending: np.ndarray | None = None
         self._pending_cand: int | None = None  # index in _cands when the ask re-evaluates
-        self._ahead: np.ndarray | None = None  # asked ahead of _pending (always a new point)
+        self._ahead: list[np.ndarray] = []  # asked ahead of _pending (always new points)
 
     @staticmethod
     def _mean(c: tuple[np.ndarray, float, int]) -> float:
@@ -69,7 +69,7 @@ class RandomSearch(Optimiser):
         """Unless the next ask re-evaluates the incumbent (which the pending reward may change)."""
         return (
             self._pending is not None
-            and self._ahead is None
+            and len(self._ahead) < MAX_AHEAD
             and not self._reevaluates(self._asked + 1)
         )
 
@@ -77,8 +77,8 @@ class RandomSearch(Optimiser):
         if not self.can_ask_ahead():
             raise RuntimeError("ask_ahead(): needs one pending action and a new point next")
         self._asked += 1
-        self._ahead = self._rng.uniform(-1.0, 1.0, size=self.dim)
-        return self._ahead.copy()
+        self._ahead.append(self._rng.uniform(-1.0, 1.0, size=self.dim))
+        return self._ahead[-1].copy()
 
     def tell(self, z: np.ndarray, reward: float) -> None:
         z = np.asarray(z, dtype=np.float64)
@@ -93,7 +93,7 @@ class RandomSearch(Optimiser):
         # keep the best keep_best by mean (stable: among equals the older point stays)
         order = sorted(range(len(self._cands)), key=lambda k: -self._mean(self._cands[k]))
         self._cands = [self._cands[k] for k in sorted(order[: self.config.keep_best])]
-        self._pending, self._ahead = self._ahead, None
+        self._pending = self._ahead.pop(0) if self._ahead else None
         self._pending_cand = None
         self._told += 1
 
@@ -117,7 +117,7 @@ class RandomSearch(Optimiser):
             "told": self._told,
             "pending": None if self._pending is None else self._pending.copy(),
             "pending_cand": self._pending_cand,
-            "ahead": None if self._ahead is None else self._ahead.copy(),
+            "ahead": [z.copy() for z in self._ahead],
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -133,5 +133,5 @@ class RandomSearch(Optimiser):
             None if state["pending"] is None else np.asarray(state["pending"], dtype=np.float64)
         )
         self._pending_cand = state["pending_cand"]
-        ahead = state.get("ahead")  # absent in checkpoints from before asking ahead
-        self._ahead = None if ahead is None else np.asarray(ahead, dtype=np.float64)
+        # absent in checkpoints from before asking ahead
+        self._ahead = [np.asarray(z, dtype=np.float64) for z in state.get("ahead") or []]
