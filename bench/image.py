@@ -13,7 +13,11 @@ Writes into build/bench.json (merged with the other keys):
                                                   episodes (goal: max <= 50 % of 7,385)
   image_tick_budget_fraction_max                  max / 7,385
   image_irq_off_cycles_max                        the longest interrupts-off section in those
-                                                  episodes (goal: <= 240 cycles = 5 us)
+                                                  episodes and the two below (goal: <= 240
+                                                  cycles = 5 us)
+  image_irq_off_stop_cycles, _estop_cycles        the longest one while a STOP, an ESTOP ends
+                                                  an episode in its record (a third and a
+                                                  fourth episode)
   image_emulation_realtime_factor                 emulated seconds per wall second
 """
 
@@ -78,10 +82,29 @@ def measure(frequency_hz: float) -> dict:
         if r.status != P.ResultStatus.COMPLETE:
             raise SystemExit(f"bench/image.py: episode {r.episode_id} ended {r.status.name}")
     ticks = board.m.cycles.traced()
-    emulated_s = link.clock()
-    wall_s = time.perf_counter() - wall0
     off_max = int(st.off_max)
     off_where = board.m.symbolize(int(st.off_max_pc))
+    ended = {}
+    for episode_id, command in ((3, P.Stop()), (4, P.Estop())):
+        link.request(trajectory(episode_id, frequency_hz, 0.6))  # chains (HOLD), or from IDLE
+        if link.request(P.GetStatus()).state == P.State.IDLE:
+            link.request(P.Start())
+        while link.request(P.GetStatus()).state != P.State.RECORD:
+            link.pump(0.05)
+        st.off_max = 0
+        link.request(command)
+        ended[type(command).__name__] = (int(st.off_max), board.m.symbolize(int(st.off_max_pc)))
+        r = link.wait_for(P.EpisodeResult, timeout_s=30.0)
+        if r.status != P.ResultStatus.ABORTED:
+            raise SystemExit(f"bench/image.py: episode {episode_id} ended {r.status.name}")
+        while link.request(P.GetStatus()).state not in (P.State.IDLE, P.State.FAULT):
+            link.pump(0.05)
+        link.request(P.ClearFaults(mask=0xFFFFFFFF))
+    for cycles, where in ended.values():
+        if cycles > off_max:
+            off_max, off_where = cycles, where
+    emulated_s = link.clock()
+    wall_s = time.perf_counter() - wall0
     link.close()
     return {
         "image_tick_cycles_mean": round(float(ticks.mean()), 1),
@@ -90,6 +113,8 @@ def measure(frequency_hz: float) -> dict:
         "image_tick_count": int(len(ticks)),
         "image_irq_off_cycles_max": off_max,
         "image_irq_off_max_at": off_where,
+        "image_irq_off_stop_cycles": ended["Stop"][0],
+        "image_irq_off_estop_cycles": ended["Estop"][0],
         "image_emulation_realtime_factor": round(emulated_s / wall_s, 3),
         "image_bench_emulated_s": round(emulated_s, 2),
     }
@@ -109,7 +134,8 @@ def main(argv=None) -> int:
         f"ticks): TC5_Handler mean {r['image_tick_cycles_mean']} cycles, max "
         f"{r['image_tick_cycles_max']} ({100 * r['image_tick_budget_fraction_max']:.1f} % of "
         f"{TICK_BUDGET}; goal <= 50 %); interrupts off at most {r['image_irq_off_cycles_max']} "
-        f"cycles (at {r['image_irq_off_max_at']}; goal <= 240); emulation "
+        f"cycles (at {r['image_irq_off_max_at']}; goal <= 240; STOP "
+        f"{r['image_irq_off_stop_cycles']}, ESTOP {r['image_irq_off_estop_cycles']}); emulation "
         f"{r['image_emulation_realtime_factor']}x real time"
     )
     merge_json(args.out, r)

@@ -107,6 +107,26 @@ def test_no_interrupts_off_section_is_longer_than_5_us_in_normal_running(image_e
     assert image_episode["off_max_cycles"] <= 240, image_episode["off_max_at"]
 
 
+@pytest.mark.parametrize("command", [P.Stop(), P.Estop()], ids=["STOP", "ESTOP"])
+def test_stop_and_estop_ending_an_episode_keep_interrupts_off_under_5_us(command):
+    """The episode's result is copied with interrupts on (Controller::result_deferred), only its
+    end and its publication are locked. Measured: STOP 181, ESTOP 221 cycles (bench/image.py
+    reports both); before: 413 and 469 (the 64-byte copy, a memset and the calls under it)."""
+    with calibrated_image(blend_s=0.2) as link:
+        board = link.port.device.board
+        st = board.m.cycles.state
+        link.request(flap(1, frequency_hz=2.0))
+        link.request(P.Start())
+        while link.request(P.GetStatus()).state != P.State.RECORD:
+            link.pump(0.05)
+        st.off_max = 0
+        link.request(command)
+        off = int(st.off_max)
+        res = link.wait_for(P.EpisodeResult, timeout_s=5.0)
+    assert res.status == P.ResultStatus.ABORTED and res.sample_count > 0
+    assert off <= 240, (off, board.m.symbolize(int(st.off_max_pc)))
+
+
 def test_the_servo_pulse_is_exact_under_the_control_interrupts_load(image_episode):
     """The q2 pulse of every servo frame in the episode's last second (q1 flapping: TC5 at its
     heaviest) against the width the command asks, 1500 us + q2 x 2000 us / 270 degrees, in

@@ -124,6 +124,10 @@ void Controller::finish_episode(uint8_t status) {
   episode_running_ = false;
   acc_.status = status;
   acc_.fault_bits = faults_;
+  if (defer_result_) {  // a loop command: the caller copies it outside the lock
+    result_deferred_ = true;
+    return;
+  }
   kept_[results_posted_ % kKeptResults] = acc_;
   ++results_posted_;
 }
@@ -608,15 +612,20 @@ CommandReply Controller::stop() {
   } else if (state_ == state::CALIBRATING) {
     abort_calibration();
   } else if (moving()) {
+    defer_result_ = true;
     finish_episode(result_status::ABORTED);
+    defer_result_ = false;
     begin_rest_blend(state::STOPPING);
   }
   return r;
 }
 
 CommandReply Controller::estop() {
+  CommandReply r;  // (not CommandReply(): its value-initialisation is a memset, ~60 cycles)
+  defer_result_ = true;
   latch(fault::ESTOP, snap_.q1_q16);
-  return CommandReply();
+  defer_result_ = false;
+  return r;
 }
 
 CommandReply Controller::clear_faults(uint32_t mask) {

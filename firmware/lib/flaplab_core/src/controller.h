@@ -159,8 +159,19 @@ class Controller {
   void load_fill(const LoadTicket& ticket, const CompiledTrajectory& traj);
   CommandReply load_publish(const LoadTicket& ticket, const CompiledTrajectory& traj);
   CommandReply start();
+  // STOP and ESTOP end a running episode without copying its result (64 bytes) with the lock
+  // held (issue 11 §3: interrupts off < 5 us): result_deferred() is then true, and the caller
+  // copies it with copy_deferred_result() (no lock: no episode runs, the queue is empty, so the
+  // tick touches neither the accumulator nor that kept slot) and publishes it with
+  // post_deferred_result() (lock held).
   CommandReply stop();
   CommandReply estop();
+  bool result_deferred() const { return result_deferred_; }
+  void copy_deferred_result() { kept_[results_posted_ % kKeptResults] = acc_; }
+  void post_deferred_result() {
+    ++results_posted_;
+    result_deferred_ = false;
+  }
   CommandReply clear_faults(uint32_t mask);
   CommandReply apply_config(const Config& cfg, const ControlFx& fx);  // BUSY while moving
   CommandReply calib_run();
@@ -232,10 +243,11 @@ class Controller {
 
   void eval_slot(int8_t slot, int32_t* q1, int32_t* q2);
   void eval_source(const Source& s, int32_t* q1, int32_t* q2);
-  Source current_source() const;
+  [[gnu::always_inline]] inline Source current_source() const;
   void start_next(bool from_running);
-  void finish_episode(uint8_t status);
-  void begin_rest_blend(uint8_t new_state);
+  // Inlined: STOP and ESTOP run them with interrupts off (each call ~15 cycles more).
+  [[gnu::always_inline]] inline void finish_episode(uint8_t status);
+  [[gnu::always_inline]] inline void begin_rest_blend(uint8_t new_state);
   void latch(uint32_t bits, int32_t detail_q16);
   void abort_calibration();
   const EpisodeResult* kept_result(uint32_t episode_id) const;  // nullptr: not kept
@@ -256,65 +268,64 @@ class Controller {
   [[gnu::always_inline]] inline void check_velocity(int32_t y_q16);
   void step_tick(bool enc_ok, int32_t y_q16);  // the tick in STEPPING (not the hot path)
 
+  // Layout: the tick's scalars first, at small offsets from `this` (a Cortex-M0+ load or store
+  // reaches 31 bytes / 124 bytes with an immediate; beyond that each access needs an extra
+  // instruction or a literal from flash: `make bench`), the big arrays and loop-only state last.
   Board* board_;
-  float rate_hz_;
-  Config cfg_;
-  ControlFx fx_{};
-  Pidf pid_;
-
-  Slot slots_[kQueueCapacity + 2];
-  uint32_t loaded_ = 0;
-  uint32_t started_ = 0;
-  int8_t cur_ = -1;
-  Source from_;
   uint8_t state_ = state::IDLE;
-  uint32_t phase_k_ = 0;          // ticks done in the current BLEND/SETTLE/RECORD phase
-  bool rest_blend_ = false;       // STOPPING / soft FAULT: blending from_ -> rest
-  uint32_t rest_k_ = 0;
   bool effort_cut_ = false;
-  int32_t q2_cmd_q16_ = 0;
-
+  bool rest_blend_ = false;       // STOPPING / soft FAULT: blending from_ -> rest
+  int8_t cur_ = -1;
   bool episode_running_ = false;
-  EpisodeResult acc_;
-  bool acc_zeroed_ = false;  // prepare_start() zeroed acc_ (IDLE): start() need not
-  uint32_t tel_countdown_ = 0;
-
-  EpisodeResult kept_[kKeptResults];
-  uint32_t results_posted_ = 0;
-  bool any_accepted_ = false;
-  uint32_t highest_accepted_ = 0;
-
-  TelemetrySample tel_[kTelemetryRing];
-  uint32_t tel_head_ = 0;
-  uint32_t tel_tail_ = 0;
-
-  uint32_t faults_ = 0;
-  uint32_t new_faults_ = 0;
-  int32_t fault_detail_q16_ = 0;
-  uint32_t enc_bad_run_ = 0;
   bool overrun_pending_ = false;
+  bool acc_zeroed_ = false;  // prepare_start() zeroed acc_ (IDLE): start() need not
+  bool defer_result_ = false;     // stop()/estop(): finish_episode leaves the copy to the loop
+  uint32_t tick_count_ = 0;
+  uint32_t last_rx_tick_ = 0;
+  uint32_t phase_k_ = 0;          // ticks done in the current BLEND/SETTLE/RECORD phase
+  uint32_t rest_k_ = 0;
+  int32_t q2_cmd_q16_ = 0;
+  uint32_t faults_ = 0;
   uint32_t limit_pending_ = 0;
   int32_t limit_detail_q16_ = 0;
+  uint32_t enc_bad_run_ = 0;
+  uint32_t tel_countdown_ = 0;
+  uint32_t tel_head_ = 0;
+  uint32_t tel_tail_ = 0;
+  uint32_t loaded_ = 0;
+  uint32_t started_ = 0;
   int32_t q1_hard_limit_q16_;           // RUNAWAY beyond it (INT32_MAX: none)
+  uint32_t saturated_run_ticks_ = 0;    // ticks saturated in a row (this window)
+  uint32_t stall_ticks_ = 0;            // ticks saturated in a row (rest-ward states)
+  uint32_t velocity_ticks_ = 0;          // ticks into the velocity window (0: none begun)
+  int32_t velocity_start_q16_ = 0;       // q1 when it began
   uint32_t runaway_window_ticks_;       // kRunawayWindowS in ticks (constructor)
   int32_t runaway_growth_q16_;          // kRunawayGrowthRad, q16
   uint32_t stall_window_ticks_;         // kStallS in ticks (constructor)
-  uint32_t saturated_run_ticks_ = 0;    // ticks saturated in a row (this window)
-  uint32_t stall_ticks_ = 0;            // ticks saturated in a row (rest-ward states)
   int32_t saturated_start_error_q16_ = 0;  // |e| when the window began
   int32_t saturated_mid_error_q16_ = 0;    // |e| half-way through it
-  uint32_t velocity_ticks_ = 0;          // ticks into the velocity window (0: none begun)
-  int32_t velocity_start_q16_ = 0;       // q1 when it began
+  Source from_;
+  TickSnapshot snap_;
+  Pidf pid_;
+  ControlFx fx_{};
+  Counters counters_;
+  float rate_hz_;
+  uint32_t new_faults_ = 0;
+  int32_t fault_detail_q16_ = 0;
+  uint32_t results_posted_ = 0;
+  bool result_deferred_ = false;  // acc_ is a finished result not yet copied and posted
+  bool any_accepted_ = false;
   bool calib_done_pending_ = false;
-  CalibOutcome calib_outcome_{};
-  StepOutcome step_;                     // the running or last open-loop step
+  uint32_t highest_accepted_ = 0;
   int32_t step_u_q8_ = 0;
   uint32_t step_ticks_total_ = 0;
-
-  uint32_t tick_count_ = 0;
-  uint32_t last_rx_tick_ = 0;
-  Counters counters_;
-  TickSnapshot snap_;
+  StepOutcome step_;                     // the running or last open-loop step
+  CalibOutcome calib_outcome_{};
+  EpisodeResult acc_;
+  Slot slots_[kQueueCapacity + 2];
+  EpisodeResult kept_[kKeptResults];
+  TelemetrySample tel_[kTelemetryRing];
+  Config cfg_;
 };
 
 }  // namespace flaplab

@@ -229,8 +229,19 @@ void Core::execute(const pr::FrameView& f) {
 }
 
 CommandReply Core::locked(CommandReply (Controller::*command)()) {
-  Lock lock(board_);
-  return (ctl_.*command)();
+  CommandReply r;
+  bool deferred;
+  {
+    Lock lock(board_);
+    r = (ctl_.*command)();
+    deferred = ctl_.result_deferred();
+  }
+  if (deferred) {
+    ctl_.copy_deferred_result();
+    Lock lock(board_);
+    ctl_.post_deferred_result();
+  }
+  return r;
 }
 
 DeviceStatus Core::status() const {

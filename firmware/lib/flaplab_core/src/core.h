@@ -117,7 +117,8 @@ class Core {
   void on_get_result(const protocol::GetResult& m);
   void on_calib_read(const protocol::CalibRead& m);
   void on_calib_write(const protocol::CalibWrite& m);
-  // A Controller command run under the board lock.
+  // A Controller command run under the board lock; a result it ended (STOP, ESTOP) is copied
+  // after the lock and published under it again (Controller::result_deferred).
   CommandReply locked(CommandReply (Controller::*command)());
   // Result number n (posted) copied outside the lock; false: it was dropped meanwhile (the copy
   // is then not to be used).

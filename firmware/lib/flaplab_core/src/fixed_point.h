@@ -18,7 +18,10 @@ namespace flaplab {
 
 // sin of a binary angle, unit_q15, by linear interpolation in the 1024-entry table.
 // Error against 32767*sin: < 1.2 LSB (table rounding 0.5 + interpolation 0.16 + floor 1).
-inline int32_t sin_q15(uint32_t angle_bam) {
+// Always inlined: the tick calls it once per harmonic per axis and source (up to 28 times in a
+// chained blend of 7 harmonics), and the call's cost (~15 cycles on Cortex-M0+ with its flash
+// wait state) was ~a third of it (`make bench`).
+[[gnu::always_inline]] inline int32_t sin_q15(uint32_t angle_bam) {
   const uint32_t i = angle_bam >> (32 - kSinTableBits);
   const int32_t frac = static_cast<int32_t>((angle_bam >> (32 - kSinTableBits - 15)) & 0x7FFFu);
   const int32_t s0 = kSinQ15[i];
@@ -59,7 +62,7 @@ inline int32_t smoothstep5_q16(uint32_t s_q20) {
 }
 
 // from + w * (to - from), w in q16 (0..65536), exact to 1 LSB for |to - from| < 2^31.
-inline int32_t lerp_q16(int32_t from, int32_t to, int32_t w_q16) {
+[[gnu::always_inline]] inline int32_t lerp_q16(int32_t from, int32_t to, int32_t w_q16) {
   const int32_t d = to - from;
   const int32_t hi = d >> 16;
   const uint32_t lo = static_cast<uint32_t>(d) & 0xFFFFu;
