@@ -3,24 +3,37 @@
     fit = identify("/dev/ttyACM0", "rig.toml", episodes=8, seed=0)     # excitation + fit
     report = validate("/dev/ttyACM0", "rig.toml", episodes=2)            # held-out replay
 
-Excitation: `episodes` random multisines (ExcitationOptions): per axis a Fourier series of the
-fundamental `frequency_hz` with `harmonics` harmonics, amplitudes falling as n^-amplitude_exponent,
-random phases (seeded by (seed, episode)), scaled so that rule 12's whole-period bound is exactly
-`q1_peak_deg` / `q2_peak_deg` (q2 around a random offset within +-q2_dc_deg). They are ordinary
-trajectories: checked by flaplab.action with the device's limits, then LOAD_TRAJECTORY'd, checked
-again by the firmware, run with the device's own controller (only the telemetry rate is raised to
-`telemetry_decimation`), recorded for `recorded_periods` periods. A fault stops identification
-(nothing is cleared behind the user's back). The recorded telemetry (q1, q1 ref, q2 command, u)
-is kept beside rig.toml (`<rig>.episodes.npz`) and fitted by flaplab_sim.identify (which says
-which parameters the signals identify and which are fixed).
+Excitation (ExcitationOptions): `episodes` multisines, each the best of `candidates` random ones.
+A candidate is per axis a Fourier series of the fundamental `frequency_hz` (0.5 Hz), random phases
+(seeded by (seed, episode, candidate)), scaled so that rule 12's whole-period bound is exactly
+`q1_peak_deg` / `q2_peak_deg`: q1 on `harmonics` (8) harmonics with amplitudes n^-1 (a flat-ish
+spectrum up to 4 Hz: q1' up to ~18 rad/s, for the drag q1'|q1'|, and every speed below it, for
+viscous against Coulomb friction); q2 slow and large, 2 harmonics (n^-2) up to 80 deg around a
+random offset within +-5 deg (the servo is rate-limited: slow large swings of the pitch give the
+sin^2 q2 inertia and the |cos q2| of the drag, which sets the drag apart from the viscous term).
+Choice (`ExcitationOptions.choose`, a sequential design): each candidate's q1 swing is scaled
+down until the effort it needs, planned on the rig fitted from the episodes so far (the first
+episode: on the base rig, under a lower cap), stays within `effort_cap_fraction` of the device's
+effort limit (the planned motion is the reference through the controller's own PID, taken as
+linear); of those the device's validator accepts (flaplab.action.check_many, the core's own
+rule), the one after which the largest relative variance of a theta entry (planned regressor,
+flaplab_sim.identify.planned_regressor) is smallest. They are ordinary trajectories: checked by
+flaplab.action with the device's limits, then LOAD_TRAJECTORY'd, checked again by the firmware,
+run with the device's own controller (only the telemetry rate is raised: `telemetry_decimation`
+4, 1625 Hz at the 6.5 kHz loop; the fit cuts an episode where the device dropped samples),
+recorded for `recorded_periods` (8) periods: 8 episodes are 128 s of recording, ~150 s on the
+rig. A fault stops identification (nothing is cleared behind the user's back). The recorded
+telemetry (q1, q1 ref, q2 command, u) is kept beside rig.toml (`<rig>.episodes.npz`) and fitted
+by flaplab_sim.identify (which says which parameters the signals identify and which are fixed).
 
-Validation: held-out multisines (another seed stream) run on the rig and, in lockstep, on the
+Validation: held-out multisines (random candidates of another seed stream, their q1 swing scaled
+within the effort cap on the identified rig) run on the rig and, in lockstep, on the
 twin -- the SIL with the same firmware core, the rig's own controller config (read back from the
 device) and the identified plant, sensor noise off. The twin's effort is its prediction of the
 rig's; effort_nrmse = rms(u_twin - u_rig) / rms(u_rig) over every recorded sample, both efforts
 low-passed at `EFFORT_CUTOFF_HZ` (zero phase): above that the rig's effort is the PID's answer to
 its encoder's noise and quantisation, which no model predicts sample by sample (the raw figure,
-`effort_nrmse_raw`, is reported too). The motion's own content (7 harmonics of 0.5 Hz) and the
+`effort_nrmse_raw`, is reported too). The motion's own content (8 harmonics of 0.5 Hz) and the
 6 Hz loop are below the cutoff.
 """
 
@@ -52,6 +65,7 @@ from .experiments import (
     EpisodeTiming,
     Experiment,
 )
+from .protocol.device_config import CONFIG_FIELDS
 from .rewards import Energy, Punishment
 from .session import RigSession
 
@@ -67,13 +81,18 @@ class ExcitationOptions:
     """The identification trajectories (see the module docstring). Units in the names."""
 
     frequency_hz: float = 0.5
-    harmonics: int = 7
-    amplitude_exponent: float = 2.0
+    harmonics: int = 8
+    amplitude_exponent: float = 1.0
     q1_peak_deg: float = 100.0
-    q2_peak_deg: float = 70.0
-    q2_dc_deg: float = 15.0
-    recorded_periods: int = 4
-    telemetry_decimation: int = 13
+    q2_peak_deg: float = 88.0
+    q2_dc_deg: float = 2.0
+    recorded_periods: int = 8
+    telemetry_decimation: int = 8
+    q2_harmonics: int = 2
+    q2_amplitude_exponent: float = 2.0
+    candidates: int = 16
+    first_effort_cap_fraction: float = 0.75
+    effort_cap_fraction: float = 0.85
 
     def __post_init__(self) -> None:
         if not 1 <= self.harmonics <= P.MAX_HARMONICS:
@@ -85,6 +104,16 @@ class ExcitationOptions:
             )
         if not 0 <= self.q2_dc_deg < self.q2_peak_deg:
             raise FlaplabError("q2_dc_deg must be >= 0 and below q2_peak_deg")
+        if not 1 <= self.q2_harmonics <= P.MAX_HARMONICS:
+            raise FlaplabError(
+                f"q2_harmonics must be 1..{P.MAX_HARMONICS}, got {self.q2_harmonics}"
+            )
+        if not (
+            self.candidates >= 1
+            and 0 < self.first_effort_cap_fraction <= 1
+            and 0 < self.effort_cap_fraction <= 1
+        ):
+            raise FlaplabError("candidates must be >= 1 and the effort cap fractions in (0, 1]")
         if not (self.frequency_hz > 0 and self.telemetry_decimation >= 1):
             raise FlaplabError("frequency_hz must be > 0 and telemetry_decimation >= 1")
 
@@ -126,14 +155,19 @@ class ExcitationOptions:
     def timing(self) -> EpisodeTiming:
         return EpisodeTiming(unrecorded_half_periods=1, recorded_periods=self.recorded_periods)
 
-    def trajectory(self, seed: int, episode: int, stream: int = 0) -> Trajectory:
-        """One multisine, a pure function of (seed, episode, stream)."""
-        rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(episode), stream, 0x1D])
-        n = np.arange(1, self.harmonics + 1, dtype=np.float64)
+    def trajectory(
+        self, seed: int, episode: int, stream: int = 0, candidate: int = 0
+    ) -> Trajectory:
+        """One random-phase multisine, a pure function of (seed, episode, stream, candidate)."""
+        rng = np.random.default_rng(
+            [int(seed) & 0xFFFFFFFF, int(episode), stream, int(candidate), 0x1D]
+        )
+        n = np.arange(1, max(self.harmonics, self.q2_harmonics) + 1, dtype=np.float64)
 
-        def axis(peak_deg: float, dc_deg: float) -> np.ndarray:
+        def axis(peak_deg: float, dc_deg: float, nh: int, expo: float) -> np.ndarray:
             phase = rng.uniform(0.0, 2.0 * math.pi, len(n))
-            amp = n**-self.amplitude_exponent
+            amp = n**-expo
+            amp[nh:] = 0.0
             c = np.zeros(1 + 2 * len(n))
             c[1::2], c[2::2] = amp * np.cos(phase), amp * np.sin(phase)
             c *= math.radians(peak_deg) / peak_bound_rad(c)
@@ -144,9 +178,146 @@ class ExcitationOptions:
             c[1:] *= max(room, 0.0) / swing
             return c
 
-        q1 = axis(self.q1_peak_deg, 0.0)
-        q2 = axis(self.q2_peak_deg, rng.uniform(-self.q2_dc_deg, self.q2_dc_deg))
+        q1 = axis(self.q1_peak_deg, 0.0, self.harmonics, self.amplitude_exponent)
+        q2 = axis(
+            self.q2_peak_deg,
+            rng.uniform(-self.q2_dc_deg, self.q2_dc_deg),
+            self.q2_harmonics,
+            self.q2_amplitude_exponent,
+        )
         return Trajectory(self.frequency_hz, q1, q2)
+
+    def effort_caps_counts(self, effort_limit_counts: float) -> tuple[float, float]:
+        """The planned-effort caps (first episode, later ones) for a device's effort limit."""
+        return (
+            self.first_effort_cap_fraction * effort_limit_counts,
+            self.effort_cap_fraction * effort_limit_counts,
+        )
+
+    def within_effort(
+        self,
+        traj: Trajectory,
+        base: RigParams,
+        cap_counts: float,
+        controller: ControllerSettings | None = None,
+    ) -> tuple[Trajectory, np.ndarray] | None:
+        """The trajectory with its q1 swing scaled down (steps of 10 %, then 15 %, 10 % at least)
+        until the effort planned on `base` (planned_regressor_of) stays within cap_counts, and
+        its planned regressor (columns times design_theta); None when even 10 % needs more."""
+        theta = sid.design_theta(base)
+        c1 = np.asarray(traj.q1_coeffs_rad, dtype=np.float64)
+        for scale in _Q1_SCALES:
+            t = Trajectory(traj.frequency_hz, c1 * scale, traj.q2_coeffs_rad)
+            y = planned_regressor_of(t, base, controller) * theta
+            if np.max(np.abs(y.sum(axis=1))) / base.torque_constant_nm_per_count <= cap_counts:
+                return t, y
+        return None
+
+    def choose(
+        self,
+        seed: int,
+        episode: int,
+        information: np.ndarray,
+        base: RigParams,
+        cap_counts: float,
+        controller: ControllerSettings | None = None,
+        stream: int = 0,
+    ) -> tuple[Trajectory, np.ndarray]:
+        """Episode `episode`'s excitation given the experiment so far (`information`, the sum
+        of Phi^T Phi / n of the episodes chosen before): of `candidates` random-phase multisines,
+        each scaled within the effort cap on `base` (within_effort) and accepted by the device's
+        own validator (ActionSpace.check_many), the one after which the largest relative
+        variance of a theta entry, max_i [(information + Phi^T Phi / n)^-1]_ii, is smallest
+        (Phi = Y diag(design_theta(base)): each entry's variance relative to its value).
+        Returns it and the new information. FlaplabError when no candidate is feasible."""
+        feasible = []
+        for c in range(self.candidates):
+            fit = self.within_effort(
+                self.trajectory(seed, episode, stream, c), base, cap_counts, controller
+            )
+            if fit is not None:
+                feasible.append(fit)
+        verdicts = self.experiment().action.check_many([t for t, _ in feasible])
+        best: tuple[float, Trajectory, np.ndarray] | None = None
+        for (traj, y), verdict in zip(feasible, verdicts, strict=True):
+            if verdict.out_of_bounds:
+                continue
+            trial = information + y.T @ y / len(y)
+            try:
+                score = float(np.max(np.diag(np.linalg.inv(trial))))
+            except np.linalg.LinAlgError:
+                continue
+            if best is None or score < best[0]:
+                best = (score, traj, trial)
+        if best is None:
+            raise FlaplabError(
+                f"no excitation candidate of episode {episode} is within the limits and "
+                f"{cap_counts:g} counts of planned effort; lower the peaks"
+            )
+        return best[1], best[2]
+
+    def design(
+        self,
+        seed: int,
+        episodes: int,
+        base: RigParams | None = None,
+        effort_limit_counts: float = 115.0,
+        controller: ControllerSettings | None = None,
+        stream: int = 0,
+    ) -> list[Trajectory]:
+        """The excitation planned on one rig (`base`, default the placeholder) for all episodes
+        at once: `choose` episode after episode. `identify` replans each episode on the rig
+        fitted so far instead. A pure function of its arguments."""
+        base = base or RigParams()
+        first, later = self.effort_caps_counts(effort_limit_counts)
+        info = np.zeros((len(sid.THETA_NAMES), len(sid.THETA_NAMES)))
+        out = []
+        for k in range(episodes):
+            traj, info = self.choose(
+                seed, k, info, base, first if k == 0 else later, controller, stream
+            )
+            out.append(traj)
+        return out
+
+
+#: The q1 swings `within_effort` tries, largest first.
+_Q1_SCALES = (1.0, 0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3, 0.2, 0.15, 0.1)
+
+#: Samples per period of the planned motion an excitation candidate is weighed on.
+_PLAN_SAMPLES_PER_PERIOD = 400
+
+
+def planned_regressor_of(
+    traj: Trajectory, base: RigParams, controller: ControllerSettings | None = None
+) -> np.ndarray:
+    """flaplab_sim.identify.planned_regressor over one period of the q1 motion the controller
+    makes of the trajectory's reference (the second of two, so the servo's start from rest has
+    died out). The loop is taken as linear: q1 = T(s) q1_ref with T(s) = k_t (kp s + ki) /
+    (J s^3 + k_t (kd s^2 + kp s + ki)) (the PID, derivative on the measurement, gravity
+    compensated), J the base rig's q1 inertia; `controller`'s gains (None: the device defaults)."""
+    ctl = controller or ControllerSettings()
+    defaults = {f.name: f.default for f in CONFIG_FIELDS}
+    kp, ki, kd = (
+        float(defaults[name] if getattr(ctl, name) is None else getattr(ctl, name))
+        for name in ("kp_counts_per_rad", "ki_counts_per_rad_s", "kd_counts_s_per_rad")
+    )
+    w = 2.0 * math.pi * traj.frequency_hz
+    t = np.arange(2 * _PLAN_SAMPLES_PER_PERIOD) / (_PLAN_SAMPLES_PER_PERIOD * traj.frequency_hz)
+    c = np.asarray(traj.q1_coeffs_rad, dtype=np.float64)
+    n = np.arange(1, (len(c) - 1) // 2 + 1, dtype=np.float64)[:, None]
+    kt, j = base.torque_constant_nm_per_count, base.q1_inertia_kg_m2[0]
+    s = 1j * n[:, 0] * w
+    loop = kt * (kp * s + ki) / (j * s**3 + kt * (kd * s * s + kp * s + ki))
+    z = (c[1::2] - 1j * c[2::2]) * loop  # a cos + b sin = Re[(a - i b) e^(i phase)]
+    a, b = z.real[:, None], -z.imag[:, None]
+    ph = n * w * t[None, :]
+    cos, sin = np.cos(ph), np.sin(ph)
+    q1 = c[0] + (a * cos + b * sin).sum(axis=0)
+    q1d = (n * w * (b * cos - a * sin)).sum(axis=0)
+    q1dd = (-((n * w) ** 2) * (a * cos + b * sin)).sum(axis=0)
+    q2 = traj.evaluate(t)[1]
+    y = sid.planned_regressor(t, q1, q1d, q1dd, q2, base)
+    return y[_PLAN_SAMPLES_PER_PERIOD:]
 
 
 def peak_bound_rad(coeffs) -> float:
@@ -243,10 +414,24 @@ def identify(
     session = _open_session(url, exp, clear_faults)
     eps = []
     try:
+        controller = controller_of(session.config)
+        first_cap, cap = options.effort_caps_counts(float(session.config.effort_limit_counts))
+        information = np.zeros((len(sid.THETA_NAMES), len(sid.THETA_NAMES)))
+        plan_rig = base
         for k in range(episodes):
-            eps.append(_run(session, exp, options.trajectory(seed, k)))
+            # each episode planned on the rig fitted from the episodes so far (the first on the
+            # base rig, with the lower effort cap): the most informative candidate that rig
+            # can follow within the cap
+            traj, information = options.choose(
+                seed, k, information, plan_rig, first_cap if k == 0 else cap, controller
+            )
+            eps.append(_run(session, exp, traj))
             if log:
                 log(f"identify: episode {k + 1}/{episodes} recorded ({eps[-1].device_s:.1f} s)")
+            try:
+                plan_rig = sid.fit(_records(eps), base).params
+            except ValueError:
+                plan_rig = base  # too little excitation so far to fit: plan on the base rig
     finally:
         session.close()
     wall = time.perf_counter() - t0
@@ -329,7 +514,7 @@ def validate(
     """Held-out multisines on the rig and on its twin; the effort the twin predicts vs measured."""
 
     try:
-        load_rig(rig_toml)
+        identified = load_rig(rig_toml)
     except RigFileError as exc:
         raise FlaplabError(str(exc)) from None
     if episodes < 1:
@@ -337,12 +522,22 @@ def validate(
     exp = options.experiment()
     session = _open_session(url, exp, clear_faults)
     try:
-        twin_exp = exp.replace(controller=controller_of(session.config))
+        controller = controller_of(session.config)
+        _, cap = options.effort_caps_counts(float(session.config.effort_limit_counts))
+        twin_exp = exp.replace(controller=controller)
         twin = _open_session(twin_url(rig_toml), twin_exp)
         try:
             pairs = []
             for k in range(episodes):
-                traj = options.trajectory(seed, k, stream=_VALIDATION_STREAM)
+                # a random candidate of the excitation's family (another seed stream), its q1
+                # swing scaled so the identified rig follows it within the effort cap
+                traj = _within_effort_or_error(
+                    options,
+                    options.trajectory(seed, k, stream=_VALIDATION_STREAM),
+                    identified,
+                    cap,
+                    controller,
+                )
                 measured = _run(session, exp, traj)
                 predicted = _run(twin, twin_exp, traj)
                 pairs.append((measured, predicted))
@@ -377,6 +572,25 @@ def validate(
         nrmse_raw,
         [(m.integrals.abs_u, p.integrals.abs_u) for m, p in pairs],
     )
+
+
+def _within_effort_or_error(
+    options: ExcitationOptions,
+    traj: Trajectory,
+    rig: RigParams,
+    cap_counts: float,
+    controller: ControllerSettings,
+) -> Trajectory:
+    fit = options.within_effort(traj, rig, cap_counts, controller)
+    if fit is None:
+        raise FlaplabError(
+            f"the held-out trajectory needs more than {cap_counts:g} counts on the identified "
+            "rig even at 10 % of its swing; lower the peaks"
+        )
+    check = options.experiment().action.check(fit[0])
+    if check.out_of_bounds:
+        raise FlaplabError(f"the held-out trajectory is out of bounds ({check.reason})")
+    return fit[0]
 
 
 def _lowpass(u: np.ndarray, fs_hz: float) -> np.ndarray:

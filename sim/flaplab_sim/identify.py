@@ -40,7 +40,20 @@ column is d/dt (sin^2 q2 q1')), the viscous term is the change of q1, the others
 integrated (trapezoid on the telemetry samples). So only q1' is estimated (a Savitzky-Golay
 derivative, order `polyorder`, window `window_s`) and never q1'', whose filtering biased the small
 friction and drag terms by 15-20 % on the SIL; the integral averages the effort's noise.
-Samples within half a window of an episode's ends are dropped.
+Samples within half a window of an episode's ends are dropped, and an episode is cut where the
+device dropped telemetry samples (`Record.segments`). The effort computed at a tick is held over
+that tick (zero-order hold), so u acts half a tick after its sample's time: the integral of u is
+taken over the interval shifted by `effort_shift_ticks` = 0.5 ticks (without it the viscous
+friction came out 1-2.5 % low on noise-free runs: the lag times the gravity torque's slope looks
+like damping).
+
+What limits the precision: the effort is sampled (the telemetry every `telemetry_decimation`
+ticks) while the loop's answer to its encoder's noise moves it every tick, so the integral of u
+carries an aliasing error; a higher telemetry rate is the strongest lever (at 500 Hz the drag
+and the viscous friction came out 5-12 % off, at 1625 Hz within 2 %; flaplab.identify's
+excitation). The friction and drag terms are a few effort counts beside tens for the inertia and
+gravity, so they need speed (drag: q1'|q1'|), a spread of speeds (viscous against Coulomb) and
+the pitch's |cos q2| (drag against viscous): flaplab.identify designs for that.
 Uncertainty: the covariance sigma^2 (Y^T Y)^-1 from the residual variance, inflated by the
 residuals' integrated autocorrelation time (overlapping intervals are not independent), one
 standard deviation per parameter.
@@ -151,6 +164,7 @@ class Record:
     q1_rad: np.ndarray
     q2_cmd_rad: np.ndarray
     u_counts: np.ndarray
+    tick_s: float = 0.0  # the control loop's period: each u sample is held over one tick
 
     @classmethod
     def from_telemetry(cls, tel: dict[str, np.ndarray], loop_rate_hz: float) -> Record:
@@ -162,7 +176,30 @@ class Record:
             q1_rad=np.asarray(tel["q1_rad"], dtype=np.float64),
             q2_cmd_rad=np.asarray(tel["q2_cmd_rad"], dtype=np.float64),
             u_counts=np.asarray(tel["u_counts"], dtype=np.float64),
+            tick_s=1.0 / float(loop_rate_hz),
         )
+
+    def segments(self) -> list[Record]:
+        """The record cut where telemetry samples are missing (a step between sample times
+        above 1.5 times the usual one: samples the device dropped, SPEC telemetry_dropped), so
+        each piece is evenly sampled; pieces of fewer than 8 samples are left out."""
+        dt = np.diff(self.t_s)
+        if len(dt) == 0:
+            return []
+        cuts = np.nonzero(dt > 1.5 * np.median(dt))[0] + 1
+        out = []
+        for lo, hi in zip(np.r_[0, cuts], np.r_[cuts, len(self.t_s)], strict=True):
+            if hi - lo >= 8:
+                out.append(
+                    replace(
+                        self,
+                        t_s=self.t_s[lo:hi],
+                        q1_rad=self.q1_rad[lo:hi],
+                        q2_cmd_rad=self.q2_cmd_rad[lo:hi],
+                        u_counts=self.u_counts[lo:hi],
+                    )
+                )
+        return out
 
 
 @njit(cache=True)
@@ -204,11 +241,43 @@ def _servo_run(t_cmd, q2_cmd, q1d, dt, p):
     return q2, q2d
 
 
+def planned_regressor(
+    t_s: np.ndarray,
+    q1_rad: np.ndarray,
+    q1d_rad_s: np.ndarray,
+    q1dd_rad_s2: np.ndarray,
+    q2_cmd_rad: np.ndarray,
+    base: RigParams,
+    servo_dt_s: float = 5e-4,
+) -> np.ndarray:
+    """Y of (*) at each sample (not integrated) for a planned motion: q1 and its derivatives
+    given (e.g. the analytic reference of a trajectory), q2 reconstructed from the command by
+    `base`'s servo. Y @ theta_of(rig) is the torque k_t u that rig needs for that motion: what
+    an excitation design weighs its candidates by (information, effort)."""
+    q2, q2d = _servo_run(t_s, q2_cmd_rad, q1d_rad_s, servo_dt_s, base.packed())
+    s2 = np.sin(q2)
+    return np.stack(
+        [
+            q1dd_rad_s2,
+            s2 * s2 * q1dd_rad_s2 + np.sin(2.0 * q2) * q1d_rad_s * q2d,
+            np.sin(q1_rad),
+            np.abs(np.cos(q2)) * q1d_rad_s * np.abs(q1d_rad_s),
+            q1d_rad_s,
+            np.tanh(q1d_rad_s / COULOMB_SMOOTHING_RAD_S),
+        ],
+        axis=1,
+    )
+
+
 @dataclass(frozen=True)
 class FitOptions:
-    """Settings of the fit. window_s: the Savitzky-Golay window (s); servo_dt_s: the step of
-    the q2 reconstruction; coulomb: fit f_c (False: fixed at the base rig's value);
-    servo_iterations: refits with q2 reconstructed on the fitted wing (its inertia M22)."""
+    """Settings of the fit. window_s: the Savitzky-Golay window (s); interval_s: the length of
+    the intervals (*) is integrated over; servo_dt_s: the step of the q2 reconstruction;
+    coulomb: fit f_c (False: fixed at the base rig's value); servo_iterations: refits with q2
+    reconstructed on the fitted wing (its inertia M22); effort_shift_ticks: where in its tick
+    a u sample acts (0.5: the effort computed at a tick is held over that tick, so it acts on
+    average half a tick after the sample's time; 0 biased the viscous friction by -1 to -2.5 %
+    on noise-free SIL runs, 0.5 leaves 0.3 %)."""
 
     window_s: float = 0.02
     polyorder: int = 3
@@ -216,6 +285,7 @@ class FitOptions:
     servo_dt_s: float = 2e-4
     coulomb: bool = True
     servo_iterations: int = 1
+    effort_shift_ticks: float = 0.5
 
 
 def regressor(
@@ -263,7 +333,13 @@ def regressor(
     j = i + lag
     cols = [m[j] - m[i] for m in momentum] + [c[j] - c[i] for c in cum[:4]]
     Y = np.stack(cols, axis=1)
-    return Y, cum[4][j] - cum[4][i], slice(lo, hi)
+    cu = cum[4]
+    shift = options.effort_shift_ticks * rec.tick_s
+    if shift:
+        cu_j = np.interp(t[j] - shift, t, cu)
+        cu_i = np.interp(t[i] - shift, t, cu)
+        return Y, cu_j - cu_i, slice(lo, hi)
+    return Y, cu[j] - cu[i], slice(lo, hi)
 
 
 @dataclass(frozen=True)
@@ -323,11 +399,19 @@ def fit(
 
 def _fit_once(records: list[Record], base: RigParams, servo: RigParams, options: FitOptions) -> Fit:
     Ys, bs, us = [], [], []
+    short = None
     for rec in records:
-        Y, b, kept = regressor(rec, base, options, servo)
-        Ys.append(Y)
-        bs.append(b)
-        us.append(rec.u_counts[kept])
+        for seg in rec.segments():
+            try:
+                Y, b, kept = regressor(seg, base, options, servo)
+            except ValueError as exc:  # a piece between dropped samples too short to use
+                short = exc
+                continue
+            Ys.append(Y)
+            bs.append(b)
+            us.append(seg.u_counts[kept])
+    if not Ys:
+        raise short or ValueError("no evenly sampled telemetry to fit")
     Y = np.concatenate(Ys)
     b = np.concatenate(bs)
     free = list(range(len(THETA_NAMES)))
@@ -396,6 +480,14 @@ def perturbed_rig(seed: int, low: float = 0.3, high: float = 0.5) -> RigParams:
         v = getattr(base, name) if nominal is None else nominal
         changes[name] = v * (1.0 + rng.choice([-1.0, 1.0]) * rng.uniform(low, high))
     return replace(base, **changes)
+
+
+def design_theta(base: RigParams) -> np.ndarray:
+    """The theta an excitation is designed for: base's, with the friction of PERTURBED_NOMINAL
+    where base has less (the placeholder has no Coulomb friction: a design weighing its
+    precision relative to 0 would be undefined)."""
+    floor = {k: v for k, v in PERTURBED_NOMINAL.items() if v is not None}
+    return theta_of(replace(base, **{k: max(getattr(base, k), v) for k, v in floor.items()}))
 
 
 def relative_errors(fit_theta: np.ndarray, fixed_kt: float, truth: RigParams) -> np.ndarray:
