@@ -42,7 +42,8 @@ Written after every finished unit, so an interrupted bench leaves what it measur
 again reuses every finished run in --out.
 
     python bench/twin.py [--out DIR] [--result FILE] [--rigs 3] [--seeds 3] [--quick]
-                         [--only-seed K] [--only-rig K]  (one seed / rig: another process)
+                         [--only-seed K] [--only-rig K] [--only-experiment energy|ratio_2]
+                         [--only-method twin,bo,ac]  (a part of it: another process)
                          [--summary-only]
                          [--identify-only]
 """
@@ -234,6 +235,14 @@ def main() -> int:
         "--only-rig", type=int, default=None, help="run only this rig index (a second process)"
     )
     ap.add_argument(
+        "--only-experiment", choices=list(EXPERIMENTS), default=None, help="run only this one"
+    )
+    ap.add_argument(
+        "--only-method",
+        default=None,
+        help="comma-separated subset of twin,bo,ac to run (the others are only summarised)",
+    )
+    ap.add_argument(
         "--identify-only",
         action="store_true",
         help="identify every rig x seed (and validate), then stop: the identification figures",
@@ -244,6 +253,9 @@ def main() -> int:
         help="start nothing: summarise the units already finished in --out",
     )
     args = ap.parse_args()
+    only_methods = set((args.only_method or "twin,bo,ac").split(","))
+    if not only_methods <= {"twin", "bo", "ac"}:
+        ap.error(f"--only-method: twin, bo or ac, got {args.only_method!r}")
 
     out = Path(args.out + ("-quick" if args.quick else ""))
     out.mkdir(parents=True, exist_ok=True)
@@ -309,6 +321,8 @@ def main() -> int:
             if (s, rig_name) not in idents:
                 continue
             for key, spec in EXPERIMENTS.items():
+                if args.only_experiment not in (None, key):
+                    continue
                 budget = 10 if args.quick else spec["budget"]
                 base = load_experiment(spec["file"])
                 exp = base.replace(sil_options=f"noise=1&rig={truth_toml}")
@@ -327,7 +341,7 @@ def main() -> int:
                 for method, make in methods.items():
                     run = rdir / f"{key}-{method}-s{seed}"
                     t0 = time.time()
-                    if args.summary_only and not complete(run):
+                    if (args.summary_only or method not in only_methods) and not complete(run):
                         continue
                     try:
                         rew = ensure_run(run, make, budget)
