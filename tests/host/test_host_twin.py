@@ -9,10 +9,11 @@ import textwrap
 import numpy as np
 import pytest
 
+from flaplab import twin as twin_module
 from flaplab.cli import main
 from flaplab.errors import FlaplabError
 from flaplab.experiments import load_experiment
-from flaplab.session import RigSession
+from flaplab.session import RigError, RigSession
 from flaplab.train import resume_run, start_run
 from flaplab.twin import TwinConfig, TwinRunner
 from flaplab_sim.identify import perturbed_rig
@@ -159,3 +160,23 @@ def test_a_twin_episode_depends_only_on_its_action_and_index(small_twin, tmp_pat
         runner.finish()
     assert rewards[0] == rewards[1]  # fresh twins keyed by the index: bit for bit
     assert rewards[0][0] != rewards[0][1]  # another index, another draw of the sensor noise
+
+
+def test_a_twin_fault_the_twin_cannot_clear_scores_the_flat_punishment(
+    small_twin, tmp_path, monkeypatch
+):
+    d, exp = small_twin
+    rig = RigSession.open(f"sil://?rig={d / 'truth.toml'}", exp)
+    config = rig.config
+    rig.close()
+
+    def stuck(self, z):
+        raise RigError("the device still reports TRACKING_LIMIT after CLEAR_FAULTS")
+
+    monkeypatch.setattr(twin_module.RigEvaluator, "__call__", stuck)
+    runner = TwinRunner(tmp_path / "run", exp, lambda: config, d / "twin.toml")
+    z = np.zeros(exp.action.dim)
+    assert runner(0, z, "search") == -exp.punishment.constant
+    runner.finish()
+    (record,) = _lines(tmp_path / "run" / "twin" / "episodes" / "episodes.jsonl")
+    assert "TRACKING_LIMIT" in record["twin_error"] and record["action"] == list(z)
