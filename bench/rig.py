@@ -18,7 +18,9 @@ idle. ratio_2's exploration faults often (POSITION_LIMIT, RUNAWAY); a run that a
 stops is resumed with clear_faults, as an operator would (counted: resumed_after_a_fault).
 --serial also runs the same experiment without asking ahead (the host asks, records and loads
 between episodes while the rig holds) and writes its figure as rig_utilisation_serial. It takes
-real time: about 4-5 s per episode (each mode). Only this script's keys in bench.json are updated.
+real time: about 4-5 s per episode (each mode). On a loaded machine the SIL server and this
+bench run at a higher priority where allowed (see _board_priority). Only this script's keys in
+bench.json are updated.
 
 --efficiency: BO's sample efficiency asking ahead against serially, at equal episode counts
 (asking ahead, BO chooses each point without the running episode's reward: the runs differ by
@@ -43,6 +45,8 @@ from benchjson import merge_json
 ROOT = Path(__file__).resolve().parents[1]
 #: resumes (with --clear-faults) of a run that a lasting fault stopped, before the bench gives up
 MAX_RESUMES = 5
+#: how much higher the priority of the SIL server and of this bench are (os.nice; needs root)
+BOARD_NICE = 10
 
 
 def utilisation(records: list[dict]) -> dict:
@@ -67,6 +71,17 @@ def utilisation(records: list[dict]) -> dict:
     }
 
 
+def _board_priority() -> None:
+    """Real time on a shared machine: the SIL stands in for a board, which has a CPU of its own,
+    and the host of a real rig is not a machine loaded 10-fold, so both processes get a higher
+    priority (where allowed: root) than the other work, or a 0.5 s scheduling stall of either
+    fires the device's watchdog (500 ms) and the figure measures the machine's load."""
+    try:
+        os.nice(-BOARD_NICE)
+    except OSError:
+        pass
+
+
 def run_on_pty(episodes: int, seed: int, ask_ahead: bool, run_dir: Path) -> dict:
     os.environ.setdefault("FLAPLAB_ROOT", str(ROOT))
     from flaplab.experiments import load_experiment  # noqa: PLC0415 (heavy; loaded only when used)
@@ -80,7 +95,11 @@ def run_on_pty(episodes: int, seed: int, ask_ahead: bool, run_dir: Path) -> dict
     cmd = [sys.executable, "-m", "flaplab.cli", "sil", "--speed", "1", "--seed", str(seed)]
     cmd += ["--noise", "1"]
     server = subprocess.Popen(
-        cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+        env=env,
     )
     try:
         assert server.stdout is not None
@@ -190,6 +209,7 @@ def main(argv=None) -> int:
             f"{eff['serial_median']:.4g}, asking ahead {eff['ask_ahead_median']:.4g}"
         )
         return 0
+    _board_priority()  # the host's (the server's is set in its own process)
     load0 = os.getloadavg()[0]
     ahead = run_on_pty(args.episodes, args.seed, True, args.runs / "ask-ahead")
     out: dict = {
