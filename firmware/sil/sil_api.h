@@ -36,13 +36,13 @@ typedef struct sil_device sil_device;
 
 // What one tick did, for tests, benchmarks and traces (SI units at this boundary).
 typedef struct {
-  uint64_t tick;          // simulated clock after the tick
-  double q1_meas_rad;     // measurement the core saw this tick
-  double q1_ref_rad;      // core's q1 reference
-  double q2_cmd_rad;      // core's q2 command
-  double u_counts;        // core's q1 effort
-  uint32_t state;         // core state (protocol enum "state")
-  uint32_t faults;        // sticky fault word
+  uint64_t tick;       // simulated clock after the tick
+  double q1_meas_rad;  // measurement the core saw this tick
+  double q1_ref_rad;   // core's q1 reference
+  double q2_cmd_rad;   // core's q2 command
+  double u_counts;     // core's q1 effort
+  uint32_t state;      // core state (protocol enum "state")
+  uint32_t faults;     // sticky fault word
 } sil_tick_record;
 
 // Create a device with its plant. q1_initial_meas_rad is the first measurement the core sees.
@@ -72,8 +72,8 @@ size_t sil_tx(sil_device* dev, uint8_t* buf, size_t cap);
 // Run up to max_ticks lockstep ticks. Stops early, after a whole tick, as soon as at least
 // tx_threshold bytes are pending (tx_threshold 0: never early). Returns the ticks run.
 // If trace is not NULL, it receives one record per tick run (trace_cap records at most).
-uint64_t sil_run(sil_device* dev, uint64_t max_ticks, size_t tx_threshold,
-                 sil_tick_record* trace, size_t trace_cap);
+uint64_t sil_run(sil_device* dev, uint64_t max_ticks, size_t tx_threshold, sil_tick_record* trace,
+                 size_t trace_cap);
 
 // Snapshot of the last tick.
 void sil_last(const sil_device* dev, sil_tick_record* out);

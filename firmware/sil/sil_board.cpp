@@ -93,7 +93,9 @@ sil_device* sil_create(sil_plant_step_fn plant, double* plant_ctx, double q1_ini
   return d;
 }
 
-void sil_destroy(sil_device* dev) { delete dev; }
+void sil_destroy(sil_device* dev) {
+  delete dev;
+}
 
 void sil_reset(sil_device* dev, double q1_meas_rad) {
   dev->board.clear_io();
@@ -107,7 +109,9 @@ double sil_loop_rate_hz(const sil_device* dev) {
   return kLoopRateHz;
 }
 
-uint64_t sil_ticks(const sil_device* dev) { return dev->ticks; }
+uint64_t sil_ticks(const sil_device* dev) {
+  return dev->ticks;
+}
 
 size_t sil_rx(sil_device* dev, const uint8_t* data, size_t n) {
   SilBoard& b = dev->board;
@@ -117,7 +121,9 @@ size_t sil_rx(sil_device* dev, const uint8_t* data, size_t n) {
   return k;
 }
 
-size_t sil_tx_pending(const sil_device* dev) { return dev->board.tx_pending(); }
+size_t sil_tx_pending(const sil_device* dev) {
+  return dev->board.tx_pending();
+}
 
 size_t sil_tx(sil_device* dev, uint8_t* buf, size_t cap) {
   SilBoard& b = dev->board;
@@ -150,9 +156,13 @@ uint64_t sil_run(sil_device* dev, uint64_t max_ticks, size_t tx_threshold, sil_t
   return done;
 }
 
-void sil_last(const sil_device* dev, sil_tick_record* out) { *out = dev->last; }
+void sil_last(const sil_device* dev, sil_tick_record* out) {
+  *out = dev->last;
+}
 
-void sil_poll(sil_device* dev) { dev->core.poll(); }
+void sil_poll(sil_device* dev) {
+  dev->core.poll();
+}
 
 int sil_resting(const sil_device* dev) {
   const flaplab::Controller& c = dev->core.controller();
@@ -167,7 +177,9 @@ int sil_resting(const sil_device* dev) {
   return 0;
 }
 
-uint32_t sil_watchdog_ms(const sil_device* dev) { return dev->core.controller().config().watchdog_ms; }
+uint32_t sil_watchdog_ms(const sil_device* dev) {
+  return dev->core.controller().config().watchdog_ms;
+}
 
 uint64_t sil_run_active(sil_device* dev, uint64_t max_ticks, size_t tx_threshold) {
   const double dt = 1.0 / kLoopRateHz;
@@ -182,14 +194,17 @@ uint64_t sil_run_active(sil_device* dev, uint64_t max_ticks, size_t tx_threshold
   return done;
 }
 
-size_t sil_rx_room(const sil_device* dev) { return kRxCapacity - dev->board.rx_pending(); }
+size_t sil_rx_room(const sil_device* dev) {
+  return kRxCapacity - dev->board.rx_pending();
+}
 
 int sil_validate_trajectory(const sil_device* dev, float frequency_hz, const float* q1_coeffs,
                             const float* q2_coeffs, size_t n_coeffs, int16_t* detail_index,
                             float* detail_value) {
   flaplab::TrajectorySpec spec;
   spec.frequency_hz = frequency_hz;
-  const size_t n = n_coeffs < static_cast<size_t>(flaplab::kCoeffsPerAxis) ? n_coeffs : flaplab::kCoeffsPerAxis;
+  const size_t n =
+      n_coeffs < static_cast<size_t>(flaplab::kCoeffsPerAxis) ? n_coeffs : flaplab::kCoeffsPerAxis;
   for (size_t i = 0; i < n; ++i) {
     spec.coeffs_rad[0][i] = q1_coeffs[i];
     spec.coeffs_rad[1][i] = q2_coeffs[i];

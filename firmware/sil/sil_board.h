@@ -16,10 +16,10 @@
 
 namespace flaplab_sil {
 
-constexpr size_t kRxCapacity = 4096;       // the device's receive buffer
-constexpr size_t kTxCapacity = 1 << 20;    // bytes the "USB link" holds before the core must wait
+constexpr size_t kRxCapacity = 4096;     // the device's receive buffer
+constexpr size_t kTxCapacity = 1 << 20;  // bytes the "USB link" holds before the core must wait
 constexpr double kQ16 = 65536.0;
-constexpr uint16_t kStepsPerRev = 200;     // the SIL's motor: a 1.8 degree stepper
+constexpr uint16_t kStepsPerRev = 200;  // the SIL's motor: a 1.8 degree stepper
 
 // The SIL's calibration table: the plant measures q1 directly and needs none, but the table is
 // kept (across sil_reset, like flash), validated on import with the board's rules, exported as
@@ -80,7 +80,8 @@ class SilBoard final : public flaplab::Board {
   // The SIL's clock is the simulation's: sim_ticks control periods (sil_run counts them). It has
   // no encoder diagnostics.
   bool clock_us(uint32_t* us) const override {
-    *us = static_cast<uint32_t>(static_cast<uint64_t>(llround(static_cast<double>(sim_ticks) * 1e6 / loop_rate_hz)));
+    *us = static_cast<uint32_t>(
+        static_cast<uint64_t>(llround(static_cast<double>(sim_ticks) * 1e6 / loop_rate_hz)));
     return true;
   }
 

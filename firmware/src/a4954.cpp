@@ -17,7 +17,7 @@ void pwm_timer_begin(Tcc* tcc) {
   tcc->WAVE.reg = TCC_WAVE_WAVEGEN_NPWM;  // single-slope PWM
   while (tcc->SYNCBUSY.reg & TCC_SYNCBUSY_WAVE) {
   }
-  tcc->PER.reg = kPwmTop;                 // 48 MHz / 256 = 187.5 kHz
+  tcc->PER.reg = kPwmTop;  // 48 MHz / 256 = 187.5 kHz
   while (tcc->SYNCBUSY.reg & TCC_SYNCBUSY_PER) {
   }
   tcc->CC[0].reg = 0;

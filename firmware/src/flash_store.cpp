@@ -38,7 +38,8 @@ bool flash_store_write(const uint8_t* data, size_t n) {
   if (n > kFlashStoreBytes) return false;
   const uintptr_t base = reinterpret_cast<uintptr_t>(kArea);
   NVMCTRL->CTRLB.bit.MANW = 1;  // pages are written by command, not when the buffer fills
-  for (size_t row = 0; row < kFlashStoreBytes; row += kRowBytes) nvm_command(NVMCTRL_CTRLA_CMD_ER, base + row);
+  for (size_t row = 0; row < kFlashStoreBytes; row += kRowBytes)
+    nvm_command(NVMCTRL_CTRLA_CMD_ER, base + row);
   for (size_t page = 0; page < n; page += kPageBytes) {
     nvm_command(NVMCTRL_CTRLA_CMD_PBC, base + page);
     uint32_t words[kPageBytes / 4];

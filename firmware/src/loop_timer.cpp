@@ -30,8 +30,12 @@ void loop_timer_begin() {
   tc5_sync();
 }
 
-void loop_timer_ack() { TC5->COUNT16.INTFLAG.reg = TC_INTFLAG_MC0; }
+void loop_timer_ack() {
+  TC5->COUNT16.INTFLAG.reg = TC_INTFLAG_MC0;
+}
 
-bool loop_timer_overran() { return (TC5->COUNT16.INTFLAG.reg & TC_INTFLAG_MC0) != 0; }
+bool loop_timer_overran() {
+  return (TC5->COUNT16.INTFLAG.reg & TC_INTFLAG_MC0) != 0;
+}
 
 }  // namespace mechaduino

@@ -122,7 +122,9 @@ void MechaduinoBoard::lock() {
   primask_ = pm;
 }
 
-void MechaduinoBoard::unlock() { __set_PRIMASK(primask_); }
+void MechaduinoBoard::unlock() {
+  __set_PRIMASK(primask_);
+}
 
 bool MechaduinoBoard::clock_us(uint32_t* us) const {
   *us = static_cast<uint32_t>(micros());
@@ -172,7 +174,9 @@ void MechaduinoBoard::calib_abort() {
   driver_.off();
 }
 
-uint16_t MechaduinoBoard::calib_blob_size() const { return static_cast<uint16_t>(blob_len_); }
+uint16_t MechaduinoBoard::calib_blob_size() const {
+  return static_cast<uint16_t>(blob_len_);
+}
 
 bool MechaduinoBoard::calib_blob_read(uint8_t* out, uint16_t offset, uint16_t n) const {
   if (static_cast<size_t>(offset) + n > blob_len_) return false;

@@ -36,8 +36,8 @@ int32_t unwrapped_q1_q16(int32_t turns_acc_u16);
 // and the table in flash), sharing the encoder and the driver.
 class MechaduinoBoard final : public flaplab::Board, public flaplab::Calibrator {
  public:
-  void begin();      // setup(): pins, encoder, driver, servo, stored calibration
-  void service();    // loop(): servo command, calibration store, LED
+  void begin();    // setup(): pins, encoder, driver, servo, stored calibration
+  void service();  // loop(): servo command, calibration store, LED
 
   // tick context
   bool read_q1(int32_t* q1_q16) override;
@@ -84,7 +84,7 @@ class MechaduinoBoard final : public flaplab::Board, public flaplab::Calibrator 
   flaplab::CalibrationRun run_;
   uint8_t blob_[flaplab::calib_blob_bytes(flaplab::kCalibMaxSteps)] = {};  // loop context only
   size_t blob_len_ = 0;
-  uint16_t rest_raw_u16_ = 0;    // encoder reading at boot: the hanging rest, q1 = 0
+  uint16_t rest_raw_u16_ = 0;  // encoder reading at boot: the hanging rest, q1 = 0
 
   // tick-side state
   uint16_t rotor_u16_ = 0;       // last rotor angle (u16 turns from full step 0)
@@ -92,7 +92,7 @@ class MechaduinoBoard final : public flaplab::Board, public flaplab::Calibrator 
   int32_t turns_acc_u16_ = 0;    // unwrapped rotor angle - zero, u16 turns
   volatile bool have_angle_ = false;
   volatile int32_t q2_cmd_q16_ = 0;
-  volatile bool store_pending_ = false;   // calibration finished OK, loop() stores it
+  volatile bool store_pending_ = false;  // calibration finished OK, loop() stores it
   volatile bool store_done_ = false;
   flaplab::CalibOutcome outcome_{};
 

@@ -18,7 +18,7 @@ constexpr uint32_t kPortPinVrefA = 7, kPortPinVrefB = 8;
 constexpr uint8_t kPinEncoderCs = 16;
 constexpr uint32_t kBitEncoderCs = 1u << 9;
 constexpr uint8_t kPinLed = 13;
-constexpr uint8_t kPinServo = 10;    // q2 servo signal (3.3 V, free pin): D10 = PA18, TC3/WO[0]
+constexpr uint8_t kPinServo = 10;  // q2 servo signal (3.3 V, free pin): D10 = PA18, TC3/WO[0]
 constexpr uint32_t kPortPinServo = 18;
 
 // NVIC priorities (Cortex-M0+: 0 highest .. 3). The control loop is alone at the top so nothing
@@ -29,10 +29,10 @@ constexpr uint32_t kIrqPriorityUsb = 1;
 constexpr uint32_t kIrqPriorityServo = 1;
 
 constexpr uint32_t kCpuHz = 48000000u;
-constexpr uint32_t kLoopTimerTop = 7384u;               // TC5 MFRQ: period = 7385 cycles
-constexpr float kLoopRateHz = 48000000.0f / 7385.0f;    // 6499.66 Hz, reported in HELLO
-constexpr uint16_t kStepsPerRev = 200;                  // 1.8 degree motor
-constexpr uint32_t kPwmTop = 255;                       // 8-bit VREF PWM at 187.5 kHz
+constexpr uint32_t kLoopTimerTop = 7384u;             // TC5 MFRQ: period = 7385 cycles
+constexpr float kLoopRateHz = 48000000.0f / 7385.0f;  // 6499.66 Hz, reported in HELLO
+constexpr uint16_t kStepsPerRev = 200;                // 1.8 degree motor
+constexpr uint32_t kPwmTop = 255;                     // 8-bit VREF PWM at 187.5 kHz
 // The hard current maximum: 115 counts ~ 1 A (one count ~ 8.6 mA), the stock Mechaduino
 // firmware's limit. The A4954 is rated 2 A peak but the board (no heatsink) does not sustain it;
 // the core refuses an effort limit above this (SET_CONFIG). One value (messages.toml [units]),

@@ -41,9 +41,13 @@ void servo_pwm_begin(uint16_t pulse_counts) {
   port_a_to_function_e(kPortPinServo);
 }
 
-void servo_pwm_set(uint16_t pulse_counts) { g_pending_counts = clamp_counts(pulse_counts); }
+void servo_pwm_set(uint16_t pulse_counts) {
+  g_pending_counts = clamp_counts(pulse_counts);
+}
 
-uint16_t servo_pwm_counts() { return g_cc_counts; }
+uint16_t servo_pwm_counts() {
+  return g_cc_counts;
+}
 
 }  // namespace mechaduino
 

@@ -17,9 +17,9 @@
 
 namespace mechaduino {
 
-constexpr uint32_t kServoCountsPerUs = 3;                          // 48 MHz / 16
-constexpr uint16_t kServoMinCounts = 500 * kServoCountsPerUs;      // 500 us
-constexpr uint16_t kServoMaxCounts = 2500 * kServoCountsPerUs;     // 2500 us
+constexpr uint32_t kServoCountsPerUs = 3;                              // 48 MHz / 16
+constexpr uint16_t kServoMinCounts = 500 * kServoCountsPerUs;          // 500 us
+constexpr uint16_t kServoMaxCounts = 2500 * kServoCountsPerUs;         // 2500 us
 constexpr uint16_t kServoWriteMarginCounts = 100 * kServoCountsPerUs;  // 100 us
 
 // setup(): starts the frames at pulse_counts (1/3 us).

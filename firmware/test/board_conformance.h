@@ -58,7 +58,8 @@ void check_board_conforms(flaplab::Board& b, const ConformanceProbe& p, Check ch
   check((cal == nullptr) == (cb.calibrator() == nullptr),
         "conformance: calibrator() answers the same through a const board");
   if (cal == nullptr) return;
-  check(p.valid_blob != nullptr, "conformance: the test gives a blob for a board with a calibrator");
+  check(p.valid_blob != nullptr,
+        "conformance: the test gives a blob for a board with a calibrator");
   if (p.valid_blob == nullptr) return;
   const uint16_t n = p.valid_blob_len;
   check(cal->calib_blob_write(p.valid_blob, n) == -1 && cal->calibration_valid(),
@@ -71,7 +72,8 @@ void check_board_conforms(flaplab::Board& b, const ConformanceProbe& p, Check ch
   uint8_t bad[1024];
   memcpy(bad, p.valid_blob, n);
   bad[n - 1] ^= 0x01;  // a point changed: the CRC no longer matches
-  check(cal->calib_blob_write(bad, n) == 4, "conformance: a corrupted blob is refused (rule 4, crc)");
+  check(cal->calib_blob_write(bad, n) == 4,
+        "conformance: a corrupted blob is refused (rule 4, crc)");
   check(cal->calib_blob_read(back, 0, n) && memcmp(back, p.valid_blob, n) == 0,
         "conformance: the refused import left the stored blob");
   if (!cal->calib_run_supported()) {  // a table keeper (the SIL): it refuses to begin a run

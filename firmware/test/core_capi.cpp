@@ -27,7 +27,9 @@ Config config_from(const float* f) {
 extern "C" {
 
 // Evaluate one axis (17 coefficients) at n phases given in turns' binary angle; out in rad_q16.
-__attribute__((visibility("default"))) void fl_eval_axis(const float* coeffs, const uint32_t* phases, int n, int32_t* out_q16) {
+__attribute__((visibility("default"))) void fl_eval_axis(const float* coeffs,
+                                                         const uint32_t* phases, int n,
+                                                         int32_t* out_q16) {
   TrajectorySpec spec;
   memcpy(spec.coeffs_rad[0], coeffs, sizeof spec.coeffs_rad[0]);
   CompiledTrajectory t;
@@ -37,8 +39,10 @@ __attribute__((visibility("default"))) void fl_eval_axis(const float* coeffs, co
 
 // Compile a trajectory and run its phase accumulator for n ticks from phase 0; q1 and q2 out
 // in rad_q16. Returns period_ticks; *inc gets the phase increment.
-__attribute__((visibility("default"))) uint32_t fl_eval_timeline(float rate_hz, float freq_hz, const float* q1c, const float* q2c, int n,
-                           int32_t* q1_out, int32_t* q2_out, uint32_t* inc) {
+__attribute__((visibility("default"))) uint32_t fl_eval_timeline(float rate_hz, float freq_hz,
+                                                                 const float* q1c, const float* q2c,
+                                                                 int n, int32_t* q1_out,
+                                                                 int32_t* q2_out, uint32_t* inc) {
   TrajectorySpec spec;
   spec.frequency_hz = freq_hz;
   memcpy(spec.coeffs_rad[0], q1c, sizeof spec.coeffs_rad[0]);
@@ -55,13 +59,21 @@ __attribute__((visibility("default"))) uint32_t fl_eval_timeline(float rate_hz, 
   return t.period_ticks;
 }
 
-__attribute__((visibility("default"))) int32_t fl_sin_q15(uint32_t bam) { return sin_q15(bam); }
-__attribute__((visibility("default"))) int32_t fl_smoothstep5_q16(uint32_t s_q20) { return smoothstep5_q16(s_q20); }
-__attribute__((visibility("default"))) int32_t fl_lerp_q16(int32_t a, int32_t b, int32_t w) { return lerp_q16(a, b, w); }
+__attribute__((visibility("default"))) int32_t fl_sin_q15(uint32_t bam) {
+  return sin_q15(bam);
+}
+__attribute__((visibility("default"))) int32_t fl_smoothstep5_q16(uint32_t s_q20) {
+  return smoothstep5_q16(s_q20);
+}
+__attribute__((visibility("default"))) int32_t fl_lerp_q16(int32_t a, int32_t b, int32_t w) {
+  return lerp_q16(a, b, w);
+}
 
 // The fixed-point gains of a config (fields 0..6 of SET_CONFIG in `f`), as 7 int32:
-// kp_q16, ki_dt_q16, kd_rate_q8, d_alpha_q16, integral_limit_q16, gravity_gain_q16, effort_limit_q8.
-__attribute__((visibility("default"))) void fl_control_fx(const float* f, float rate_hz, int32_t* out) {
+// kp_q16, ki_dt_q16, kd_rate_q8, d_alpha_q16, integral_limit_q16, gravity_gain_q16,
+// effort_limit_q8.
+__attribute__((visibility("default"))) void fl_control_fx(const float* f, float rate_hz,
+                                                          int32_t* out) {
   const ControlFx g = make_control_fx(config_from(f), rate_hz);
   out[0] = g.kp_q16;
   out[1] = g.ki_dt_q16;
@@ -74,8 +86,9 @@ __attribute__((visibility("default"))) void fl_control_fx(const float* f, float 
 
 // Run the PIDF over n ticks of given reference and measurement (rad_q16); u out (counts_q8),
 // saturated flags out.
-__attribute__((visibility("default"))) void fl_pidf_run(const float* f, float rate_hz, const int32_t* ref, const int32_t* meas, int n,
-                  int32_t* u_q8, uint8_t* saturated) {
+__attribute__((visibility("default"))) void fl_pidf_run(const float* f, float rate_hz,
+                                                        const int32_t* ref, const int32_t* meas,
+                                                        int n, int32_t* u_q8, uint8_t* saturated) {
   const ControlFx g = make_control_fx(config_from(f), rate_hz);
   Pidf pid;
   pid.reset();
@@ -87,9 +100,11 @@ __attribute__((visibility("default"))) void fl_pidf_run(const float* f, float ra
 }
 
 // validate_trajectory with explicit limits; returns the code.
-__attribute__((visibility("default"))) int fl_validate(uint32_t episode_id, float freq_hz, uint8_t uhp, uint8_t rp, const float* q1c,
-                const float* q2c, float q1_limit, float q2_limit, int capacity, int16_t* index,
-                float* value) {
+__attribute__((visibility("default"))) int fl_validate(uint32_t episode_id, float freq_hz,
+                                                       uint8_t uhp, uint8_t rp, const float* q1c,
+                                                       const float* q2c, float q1_limit,
+                                                       float q2_limit, int capacity, int16_t* index,
+                                                       float* value) {
   TrajectorySpec spec;
   spec.episode_id = episode_id;
   spec.frequency_hz = freq_hz;
@@ -104,6 +119,8 @@ __attribute__((visibility("default"))) int fl_validate(uint32_t episode_id, floa
   return r.code;
 }
 
-__attribute__((visibility("default"))) float fl_whole_period_bound(const float* c) { return whole_period_bound(c); }
+__attribute__((visibility("default"))) float fl_whole_period_bound(const float* c) {
+  return whole_period_bound(c);
+}
 
 }  // extern "C"

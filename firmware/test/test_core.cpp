@@ -31,9 +31,9 @@ struct Registrar {
   Registrar(const char* n, void (*f)()) { registry().push_back({n, f}); }
 };
 int g_failures_in_test = 0;
-#define TEST(name)                                  \
-  static void name();                               \
-  static Registrar registrar_##name(#name, &name);  \
+#define TEST(name)                                 \
+  static void name();                              \
+  static Registrar registrar_##name(#name, &name); \
   static void name()
 #define CHECK(cond)                                                              \
   do {                                                                           \
@@ -42,14 +42,14 @@ int g_failures_in_test = 0;
       fprintf(stderr, "  %s:%d: CHECK failed: %s\n", __FILE__, __LINE__, #cond); \
     }                                                                            \
   } while (0)
-#define CHECK_EQ(a, b)                                                                       \
-  do {                                                                                       \
-    const long long va_ = static_cast<long long>(a), vb_ = static_cast<long long>(b);         \
-    if (va_ != vb_) {                                                                        \
-      ++g_failures_in_test;                                                                  \
-      fprintf(stderr, "  %s:%d: CHECK_EQ failed: %s = %lld, %s = %lld\n", __FILE__, __LINE__, \
-              #a, va_, #b, vb_);                                                             \
-    }                                                                                        \
+#define CHECK_EQ(a, b)                                                                            \
+  do {                                                                                            \
+    const long long va_ = static_cast<long long>(a), vb_ = static_cast<long long>(b);             \
+    if (va_ != vb_) {                                                                             \
+      ++g_failures_in_test;                                                                       \
+      fprintf(stderr, "  %s:%d: CHECK_EQ failed: %s = %lld, %s = %lld\n", __FILE__, __LINE__, #a, \
+              va_, #b, vb_);                                                                      \
+    }                                                                                             \
   } while (0)
 
 // ---- a fake board and a host around a Core ---------------------------------------------------
@@ -185,7 +185,8 @@ struct Rig {
       if (r.type == static_cast<uint8_t>(pr::MsgType::TELEMETRY) ||
           r.type == static_cast<uint8_t>(pr::MsgType::FAULT))
         continue;
-      const size_t at = r.type == static_cast<uint8_t>(pr::MsgType::HELLO) ? 2 : 0;  // re_seq offset
+      const size_t at =
+          r.type == static_cast<uint8_t>(pr::MsgType::HELLO) ? 2 : 0;  // re_seq offset
       if (r.payload.size() >= at + 2 && pr::wire::get_u16(r.payload.data() + at) == s) {
         Received out = r;
         inbox.erase(inbox.begin() + static_cast<long>(i));
@@ -238,9 +239,9 @@ pr::LoadTrajectory traj(uint32_t id, float f = 5.0f, uint8_t uhp = 1, uint8_t rp
   m.unrecorded_half_periods = uhp;
   m.recorded_periods = rp;
   m.q1_coeffs_rad[0] = 0.1f;
-  m.q1_coeffs_rad[1] = 0.3f;   // a1
-  m.q1_coeffs_rad[4] = 0.1f;   // b2
-  m.q2_coeffs_rad[2] = 0.4f;   // b1
+  m.q1_coeffs_rad[1] = 0.3f;  // a1
+  m.q1_coeffs_rad[4] = 0.1f;  // b2
+  m.q2_coeffs_rad[2] = 0.4f;  // b1
   return m;
 }
 
@@ -288,7 +289,8 @@ TEST(an_episode_blends_settles_and_records_for_exactly_the_ticks_of_rule_10) {
 TEST(settle_ticks_round_half_periods_and_zero_skips_settle) {
   Rig r;
   short_blend(r);
-  CHECK(is_ack(r.request(traj(1, 3.0f, 3, 1))));  // period round(6500/3) = 2167, settle 3250.5 -> 3251
+  CHECK(is_ack(
+      r.request(traj(1, 3.0f, 3, 1))));  // period round(6500/3) = 2167, settle 3250.5 -> 3251
   CHECK(is_ack(r.request(pr::Start{})));
   r.run(650 + 3251 + 2167 + 10);
   CHECK_EQ(count_state(r.state_log, state::SETTLE), 3251);
@@ -327,7 +329,8 @@ TEST(the_reference_never_steps_through_blend_chaining_and_stop) {
   CHECK_EQ(r.ctl().state(), state::IDLE);
   // Largest per-tick change: trajectories move at most ~|q'|max / rate; no jumps.
   int32_t worst = 0;
-  for (size_t i = 1; i < r.ref_log.size(); ++i) worst = std::max(worst, abs(r.ref_log[i] - r.ref_log[i - 1]));
+  for (size_t i = 1; i < r.ref_log.size(); ++i)
+    worst = std::max(worst, abs(r.ref_log[i] - r.ref_log[i - 1]));
   // 5 Hz, a1 0.3 + b2 0.1: |q'| <= 2 pi 5 (0.3 + 0.2) = 15.7 rad/s -> 0.0024 rad/tick = 158 q16.
   CHECK(worst < 200);
   CHECK_EQ(r.ref_log.back(), 0);
@@ -393,7 +396,8 @@ TEST(stop_in_the_middle_of_a_blend_continues_from_the_blended_reference) {
   CHECK(is_ack(r.request(pr::Stop{})));
   r.run(700);
   int32_t worst = 0;
-  for (size_t i = 1; i < r.ref_log.size(); ++i) worst = std::max(worst, abs(r.ref_log[i] - r.ref_log[i - 1]));
+  for (size_t i = 1; i < r.ref_log.size(); ++i)
+    worst = std::max(worst, abs(r.ref_log[i] - r.ref_log[i - 1]));
   CHECK(worst < 200);
   CHECK_EQ(r.ctl().state(), state::IDLE);
 }
@@ -511,7 +515,7 @@ TEST(faults_latch_until_cleared_and_block_start) {
   r.board.q1_q16 = 0;
   r.board.follow = true;
   r.run(700);
-  CHECK(r.ctl().faults() & fault::POSITION_LIMIT);  // sticky
+  CHECK(r.ctl().faults() & fault::POSITION_LIMIT);              // sticky
   CHECK_EQ(nack_code(r.request(traj(2))), nack::FAULT_ACTIVE);  // nothing is loaded in FAULT
   CHECK_EQ(nack_code(r.request(pr::Start{})), nack::FAULT_ACTIVE);
   pr::ClearFaults cf;
@@ -577,7 +581,7 @@ TEST(a_motor_pushing_the_wrong_way_is_cut_by_the_runaway_detector_even_at_rest) 
 TEST(a_loop_braking_a_fast_swing_away_from_rest_is_not_a_runaway) {
   Rig r;
   r.board.follow = false;
-  r.board.accel_q8 = 138;                     // ~156 rad/s^2 at the 115-count limit
+  r.board.accel_q8 = 138;  // ~156 rad/s^2 at the 115-count limit
   r.board.v_q32 = static_cast<int64_t>(12.0 / 6500.0 * 65536.0 * 65536.0);  // 12 rad/s away
   r.run(2000);
   CHECK(!(r.ctl().faults() & fault::RUNAWAY));
@@ -595,8 +599,8 @@ TEST(a_motor_with_inertia_pushing_the_wrong_way_is_cut) {
 
 TEST(an_effort_saturated_for_two_seconds_at_rest_is_a_stall_and_cut) {
   Rig r;
-  r.board.follow = false;                               // the motor moves nothing
-  r.board.q1_q16 = static_cast<int32_t>(0.5 * 65536);   // held off the rest
+  r.board.follow = false;                              // the motor moves nothing
+  r.board.q1_q16 = static_cast<int32_t>(0.5 * 65536);  // held off the rest
   r.run(static_cast<uint32_t>(kStallS * 6500.0f) - 100);
   CHECK_EQ(r.ctl().faults(), 0);
   r.run(200);
@@ -643,7 +647,7 @@ TEST(a_load_whose_queue_was_cleared_between_check_and_publish_is_queued_once_in_
 TEST(a_saturated_effort_that_closes_the_error_is_not_a_runaway) {
   Rig r;
   r.board.follow = false;
-  r.board.plant_gain = 1;                             // slow but the right way
+  r.board.plant_gain = 1;                              // slow but the right way
   r.board.q1_q16 = static_cast<int32_t>(2.5 * 65536);  // 2.5 rad off: saturated for > 2 windows
   r.run(1000);
   CHECK(r.ctl().last().saturated);  // still saturated after 1.5 windows
@@ -718,7 +722,7 @@ TEST(a_repeated_frame_is_not_executed_again_and_its_ack_says_duplicate) {
   CHECK(dup);
   CHECK_EQ(r.ctl().queued(), 2);
   // The re-sent reply is a new frame: its device seq moved on.
-  CHECK(is_ack(r.request(pr::Start{}, s)));     // same seq, different frame: executed
+  CHECK(is_ack(r.request(pr::Start{}, s)));  // same seq, different frame: executed
   CHECK_EQ(r.ctl().state(), state::BLEND);
 }
 
@@ -735,7 +739,7 @@ TEST(episode_ids_are_idempotent_stale_ids_refused_and_the_queue_bounded) {
   CHECK(is_ack(r.request(traj(11))));
   CHECK_EQ(nack_code(r.request(traj(12))), nack::QUEUE_FULL);
   CHECK(is_ack(r.request(pr::Start{})));
-  r.run(3000);  // episode 10 done, 11 running
+  r.run(3000);                               // episode 10 done, 11 running
   CHECK(is_ack(r.request(traj(10)), &dup));  // among the kept results
   CHECK(dup);
   CHECK(is_ack(r.request(traj(11)), &dup));  // running
@@ -935,7 +939,8 @@ CalibTable ideal_table(int8_t dir, uint16_t origin) {
   CalibTable t;
   t.steps_per_rev = 200;
   t.direction = dir;
-  for (int i = 0; i < 200; ++i) t.points[i] = static_cast<uint16_t>(origin + dir * (i * 65536 / 200));
+  for (int i = 0; i < 200; ++i)
+    t.points[i] = static_cast<uint16_t>(origin + dir * (i * 65536 / 200));
   return t;
 }
 }  // namespace
@@ -947,7 +952,11 @@ TEST(a_calibration_blob_round_trips_and_each_rule_is_reported) {
   CalibTable t;
   CHECK_EQ(calib_parse_blob(blob, n, 200, &t), -1);
   CHECK_EQ(t.points[5], static_cast<uint16_t>(777 + 5 * 65536 / 200));
-  struct Case { size_t offset; uint8_t value; int rule; };
+  struct Case {
+    size_t offset;
+    uint8_t value;
+    int rule;
+  };
   const Case cases[] = {{0, 0x00, 0}, {4, 2, 1}, {6, 0x90, 2}, {8, 0, 3}, {20, 0x55, 4}};
   for (const Case& c : cases) {
     uint8_t b[sizeof blob];
@@ -1014,7 +1023,9 @@ TEST(a_calibration_run_measures_every_step_or_reports_a_wrong_direction) {
 
 // ---- RUNAWAY's velocity criterion --------------------------------------------------------------
 
-int32_t q16_per_tick(double rad_s) { return static_cast<int32_t>(rad_s / 6500.0 * 65536.0); }
+int32_t q16_per_tick(double rad_s) {
+  return static_cast<int32_t>(rad_s / 6500.0 * 65536.0);
+}
 
 TEST(q1_moving_faster_than_the_runaway_velocity_at_rest_is_cut_within_two_windows) {
   Rig r;
@@ -1098,10 +1109,9 @@ TEST(an_open_loop_step_is_bounded_and_refused_outside_idle_or_with_a_fault) {
     uint8_t nack;
     int16_t index;
   } cases[] = {
-      {30.5f, 100, nack::BAD_VALUE, 0},   // above OPEN_LOOP_EFFORT_MAX_COUNTS
-      {-31.0f, 100, nack::BAD_VALUE, 0},
-      {10.0f, 0, nack::BAD_VALUE, 1},     // no duration
-      {10.0f, 501, nack::BAD_VALUE, 1},   // above OPEN_LOOP_DURATION_MAX_MS
+      {30.5f, 100, nack::BAD_VALUE, 0},  // above OPEN_LOOP_EFFORT_MAX_COUNTS
+      {-31.0f, 100, nack::BAD_VALUE, 0}, {10.0f, 0, nack::BAD_VALUE, 1},  // no duration
+      {10.0f, 501, nack::BAD_VALUE, 1},  // above OPEN_LOOP_DURATION_MAX_MS
       {NAN, 100, nack::NOT_FINITE, 0},
   };
   for (const auto& c : cases) {

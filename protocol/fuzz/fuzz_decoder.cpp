@@ -71,9 +71,10 @@ std::vector<uint8_t> ref_cobs(const std::vector<uint8_t>& in) {
 }
 
 // Reference wire bytes of header ‖ payload (without the delimiter).
-std::vector<uint8_t> ref_encoded(uint8_t version, uint8_t type, uint16_t seq, const uint8_t* payload,
-                                 size_t len) {
-  std::vector<uint8_t> raw = {version, type, static_cast<uint8_t>(seq), static_cast<uint8_t>(seq >> 8)};
+std::vector<uint8_t> ref_encoded(uint8_t version, uint8_t type, uint16_t seq,
+                                 const uint8_t* payload, size_t len) {
+  std::vector<uint8_t> raw = {version, type, static_cast<uint8_t>(seq),
+                              static_cast<uint8_t>(seq >> 8)};
   raw.insert(raw.end(), payload, payload + len);
   const uint32_t crc = ref_crc32(raw.data(), raw.size());
   for (int i = 0; i < 4; ++i) raw.push_back(static_cast<uint8_t>(crc >> (8 * i)));
@@ -122,12 +123,14 @@ void mutate(Rng& r, std::vector<uint8_t>& s) {
     }
     case 1: {  // bit flips
       const uint32_t k = 1 + r.below(8);
-      for (uint32_t i = 0; i < k && !s.empty(); ++i) s[r.below(static_cast<uint32_t>(s.size()))] ^= static_cast<uint8_t>(1u << r.below(8));
+      for (uint32_t i = 0; i < k && !s.empty(); ++i)
+        s[r.below(static_cast<uint32_t>(s.size()))] ^= static_cast<uint8_t>(1u << r.below(8));
       break;
     }
     case 2: {  // byte replacements
       const uint32_t k = 1 + r.below(4);
-      for (uint32_t i = 0; i < k && !s.empty(); ++i) s[r.below(static_cast<uint32_t>(s.size()))] = r.byte();
+      for (uint32_t i = 0; i < k && !s.empty(); ++i)
+        s[r.below(static_cast<uint32_t>(s.size()))] = r.byte();
       break;
     }
     case 3:  // truncation
@@ -137,8 +140,10 @@ void mutate(Rng& r, std::vector<uint8_t>& s) {
       const uint32_t k = 1 + r.below(4);
       for (uint32_t i = 0; i < k; ++i) {
         const size_t at = r.below(static_cast<uint32_t>(s.size()) + 1);
-        if (r.chance(50) && at < s.size()) s.erase(s.begin() + static_cast<long>(at));
-        else s.insert(s.begin() + static_cast<long>(at), r.byte());
+        if (r.chance(50) && at < s.size())
+          s.erase(s.begin() + static_cast<long>(at));
+        else
+          s.insert(s.begin() + static_cast<long>(at), r.byte());
       }
       break;
     }
@@ -248,20 +253,21 @@ int main(int argc, char** argv) {
     if (!last_was_sentinel) ++desyncs;
   }
   const DecoderCounters& c = d.counters();
-  printf("{\"seed\": %llu, \"frames\": %llu, \"bytes\": %llu, \"accepted\": %llu, "
-         "\"corrupt_accepted\": %llu, \"desyncs\": %llu, \"mutated_accepted\": %llu, "
-         "\"frame_ready\": %llu, \"cobs_errors\": %llu, \"length_errors\": %llu, "
-         "\"crc_errors\": %llu, \"overflows\": %llu, \"counters_agree\": %s}\n",
-         static_cast<unsigned long long>(seed), static_cast<unsigned long long>(frames),
-         static_cast<unsigned long long>(bytes), static_cast<unsigned long long>(accepted),
-         static_cast<unsigned long long>(corrupt), static_cast<unsigned long long>(desyncs),
-         static_cast<unsigned long long>(mutated_accepted),
-         static_cast<unsigned long long>(statuses[1]), static_cast<unsigned long long>(statuses[2]),
-         static_cast<unsigned long long>(statuses[3]), static_cast<unsigned long long>(statuses[4]),
-         static_cast<unsigned long long>(statuses[5]),
-         (c.frames == statuses[1] && c.cobs_errors == statuses[2] && c.length_errors == statuses[3] &&
-          c.crc_errors == statuses[4] && c.overflows == statuses[5])
-             ? "true"
-             : "false");
+  printf(
+      "{\"seed\": %llu, \"frames\": %llu, \"bytes\": %llu, \"accepted\": %llu, "
+      "\"corrupt_accepted\": %llu, \"desyncs\": %llu, \"mutated_accepted\": %llu, "
+      "\"frame_ready\": %llu, \"cobs_errors\": %llu, \"length_errors\": %llu, "
+      "\"crc_errors\": %llu, \"overflows\": %llu, \"counters_agree\": %s}\n",
+      static_cast<unsigned long long>(seed), static_cast<unsigned long long>(frames),
+      static_cast<unsigned long long>(bytes), static_cast<unsigned long long>(accepted),
+      static_cast<unsigned long long>(corrupt), static_cast<unsigned long long>(desyncs),
+      static_cast<unsigned long long>(mutated_accepted),
+      static_cast<unsigned long long>(statuses[1]), static_cast<unsigned long long>(statuses[2]),
+      static_cast<unsigned long long>(statuses[3]), static_cast<unsigned long long>(statuses[4]),
+      static_cast<unsigned long long>(statuses[5]),
+      (c.frames == statuses[1] && c.cobs_errors == statuses[2] && c.length_errors == statuses[3] &&
+       c.crc_errors == statuses[4] && c.overflows == statuses[5])
+          ? "true"
+          : "false");
   return 0;
 }

@@ -4,16 +4,18 @@
 
 namespace flaplab::protocol {
 
-#define FLAPLAB_ARM_USE(S, NAME)                                              \
+#define FLAPLAB_ARM_USE(S, NAME)                                                 \
   size_t arm_encode_##NAME(const S& m, uint16_t seq, uint8_t* out, size_t cap) { \
-    return encode_message(m, seq, out, cap);                                   \
-  }                                                                            \
-  bool arm_decode_##NAME(const FrameView& f, S& m) {                           \
-    return check_message(f, S::SENDER).ok && decode_message(f, m);             \
+    return encode_message(m, seq, out, cap);                                     \
+  }                                                                              \
+  bool arm_decode_##NAME(const FrameView& f, S& m) {                             \
+    return check_message(f, S::SENDER).ok && decode_message(f, m);               \
   }
 FLAPLAB_PROTOCOL_MESSAGES(FLAPLAB_ARM_USE)
 #undef FLAPLAB_ARM_USE
 
-DecodeStatus arm_push(FrameDecoder& d, uint8_t b) { return d.push(b); }
+DecodeStatus arm_push(FrameDecoder& d, uint8_t b) {
+  return d.push(b);
+}
 
 }  // namespace flaplab::protocol

@@ -10,13 +10,13 @@ using namespace flaplab::protocol;
 
 static int g_failed = 0;
 static int g_checks = 0;
-#define CHECK(cond)                                                  \
-  do {                                                               \
-    ++g_checks;                                                      \
-    if (!(cond)) {                                                   \
-      ++g_failed;                                                    \
+#define CHECK(cond)                                                            \
+  do {                                                                         \
+    ++g_checks;                                                                \
+    if (!(cond)) {                                                             \
+      ++g_failed;                                                              \
       fprintf(stderr, "%s:%d: CHECK failed: %s\n", __FILE__, __LINE__, #cond); \
-    }                                                                \
+    }                                                                          \
   } while (0)
 
 static DecodeStatus feed(FrameDecoder& d, const uint8_t* p, size_t n) {

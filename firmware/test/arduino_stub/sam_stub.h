@@ -18,9 +18,27 @@ void __disable_irq(void);
 void __enable_irq(void);
 
 // ---- PORT ----
-typedef union { struct { uint8_t PMUXEN:1; uint8_t INEN:1; uint8_t PULLEN:1; uint8_t :3; uint8_t DRVSTR:1; uint8_t :1; } bit; uint8_t reg; } PORT_PINCFG_Type;
-typedef union { struct { uint8_t PMUXE:4; uint8_t PMUXO:4; } bit; uint8_t reg; } PORT_PMUX_Type;
-typedef union { uint32_t reg; } PORT_OUT_Type;
+typedef union {
+  struct {
+    uint8_t PMUXEN : 1;
+    uint8_t INEN : 1;
+    uint8_t PULLEN : 1;
+    uint8_t : 3;
+    uint8_t DRVSTR : 1;
+    uint8_t : 1;
+  } bit;
+  uint8_t reg;
+} PORT_PINCFG_Type;
+typedef union {
+  struct {
+    uint8_t PMUXE : 4;
+    uint8_t PMUXO : 4;
+  } bit;
+  uint8_t reg;
+} PORT_PMUX_Type;
+typedef union {
+  uint32_t reg;
+} PORT_OUT_Type;
 typedef struct {
   __IO PORT_OUT_Type DIR, DIRCLR, DIRSET, DIRTGL, OUT, OUTCLR, OUTSET, OUTTGL, IN;
   __IO uint32_t CTRL, WRCONFIG;
@@ -29,7 +47,9 @@ typedef struct {
   __IO PORT_PINCFG_Type PINCFG[32];
   uint8_t Reserved2[32];
 } PortGroup;
-typedef struct { PortGroup Group[2]; } Port;
+typedef struct {
+  PortGroup Group[2];
+} Port;
 #define PORT_PINCFG_PMUXEN (0x1u << 0)
 #define PORT_PMUX_PMUXE_E_Val 0x4u
 #define PORT_PMUX_PMUXO_E_Val 0x4u
@@ -37,8 +57,16 @@ typedef struct { PortGroup Group[2]; } Port;
 #define PORT_PMUX_PMUXO_E (PORT_PMUX_PMUXO_E_Val << 4)
 
 // ---- GCLK ----
-typedef union { struct { uint8_t :7; uint8_t SYNCBUSY:1; } bit; uint8_t reg; } GCLK_STATUS_Type;
-typedef union { uint16_t reg; } GCLK_CLKCTRL_Type;
+typedef union {
+  struct {
+    uint8_t : 7;
+    uint8_t SYNCBUSY : 1;
+  } bit;
+  uint8_t reg;
+} GCLK_STATUS_Type;
+typedef union {
+  uint16_t reg;
+} GCLK_CLKCTRL_Type;
 typedef struct {
   __IO uint8_t CTRL;
   __IO GCLK_STATUS_Type STATUS;
@@ -52,8 +80,16 @@ typedef struct {
 #define GCLK_CLKCTRL_CLKEN (0x1u << 14)
 
 // ---- TC (16-bit counter mode) ----
-typedef union { uint16_t reg; } TC_CTRLA_Type;
-typedef union { struct { uint8_t :7; uint8_t SYNCBUSY:1; } bit; uint8_t reg; } TC_STATUS_Type;
+typedef union {
+  uint16_t reg;
+} TC_CTRLA_Type;
+typedef union {
+  struct {
+    uint8_t : 7;
+    uint8_t SYNCBUSY : 1;
+  } bit;
+  uint8_t reg;
+} TC_STATUS_Type;
 // INTFLAG is write-one-to-clear on the chip; the stub keeps that (the ISR's overrun check
 // depends on it).
 struct StubW1C8 {
@@ -61,10 +97,18 @@ struct StubW1C8 {
   void operator=(uint8_t x) volatile { v = static_cast<uint8_t>(v & ~x); }
   operator uint8_t() const volatile { return v; }
 };
-typedef struct { StubW1C8 reg; } TC_INTFLAG_Type;
-typedef union { uint16_t reg; } TC_COUNT16_CC_Type;
-typedef union { uint16_t reg; } TC_COUNT16_COUNT_Type;
-typedef union { uint16_t reg; } TC_READREQ_Type;
+typedef struct {
+  StubW1C8 reg;
+} TC_INTFLAG_Type;
+typedef union {
+  uint16_t reg;
+} TC_COUNT16_CC_Type;
+typedef union {
+  uint16_t reg;
+} TC_COUNT16_COUNT_Type;
+typedef union {
+  uint16_t reg;
+} TC_READREQ_Type;
 typedef struct {
   __IO TC_CTRLA_Type CTRLA;
   __IO TC_READREQ_Type READREQ;
@@ -78,7 +122,9 @@ typedef struct {
   uint8_t Reserved3[6];
   __IO TC_COUNT16_CC_Type CC[2];
 } TcCount16;
-typedef union { TcCount16 COUNT16; } Tc;
+typedef union {
+  TcCount16 COUNT16;
+} Tc;
 #define TC_CTRLA_ENABLE (0x1u << 1)
 #define TC_CTRLA_MODE_COUNT16 (0x0u << 2)
 #define TC_CTRLA_WAVEGEN_MFRQ (0x1u << 5)
@@ -86,14 +132,16 @@ typedef union { TcCount16 COUNT16; } Tc;
 #define TC_CTRLA_PRESCALER_DIV1 (0x0u << 8)
 #define TC_CTRLA_PRESCALER_DIV16 (0x4u << 8)
 #define TC_READREQ_RREQ (0x1u << 15)
-#define TC_READREQ_ADDR(value) ((value) & 0x1Fu)
+#define TC_READREQ_ADDR(value) ((value)&0x1Fu)
 #define TC_INTENSET_OVF (0x1u << 0)
 #define TC_INTENSET_MC0 (0x1u << 4)
 #define TC_INTFLAG_OVF (0x1u << 0)
 #define TC_INTFLAG_MC0 (0x1u << 4)
 
 // ---- TCC ----
-typedef union { uint32_t reg; } TCC_REG32_Type;
+typedef union {
+  uint32_t reg;
+} TCC_REG32_Type;
 typedef struct {
   __IO TCC_REG32_Type CTRLA;
   __IO uint8_t CTRLBCLR, CTRLBSET;
@@ -121,10 +169,30 @@ typedef struct {
 #define TCC_WAVE_WAVEGEN_NPWM (0x2u << 0)
 
 // ---- NVMCTRL ----
-typedef union { uint16_t reg; } NVMCTRL_CTRLA_Type;
-typedef union { struct { uint32_t :1; uint32_t RWS:4; uint32_t :2; uint32_t MANW:1; uint32_t :24; } bit; uint32_t reg; } NVMCTRL_CTRLB_Type;
-typedef union { struct { uint8_t READY:1; uint8_t ERROR:1; uint8_t :6; } bit; uint8_t reg; } NVMCTRL_INTFLAG_Type;
-typedef union { uint32_t reg; } NVMCTRL_ADDR_Type;
+typedef union {
+  uint16_t reg;
+} NVMCTRL_CTRLA_Type;
+typedef union {
+  struct {
+    uint32_t : 1;
+    uint32_t RWS : 4;
+    uint32_t : 2;
+    uint32_t MANW : 1;
+    uint32_t : 24;
+  } bit;
+  uint32_t reg;
+} NVMCTRL_CTRLB_Type;
+typedef union {
+  struct {
+    uint8_t READY : 1;
+    uint8_t ERROR : 1;
+    uint8_t : 6;
+  } bit;
+  uint8_t reg;
+} NVMCTRL_INTFLAG_Type;
+typedef union {
+  uint32_t reg;
+} NVMCTRL_ADDR_Type;
 typedef struct {
   __IO NVMCTRL_CTRLA_Type CTRLA;
   uint8_t Reserved1[2];

@@ -18,8 +18,8 @@ struct StubState {
   std::vector<uint8_t> rx;
   size_t rx_pos = 0;
   std::vector<uint8_t> tx;
-  std::vector<size_t> writes;   // size of every SerialUSB.write
-  int usb_room = 64;            // what availableForWrite() answers
+  std::vector<size_t> writes;  // size of every SerialUSB.write
+  int usb_room = 64;           // what availableForWrite() answers
   uint32_t spi_clock = 0;
   uint8_t spi_mode = 0xFF;
   uint16_t spi_last_command = 0;
@@ -29,8 +29,8 @@ struct StubState {
   bool encoder_bad_parity = false;
   uint32_t irq_priority[32] = {};  // NVIC_SetPriority by IRQ number
   uint32_t irq_enabled_mask = 0;
-  bool usb_refuses = false;        // SerialUSB.write answers (size_t)-1, as the SAMD core does
-                                   // when USB is not configured or its send timed out
+  bool usb_refuses = false;  // SerialUSB.write answers (size_t)-1, as the SAMD core does
+                             // when USB is not configured or its send timed out
 };
 extern StubState g_stub;
 

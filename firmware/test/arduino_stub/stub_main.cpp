@@ -65,7 +65,8 @@ void run(int loops, int ticks_per_loop = 10) {
 template <class M>
 bool find(const std::vector<std::pair<uint8_t, std::vector<uint8_t>>>& msgs, M* out) {
   for (const auto& m : msgs) {
-    if (m.first == static_cast<uint8_t>(M::TYPE)) return pr::unpack(m.second.data(), m.second.size(), *out);
+    if (m.first == static_cast<uint8_t>(M::TYPE))
+      return pr::unpack(m.second.data(), m.second.size(), *out);
   }
   return false;
 }
@@ -74,13 +75,16 @@ bool find(const std::vector<std::pair<uint8_t, std::vector<uint8_t>>>& msgs, M* 
 int main() {
   setup();
   check(g_stub.irq_enabled, "setup starts the loop timer interrupt");
-  check(g_stub.spi_mode == SPI_MODE1 && g_stub.spi_clock <= 8000000, "encoder SPI is mode 1 at <= 8 MHz");
+  check(g_stub.spi_mode == SPI_MODE1 && g_stub.spi_clock <= 8000000,
+        "encoder SPI is mode 1 at <= 8 MHz");
   check(TC3->COUNT16.CC[0].reg == 4500 &&
-            (TC3->COUNT16.CTRLA.reg & (TC_CTRLA_WAVEGEN_NPWM | TC_CTRLA_PRESCALER_DIV16 | TC_CTRLA_ENABLE)) ==
+            (TC3->COUNT16.CTRLA.reg &
+             (TC_CTRLA_WAVEGEN_NPWM | TC_CTRLA_PRESCALER_DIV16 | TC_CTRLA_ENABLE)) ==
                 (TC_CTRLA_WAVEGEN_NPWM | TC_CTRLA_PRESCALER_DIV16 | TC_CTRLA_ENABLE),
         "servo: TC3 single-slope PWM at 3 MHz, 1500 us (the centre) at boot");
-  check((PORT->Group[0].PINCFG[18].reg & PORT_PINCFG_PMUXEN) && PORT->Group[0].PMUX[9].bit.PMUXE == 4,
-        "servo: D10 = PA18 handed to TC3/WO[0] (function E)");
+  check(
+      (PORT->Group[0].PINCFG[18].reg & PORT_PINCFG_PMUXEN) && PORT->Group[0].PMUX[9].bit.PMUXE == 4,
+      "servo: D10 = PA18 handed to TC3/WO[0] (function E)");
   check(g_stub.irq_priority[TC5_IRQn] == 0 && g_stub.irq_priority[USB_IRQn] > 0 &&
             g_stub.irq_priority[TC3_IRQn] > 0 && (g_stub.irq_enabled_mask & (1u << TC3_IRQn)),
         "the control interrupt alone at priority 0, USB and the servo frame below it");
@@ -103,7 +107,8 @@ int main() {
         "HELLO: a board, calibration not valid");
   check(hello.loop_rate_hz > 6499.0f && hello.loop_rate_hz < 6500.0f, "HELLO: the true timer rate");
   pr::Fault fault;
-  check(find(msgs, &fault) && (fault.faults & flaplab::fault::NO_CALIBRATION), "NO_CALIBRATION latched");
+  check(find(msgs, &fault) && (fault.faults & flaplab::fault::NO_CALIBRATION),
+        "NO_CALIBRATION latched");
 
   // Without a table START is refused.
   host_send(pr::LoadTrajectory{});
@@ -111,7 +116,8 @@ int main() {
   run(5);
   msgs = host_receive();
   pr::Nack nack;
-  check(find(msgs, &nack) && nack.code == pr::NackCode::FAULT_ACTIVE, "no table: LOAD/START refused");
+  check(find(msgs, &nack) && nack.code == pr::NackCode::FAULT_ACTIVE,
+        "no table: LOAD/START refused");
 
   // Encoder frames: bad parity and the error flag are counted, the last good angle kept.
   g_stub.encoder_angle14 = 1000;
@@ -188,7 +194,8 @@ int main() {
   run(3);
   msgs = host_receive();
   pr::CalibData cd;
-  check(find(msgs, &cd) && cd.chunks == chunks && cd.data_len == 32 && memcmp(cd.data, blob + 32, 32) == 0,
+  check(find(msgs, &cd) && cd.chunks == chunks && cd.data_len == 32 &&
+            memcmp(cd.data, blob + 32, 32) == 0,
         "CALIB_READ exports the stored blob");
 
   // Import errors: a chunk out of order, then a table with a bad CRC (rule 4).
@@ -200,7 +207,8 @@ int main() {
     host_send(w);
     run(3);
     msgs = host_receive();
-    check(find(msgs, &nack) && nack.code == pr::NackCode::CALIB_SEQUENCE, "a chunk out of order: CALIB_SEQUENCE");
+    check(find(msgs, &nack) && nack.code == pr::NackCode::CALIB_SEQUENCE,
+          "a chunk out of order: CALIB_SEQUENCE");
     uint8_t bad[sizeof blob];
     memcpy(bad, blob, n);
     bad[100] ^= 0x01;
@@ -234,22 +242,25 @@ int main() {
   host_send(pr::GetStatus{});
   run(3);
   msgs = host_receive();
-  check(find(msgs, &st) && st.state == pr::State::IDLE, "back to IDLE, the stored table still used");
+  check(find(msgs, &st) && st.state == pr::State::IDLE,
+        "back to IDLE, the stored table still used");
 
   // q2: the command reaches the timer at a frame's start, never mid-frame past an edge.
   {
     pr::Start start;  // IDLE: the q2 command stays 0 -> 1500 us
     (void)start;
     mechaduino::servo_pwm_set(6000);  // 2000 us, as loop() would post it
-    TC3->COUNT16.COUNT.reg = 2000;     // the interrupt came late: the count is past 500 us
+    TC3->COUNT16.COUNT.reg = 2000;    // the interrupt came late: the count is past 500 us
     TC3_Handler();
-    check(TC3->COUNT16.CC[0].reg == 4500, "servo: a late frame interrupt leaves this frame's width");
-    TC3->COUNT16.COUNT.reg = 30;       // at the frame's start
+    check(TC3->COUNT16.CC[0].reg == 4500,
+          "servo: a late frame interrupt leaves this frame's width");
+    TC3->COUNT16.COUNT.reg = 30;  // at the frame's start
     TC3_Handler();
     check(TC3->COUNT16.CC[0].reg == 6000, "servo: the new width is written at the frame's start");
     mechaduino::servo_pwm_set(100);
     TC3_Handler();
-    check(TC3->COUNT16.CC[0].reg == mechaduino::kServoMinCounts, "servo: the width is clamped to 500 us");
+    check(TC3->COUNT16.CC[0].reg == mechaduino::kServoMinCounts,
+          "servo: the width is clamped to 500 us");
     run(2);  // loop() posts the IDLE command (q2 = 0) again
     TC3_Handler();
     check(TC3->COUNT16.CC[0].reg == 4500, "servo: loop() posts q2 = 0 as 1500 us");
@@ -266,14 +277,25 @@ int main() {
     g_stub.usb_refuses = false;
     run(20);
     auto back = host_receive();
-    check(find(back, &hello) && hello.loop_rate_hz > 6499.0f, "after the refusals the reply arrives whole");
+    check(find(back, &hello) && hello.loop_rate_hz > 6499.0f,
+          "after the refusals the reply arrives whole");
   }
 
   // q1 unwrap: exact (the u16 count times 2 pi / 2^16, floored) far beyond +-2.55 turns.
   {
     bool exact = true;
-    const int32_t cases[] = {0, 1, -1, 65535, 65536, -65536, 167000, -167000, 3 * 65536 + 17,
-                             -(3 * 65536 + 17), 4999 * 65536, -4999 * 65536};
+    const int32_t cases[] = {0,
+                             1,
+                             -1,
+                             65535,
+                             65536,
+                             -65536,
+                             167000,
+                             -167000,
+                             3 * 65536 + 17,
+                             -(3 * 65536 + 17),
+                             4999 * 65536,
+                             -4999 * 65536};
     for (int32_t acc : cases) {
       const int64_t want = (static_cast<int64_t>(acc) * 12868) >> 11;
       exact = exact && mechaduino::unwrapped_q1_q16(acc) == want;
@@ -294,7 +316,8 @@ int main() {
     check(b.calib_blob_write(blob, static_cast<uint16_t>(n)) == -1, "a valid table is taken");
     b.read_q1(&q1);
     const float q1_rad = static_cast<float>(q1) / 65536.0f;
-    check(fabsf(q1_rad - 0.785398f) < 0.01f, "after the import q1 is the angle from the rest (pi/4)");
+    check(fabsf(q1_rad - 0.785398f) < 0.01f,
+          "after the import q1 is the angle from the rest (pi/4)");
     // Three and a half turns forward in 1/64-turn steps: q1 follows, no wrap.
     for (int k = 0; k < 224; ++k) {
       g_stub.encoder_angle14 = static_cast<uint16_t>((g_stub.encoder_angle14 + 256) & 0x3FFF);
@@ -326,18 +349,21 @@ int main() {
           rotor_e += d;  // to the nearest equilibrium
         }
         const double turns = rotor_e / (2.0 * M_PI * 50.0);
-        g_stub.encoder_angle14 = static_cast<uint16_t>(static_cast<int64_t>(floor(turns * 16384.0 + 0.5)) & 0x3FFF);
+        g_stub.encoder_angle14 =
+            static_cast<uint16_t>(static_cast<int64_t>(floor(turns * 16384.0 + 0.5)) & 0x3FFF);
       }
       loop();
       ++g_stub.millis;
       got_done = find(host_receive(), &result);
     }
-    check(got_done && result.result == pr::CalibResult::OK && result.steps == 200 && result.detail_value < 0.01f,
+    check(got_done && result.result == pr::CalibResult::OK && result.steps == 200 &&
+              result.detail_value < 0.01f,
           "a calibration run with a following rotor: CALIB_DONE OK, checked in loop()");
     uint8_t stored[flaplab::calib_blob_bytes(200)];
     mechaduino::flash_store_read(stored, sizeof stored);
     flaplab::CalibTable parsed;
-    check(flaplab::calib_parse_blob(stored, sizeof stored, 200, &parsed) == -1 && parsed.direction == 1,
+    check(flaplab::calib_parse_blob(stored, sizeof stored, 200, &parsed) == -1 &&
+              parsed.direction == 1,
           "the measured table is stored in flash and valid");
     host_send(pr::GetStatus{});
     run(3);
@@ -350,11 +376,12 @@ int main() {
     mechaduino::MechaduinoBoard b;
     b.begin();
     const flaplab_test::ConformanceProbe probe{
-        [](void*) { return static_cast<int32_t>(TCC0->CCB[0].reg + TCC1->CCB[1].reg); }, nullptr, blob,
-        static_cast<uint16_t>(n)};
+        [](void*) { return static_cast<int32_t>(TCC0->CCB[0].reg + TCC1->CCB[1].reg); }, nullptr,
+        blob, static_cast<uint16_t>(n)};
     const uint32_t primask = __get_PRIMASK();
     flaplab_test::check_board_conforms(b, probe, check);
-    check(__get_PRIMASK() == primask, "conformance (Mechaduino): lock/unlock restore the interrupt mask");
+    check(__get_PRIMASK() == primask,
+          "conformance (Mechaduino): lock/unlock restore the interrupt mask");
   }
 
   printf("firmware board layer (Arduino stub): %d passed, %d failed\n", g_passed, g_failed);

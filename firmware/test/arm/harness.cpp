@@ -99,7 +99,9 @@ __attribute__((noinline, used)) void bench_tick() {
   bench_q1_q16 = g_board.q1_q16_;
 }
 
-__attribute__((noinline, used)) void bench_poll() { g_core.poll(); }
+__attribute__((noinline, used)) void bench_poll() {
+  g_core.poll();
+}
 }
 
 int main() {

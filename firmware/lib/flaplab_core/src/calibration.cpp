@@ -26,10 +26,13 @@ int calib_parse_blob(const uint8_t* b, size_t n, uint16_t expected_steps, CalibT
   if (n < kCalibHeaderBytes || w::get_u32(b) != protocol::CALIB_MAGIC) return 0;
   if (w::get_u16(b + 4) != kCalibBlobVersion) return 1;
   const uint16_t steps = w::get_u16(b + 6);
-  if (steps != expected_steps || steps > kCalibMaxSteps || steps < 4 || n != calib_blob_bytes(steps)) return 2;
+  if (steps != expected_steps || steps > kCalibMaxSteps || steps < 4 ||
+      n != calib_blob_bytes(steps))
+    return 2;
   const int8_t dir = w::get_i8(b + 8);
   if (dir != 1 && dir != -1) return 3;
-  const uint32_t crc = protocol::crc32(b + kCalibHeaderBytes, n - kCalibHeaderBytes, protocol::crc32(b, 12));
+  const uint32_t crc =
+      protocol::crc32(b + kCalibHeaderBytes, n - kCalibHeaderBytes, protocol::crc32(b, 12));
   if (crc != w::get_u32(b + 12)) return 4;
   CalibTable t;
   t.steps_per_rev = steps;
@@ -53,8 +56,10 @@ size_t calib_write_blob(const CalibTable& t, uint8_t* out, size_t cap) {
   w::put_u16(out + 4, kCalibBlobVersion);
   w::put_u16(out + 6, t.steps_per_rev);
   w::put_i8(out + 8, t.direction);
-  for (uint16_t i = 0; i < t.steps_per_rev; ++i) w::put_u16(out + kCalibHeaderBytes + 2u * i, t.points[i]);
-  w::put_u32(out + 12, protocol::crc32(out + kCalibHeaderBytes, n - kCalibHeaderBytes, protocol::crc32(out, 12)));
+  for (uint16_t i = 0; i < t.steps_per_rev; ++i)
+    w::put_u16(out + kCalibHeaderBytes + 2u * i, t.points[i]);
+  w::put_u32(out + 12, protocol::crc32(out + kCalibHeaderBytes, n - kCalibHeaderBytes,
+                                       protocol::crc32(out, 12)));
   return n;
 }
 
@@ -75,7 +80,8 @@ void CalibLookup::build(const CalibTable& t) {
   origin_ = t.points[0];
   // Direction-relative encoder offsets of the points: 0 = d_0 < d_1 < ... < d_{N-1} < 65536.
   uint32_t d[kCalibMaxSteps + 1];
-  for (int i = 0; i < n; ++i) d[i] = static_cast<uint16_t>(direction_ * static_cast<int32_t>(t.points[i] - origin_));
+  for (int i = 0; i < n; ++i)
+    d[i] = static_cast<uint16_t>(direction_ * static_cast<int32_t>(t.points[i] - origin_));
   d[n] = 65536;
   int seg = 0;
   for (uint32_t k = 0; k <= 1024; ++k) {
@@ -156,7 +162,8 @@ uint8_t CalibrationRun::finish() {
   const size_t len = calib_write_blob(table_, blob, sizeof blob);
   CalibTable check;
   worst_rad_ = calib_worst_step_error_rad(table_);
-  result_ = calib_parse_blob(blob, len, p_.steps_per_rev, &check) < 0 ? calib_result::OK : calib_result::INVALID;
+  result_ = calib_parse_blob(blob, len, p_.steps_per_rev, &check) < 0 ? calib_result::OK
+                                                                      : calib_result::INVALID;
   measured_ = false;
   return result_;
 }

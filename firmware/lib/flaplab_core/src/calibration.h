@@ -17,7 +17,9 @@ namespace flaplab {
 constexpr uint16_t kCalibMaxSteps = 400;
 constexpr uint16_t kCalibBlobVersion = 1;
 constexpr size_t kCalibHeaderBytes = 16;
-constexpr size_t calib_blob_bytes(uint16_t steps) { return kCalibHeaderBytes + 2u * steps; }
+constexpr size_t calib_blob_bytes(uint16_t steps) {
+  return kCalibHeaderBytes + 2u * steps;
+}
 
 struct CalibTable {
   uint16_t steps_per_rev = 0;
@@ -45,7 +47,8 @@ class CalibLookup {
   // Rotor angle in u16 turns (0 = full step 0, increasing with positive steps) of a raw
   // encoder reading (u16 turns).
   uint16_t rotor_u16(uint16_t encoder_u16) const {
-    const uint16_t d = static_cast<uint16_t>(direction_ * static_cast<int32_t>(encoder_u16 - origin_));
+    const uint16_t d =
+        static_cast<uint16_t>(direction_ * static_cast<int32_t>(encoder_u16 - origin_));
     const uint32_t i = d >> 6;
     const uint32_t frac = d & 63u;
     const uint16_t r0 = inverse_[i];
@@ -62,17 +65,17 @@ class CalibLookup {
 
 // Tick-driven calibration run: hold each full step open loop, average the encoder, go on.
 struct CalibCommand {
-  uint32_t electrical_bam;   // electrical angle to hold (coil A ~ sin, coil B ~ cos)
-  int32_t current_q8;        // coil current magnitude, driver counts q8
+  uint32_t electrical_bam;  // electrical angle to hold (coil A ~ sin, coil B ~ cos)
+  int32_t current_q8;       // coil current magnitude, driver counts q8
 };
 
 class CalibrationRun {
  public:
   struct Params {
     uint16_t steps_per_rev = 200;
-    int32_t current_q8 = 38 << 8;     // ~0.33 A
-    uint32_t settle_ticks = 325;      // 50 ms at 6.5 kHz: the rotor comes to rest on the step
-    uint32_t samples = 10;            // readings averaged per step
+    int32_t current_q8 = 38 << 8;  // ~0.33 A
+    uint32_t settle_ticks = 325;   // 50 ms at 6.5 kHz: the rotor comes to rest on the step
+    uint32_t samples = 10;         // readings averaged per step
   };
   void begin(const Params& p);
   // Tick context. One tick: the last encoder reading (u16 turns) and whether it was good.
@@ -83,21 +86,25 @@ class CalibrationRun {
   // Loop context, once measured(): validates the table by the rules of an imported one and
   // sets result() (OK or INVALID) and worst_step_error_rad(). Returns result().
   uint8_t finish();
-  void abort() { done_ = true; measured_ = false; result_ = 3; }
+  void abort() {
+    done_ = true;
+    measured_ = false;
+    result_ = 3;
+  }
   bool running() const { return !done_; }
   bool measured() const { return measured_; }
-  uint8_t result() const { return result_; }    // protocol enum calib_result; final unless measured()
+  uint8_t result() const { return result_; }  // protocol enum calib_result; final unless measured()
   float worst_step_error_rad() const { return worst_rad_; }
   const CalibTable& table() const { return table_; }
 
  private:
   Params p_;
   CalibTable table_;
-  uint32_t phase_ = 0;        // 0: direction check, 1: stepping
-  uint32_t step_ = 0;         // electrical full steps commanded so far
+  uint32_t phase_ = 0;  // 0: direction check, 1: stepping
+  uint32_t step_ = 0;   // electrical full steps commanded so far
   uint32_t wait_ = 0;
   uint32_t n_ = 0;
-  int32_t acc_ = 0;           // sum of readings relative to the first of this step
+  int32_t acc_ = 0;  // sum of readings relative to the first of this step
   uint16_t first_ = 0;
   uint16_t dir_ref_ = 0;
   bool done_ = true;

@@ -9,9 +9,9 @@ namespace flaplab {
 
 // Result of a calibration run (CALIB_DONE fields).
 struct CalibOutcome {
-  uint8_t result;          // protocol enum calib_result
+  uint8_t result;  // protocol enum calib_result
   uint16_t steps;
-  float detail_value;      // worst step-size deviation, rad
+  float detail_value;  // worst step-size deviation, rad
 };
 
 class Calibrator {

@@ -7,7 +7,9 @@ namespace flaplab {
 namespace {
 constexpr float kTwoPi = 6.28318530717958647692f;
 
-int32_t fx(float v, float scale) { return static_cast<int32_t>(lroundf(v * scale)); }
+int32_t fx(float v, float scale) {
+  return static_cast<int32_t>(lroundf(v * scale));
+}
 }  // namespace
 
 ControlFx make_control_fx(const Config& c, float rate) {
@@ -27,11 +29,13 @@ ControlFx make_control_fx(const Config& c, float rate) {
   uint32_t bt = static_cast<uint32_t>(lroundf(c.blend_s * rate));
   f.blend_ticks = bt < 1 ? 1 : bt;
   f.blend_inv = static_cast<uint32_t>(((uint64_t{1} << 31) + f.blend_ticks / 2) / f.blend_ticks);
-  f.watchdog_ticks = static_cast<uint32_t>(lroundf(static_cast<float>(c.watchdog_ms) * rate / 1000.0f));
+  f.watchdog_ticks =
+      static_cast<uint32_t>(lroundf(static_cast<float>(c.watchdog_ms) * rate / 1000.0f));
   f.telemetry_decimation = c.telemetry_decimation;
   const long window = lroundf(kRunawayVelocityWindowS * rate);
   f.velocity_window_ticks = window < 1 ? 1u : static_cast<uint32_t>(window);
-  const float travel = c.runaway_velocity_rad_s * static_cast<float>(f.velocity_window_ticks) / rate;
+  const float travel =
+      c.runaway_velocity_rad_s * static_cast<float>(f.velocity_window_ticks) / rate;
   f.runaway_travel_q16 = travel * 65536.0f < 2.0e9f ? fx(travel, 65536.0f) : 2000000000;
   return f;
 }

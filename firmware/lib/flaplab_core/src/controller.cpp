@@ -14,7 +14,9 @@ static_assert(static_cast<float>(WireResult::sum_abs_u_q8_scale) ==
               "EPISODE_RESULT's sums are in the tick's effort fixed point");
 
 constexpr int kSlots = kQueueCapacity + 2;
-inline int8_t slot_of(uint32_t n) { return static_cast<int8_t>(n % kSlots); }
+inline int8_t slot_of(uint32_t n) {
+  return static_cast<int8_t>(n % kSlots);
+}
 }  // namespace
 
 Controller::Controller(Board& board, float loop_rate_hz, float q1_hard_limit_rad)
@@ -36,7 +38,9 @@ void Controller::reset(const Config& cfg) {
   fx_ = make_control_fx(cfg, rate_hz_);
 }
 
-bool Controller::moving() const { return protocol::is_moving(static_cast<protocol::State>(state_)); }
+bool Controller::moving() const {
+  return protocol::is_moving(static_cast<protocol::State>(state_));
+}
 
 int32_t Controller::blend_weight_q16(uint32_t k) const {
   // s = (k + 1) / blend_ticks, without division: blend_inv = round(2^31 / blend_ticks), so

@@ -55,7 +55,7 @@ namespace flaplab {
 
 constexpr int kQueueCapacity = 2;
 constexpr int kKeptResults = 4;
-constexpr int kTelemetryRing = 32;     // samples between tick and loop (power of two)
+constexpr int kTelemetryRing = 32;  // samples between tick and loop (power of two)
 constexpr uint32_t kEncoderFaultTicks = 3;
 constexpr float kRunawayWindowS = 0.1f;
 constexpr float kRunawayGrowthRad = 0.1f;
@@ -260,8 +260,7 @@ class Controller {
   [[gnu::always_inline]] inline void reference(int32_t* r1_q16, int32_t* r2_q16);
   [[gnu::always_inline]] inline void limit_q2(int32_t r2_q16);
   [[gnu::always_inline]] inline void accumulate_integrals(const PidfOut& o);
-  [[gnu::always_inline]] inline void sample_telemetry(int32_t y_q16, int32_t r1_q16,
-                                                     int32_t u_q8);
+  [[gnu::always_inline]] inline void sample_telemetry(int32_t y_q16, int32_t r1_q16, int32_t u_q8);
   [[gnu::always_inline]] inline void check_limits(int32_t y_q16, int32_t error_q16);
   [[gnu::always_inline]] inline void check_runaway(int32_t y_q16, const PidfOut& o);
   [[gnu::always_inline]] inline void advance_timeline();
@@ -274,15 +273,15 @@ class Controller {
   Board* board_;
   uint8_t state_ = state::IDLE;
   bool effort_cut_ = false;
-  bool rest_blend_ = false;       // STOPPING / soft FAULT: blending from_ -> rest
+  bool rest_blend_ = false;  // STOPPING / soft FAULT: blending from_ -> rest
   int8_t cur_ = -1;
   bool episode_running_ = false;
   bool overrun_pending_ = false;
-  bool acc_zeroed_ = false;  // prepare_start() zeroed acc_ (IDLE): start() need not
-  bool defer_result_ = false;     // stop()/estop(): finish_episode leaves the copy to the loop
+  bool acc_zeroed_ = false;    // prepare_start() zeroed acc_ (IDLE): start() need not
+  bool defer_result_ = false;  // stop()/estop(): finish_episode leaves the copy to the loop
   uint32_t tick_count_ = 0;
   uint32_t last_rx_tick_ = 0;
-  uint32_t phase_k_ = 0;          // ticks done in the current BLEND/SETTLE/RECORD phase
+  uint32_t phase_k_ = 0;  // ticks done in the current BLEND/SETTLE/RECORD phase
   uint32_t rest_k_ = 0;
   int32_t q2_cmd_q16_ = 0;
   uint32_t faults_ = 0;
@@ -294,14 +293,14 @@ class Controller {
   uint32_t tel_tail_ = 0;
   uint32_t loaded_ = 0;
   uint32_t started_ = 0;
-  int32_t q1_hard_limit_q16_;           // RUNAWAY beyond it (INT32_MAX: none)
-  uint32_t saturated_run_ticks_ = 0;    // ticks saturated in a row (this window)
-  uint32_t stall_ticks_ = 0;            // ticks saturated in a row (rest-ward states)
-  uint32_t velocity_ticks_ = 0;          // ticks into the velocity window (0: none begun)
-  int32_t velocity_start_q16_ = 0;       // q1 when it began
-  uint32_t runaway_window_ticks_;       // kRunawayWindowS in ticks (constructor)
-  int32_t runaway_growth_q16_;          // kRunawayGrowthRad, q16
-  uint32_t stall_window_ticks_;         // kStallS in ticks (constructor)
+  int32_t q1_hard_limit_q16_;              // RUNAWAY beyond it (INT32_MAX: none)
+  uint32_t saturated_run_ticks_ = 0;       // ticks saturated in a row (this window)
+  uint32_t stall_ticks_ = 0;               // ticks saturated in a row (rest-ward states)
+  uint32_t velocity_ticks_ = 0;            // ticks into the velocity window (0: none begun)
+  int32_t velocity_start_q16_ = 0;         // q1 when it began
+  uint32_t runaway_window_ticks_;          // kRunawayWindowS in ticks (constructor)
+  int32_t runaway_growth_q16_;             // kRunawayGrowthRad, q16
+  uint32_t stall_window_ticks_;            // kStallS in ticks (constructor)
   int32_t saturated_start_error_q16_ = 0;  // |e| when the window began
   int32_t saturated_mid_error_q16_ = 0;    // |e| half-way through it
   Source from_;
@@ -319,7 +318,7 @@ class Controller {
   uint32_t highest_accepted_ = 0;
   int32_t step_u_q8_ = 0;
   uint32_t step_ticks_total_ = 0;
-  StepOutcome step_;                     // the running or last open-loop step
+  StepOutcome step_;  // the running or last open-loop step
   CalibOutcome calib_outcome_{};
   EpisodeResult acc_;
   Slot slots_[kQueueCapacity + 2];

@@ -13,25 +13,33 @@ constexpr float kQ8ToUnit = 1.0f / config_scale::effort_limit_counts;  // effort
 constexpr uint8_t kAckDuplicate = 0x01;
 constexpr uint8_t kHelloCalibrationValid = 0x01;
 
-float q16(int32_t v) { return static_cast<float>(v) * kQ16ToUnit; }
+float q16(int32_t v) {
+  return static_cast<float>(v) * kQ16ToUnit;
+}
 }  // namespace
 
 Core::Core(Board& board, const DeviceInfo& info)
-    : board_(board), info_(info), ctl_(board, info.limits.loop_rate_hz, info.limits.q1_hard_limit_rad),
+    : board_(board),
+      info_(info),
+      ctl_(board, info.limits.loop_rate_hz, info.limits.q1_hard_limit_rad),
       rate_mhz_(static_cast<uint64_t>(lroundf(info.limits.loop_rate_hz * 1000.0f))) {}
 
 Config Core::default_config() const {
   Config c;
   c.gravity_gain_counts = info_.gravity_gain_counts;
-  if (c.effort_limit_counts > info_.limits.effort_max_counts) c.effort_limit_counts = info_.limits.effort_max_counts;
-  if (c.q1_limit_rad > info_.limits.q1_hard_limit_rad) c.q1_limit_rad = info_.limits.q1_hard_limit_rad;
-  if (c.q2_limit_rad > info_.limits.q2_hard_limit_rad) c.q2_limit_rad = info_.limits.q2_hard_limit_rad;
+  if (c.effort_limit_counts > info_.limits.effort_max_counts)
+    c.effort_limit_counts = info_.limits.effort_max_counts;
+  if (c.q1_limit_rad > info_.limits.q1_hard_limit_rad)
+    c.q1_limit_rad = info_.limits.q1_hard_limit_rad;
+  if (c.q2_limit_rad > info_.limits.q2_hard_limit_rad)
+    c.q2_limit_rad = info_.limits.q2_hard_limit_rad;
   return c;
 }
 
 TrajectoryLimits Core::trajectory_limits() const {
   const Config& c = ctl_.config();
-  return TrajectoryLimits{c.q1_limit_rad, c.q2_limit_rad, kFreqMinHz, kFreqMaxHz, kHarmonicsPerAxis};
+  return TrajectoryLimits{c.q1_limit_rad, c.q2_limit_rad, kFreqMinHz, kFreqMaxHz,
+                          kHarmonicsPerAxis};
 }
 
 void Core::boot() {
@@ -155,7 +163,8 @@ void Core::handle_frame(const pr::FrameView& f) {
   const pr::MessageCheck c = pr::check_message(f, pr::Sender::HOST);
   {
     Lock lock(board_);
-    ctl_.host_frame_received();  // any frame that passed the framing checks keeps the watchdog quiet
+    ctl_.host_frame_received();  // any frame that passed the framing checks keeps the watchdog
+                                 // quiet
   }
   if (f.header.version != pr::PROTOCOL_VERSION) {
     // Not one of our frames: answered in our version, not executed.
@@ -184,7 +193,8 @@ void Core::handle_frame(const pr::FrameView& f) {
   if (have_last_ && seq == last_seq_ && crc == last_crc_ && !is_query(type)) {
     uint8_t p[pr::MAX_PAYLOAD];
     memcpy(p, reply_payload_, reply_len_);
-    if (reply_type_ == pr::MsgType::ACK && reply_len_ >= pr::Ack::FIXED_BYTES) p[3] |= kAckDuplicate;
+    if (reply_type_ == pr::MsgType::ACK && reply_len_ >= pr::Ack::FIXED_BYTES)
+      p[3] |= kAckDuplicate;
     queue_payload(reply_type_, p, reply_len_);
     return;
   }
@@ -206,25 +216,41 @@ void Core::execute(const pr::FrameView& f) {
   cmd_seq_ = f.header.seq;
   cmd_type_ = f.header.type;
   switch (static_cast<pr::MsgType>(cmd_type_)) {
-    case pr::MsgType::GET_INFO: return reply(make_hello(cmd_seq_));
-    case pr::MsgType::PING: return on_ping(decoded<pr::Ping>(f));
-    case pr::MsgType::GET_CONFIG: return reply(config_to_wire(ctl_.config(), cmd_seq_));
-    case pr::MsgType::SET_CONFIG: return on_set_config(decoded<pr::SetConfig>(f));
-    case pr::MsgType::LOAD_TRAJECTORY: return on_load_trajectory(decoded<pr::LoadTrajectory>(f));
+    case pr::MsgType::GET_INFO:
+      return reply(make_hello(cmd_seq_));
+    case pr::MsgType::PING:
+      return on_ping(decoded<pr::Ping>(f));
+    case pr::MsgType::GET_CONFIG:
+      return reply(config_to_wire(ctl_.config(), cmd_seq_));
+    case pr::MsgType::SET_CONFIG:
+      return on_set_config(decoded<pr::SetConfig>(f));
+    case pr::MsgType::LOAD_TRAJECTORY:
+      return on_load_trajectory(decoded<pr::LoadTrajectory>(f));
     case pr::MsgType::START:
       ctl_.prepare_start();  // zeroes the accumulator outside the lock when it safely can
       return reply_command(locked(&Controller::start));
-    case pr::MsgType::STOP: return reply_command(locked(&Controller::stop));
-    case pr::MsgType::ESTOP: return reply_command(locked(&Controller::estop));
-    case pr::MsgType::CLEAR_FAULTS: return on_clear_faults(decoded<pr::ClearFaults>(f));
-    case pr::MsgType::CALIB_RUN: return reply_command(locked(&Controller::calib_run));
-    case pr::MsgType::GET_STATUS: return on_get_status();
-    case pr::MsgType::GET_DIAG: return on_get_diag();
-    case pr::MsgType::OPEN_LOOP_STEP: return on_open_loop_step(decoded<pr::OpenLoopStep>(f));
-    case pr::MsgType::GET_RESULT: return on_get_result(decoded<pr::GetResult>(f));
-    case pr::MsgType::CALIB_READ: return on_calib_read(decoded<pr::CalibRead>(f));
-    case pr::MsgType::CALIB_WRITE: return on_calib_write(decoded<pr::CalibWrite>(f));
-    default: return reply_nack(nack::UNKNOWN_TYPE);
+    case pr::MsgType::STOP:
+      return reply_command(locked(&Controller::stop));
+    case pr::MsgType::ESTOP:
+      return reply_command(locked(&Controller::estop));
+    case pr::MsgType::CLEAR_FAULTS:
+      return on_clear_faults(decoded<pr::ClearFaults>(f));
+    case pr::MsgType::CALIB_RUN:
+      return reply_command(locked(&Controller::calib_run));
+    case pr::MsgType::GET_STATUS:
+      return on_get_status();
+    case pr::MsgType::GET_DIAG:
+      return on_get_diag();
+    case pr::MsgType::OPEN_LOOP_STEP:
+      return on_open_loop_step(decoded<pr::OpenLoopStep>(f));
+    case pr::MsgType::GET_RESULT:
+      return on_get_result(decoded<pr::GetResult>(f));
+    case pr::MsgType::CALIB_READ:
+      return on_calib_read(decoded<pr::CalibRead>(f));
+    case pr::MsgType::CALIB_WRITE:
+      return on_calib_write(decoded<pr::CalibWrite>(f));
+    default:
+      return reply_nack(nack::UNKNOWN_TYPE);
   }
 }
 
@@ -398,9 +424,10 @@ void Core::on_get_diag() {
 }
 
 void Core::on_open_loop_step(const pr::OpenLoopStep& m) {
-  const float limit = ctl_.config().effort_limit_counts < static_cast<float>(pr::OPEN_LOOP_EFFORT_MAX_COUNTS)
-                          ? ctl_.config().effort_limit_counts
-                          : static_cast<float>(pr::OPEN_LOOP_EFFORT_MAX_COUNTS);
+  const float limit =
+      ctl_.config().effort_limit_counts < static_cast<float>(pr::OPEN_LOOP_EFFORT_MAX_COUNTS)
+          ? ctl_.config().effort_limit_counts
+          : static_cast<float>(pr::OPEN_LOOP_EFFORT_MAX_COUNTS);
   if (!isfinite(m.effort_counts)) {
     reply_nack(nack::NOT_FINITE, 0);
     return;
@@ -413,7 +440,8 @@ void Core::on_open_loop_step(const pr::OpenLoopStep& m) {
     reply_nack(nack::BAD_VALUE, 1, static_cast<float>(m.duration_ms));
     return;
   }
-  const int32_t u_q8 = static_cast<int32_t>(lroundf(m.effort_counts * config_scale::effort_limit_counts));
+  const int32_t u_q8 =
+      static_cast<int32_t>(lroundf(m.effort_counts * config_scale::effort_limit_counts));
   const float ticks = static_cast<float>(m.duration_ms) * info_.limits.loop_rate_hz * 0.001f + 0.5f;
   CommandReply r;
   {
@@ -461,8 +489,9 @@ void Core::on_calib_read(const pr::CalibRead& m) {
   d.chunk = m.chunk;
   d.chunks = chunks;
   const uint16_t off = static_cast<uint16_t>(m.chunk * pr::CALIB_CHUNK_BYTES);
-  const uint16_t n = static_cast<uint16_t>(
-      static_cast<uint32_t>(size - off) < pr::CALIB_CHUNK_BYTES ? size - off : pr::CALIB_CHUNK_BYTES);
+  const uint16_t n = static_cast<uint16_t>(static_cast<uint32_t>(size - off) < pr::CALIB_CHUNK_BYTES
+                                               ? size - off
+                                               : pr::CALIB_CHUNK_BYTES);
   d.data_len = static_cast<uint8_t>(n);
   if (!cal->calib_blob_read(d.data, off, n)) {
     reply_nack(nack::CALIB_INVALID);
@@ -521,7 +550,8 @@ void Core::on_calib_write(const pr::CalibWrite& m) {
 }
 
 void Core::send_pending_events() {
-  if (hello_pending_ && queue(make_hello(static_cast<uint16_t>(pr::RE_SEQ_UNSOLICITED)))) hello_pending_ = false;
+  if (hello_pending_ && queue(make_hello(static_cast<uint16_t>(pr::RE_SEQ_UNSOLICITED))))
+    hello_pending_ = false;
 
   uint32_t posted;
   EpisodeResult next_result;
@@ -540,7 +570,8 @@ void Core::send_pending_events() {
       if (o.result == calib_result::OK) clear_no_calibration();
     }
     posted = ctl_.results_posted();
-    if (posted - results_sent_ > static_cast<uint32_t>(kKeptResults)) results_sent_ = posted - kKeptResults;
+    if (posted - results_sent_ > static_cast<uint32_t>(kKeptResults))
+      results_sent_ = posted - kKeptResults;
   }
   // A result dropped while it was copied (kKeptResults newer ones posted since): the next poll
   // skips to the oldest kept one (above).
@@ -601,7 +632,8 @@ void Core::send_pending_events() {
 
 void Core::poll() {
   // The boot HELLO is the device's frame 0, before the reply to anything (SPEC 5).
-  if (hello_pending_ && queue(make_hello(static_cast<uint16_t>(pr::RE_SEQ_UNSOLICITED)))) hello_pending_ = false;
+  if (hello_pending_ && queue(make_hello(static_cast<uint16_t>(pr::RE_SEQ_UNSOLICITED))))
+    hello_pending_ = false;
   // Back-pressure (SPEC 5): read commands only while the reply of every frame the read can
   // complete fits the tx buffer; a read of n bytes completes at most 1 + (n - 1) / 10 frames
   // (a frame that gets a reply is >= 10 bytes on the wire). The rest waits in the board's

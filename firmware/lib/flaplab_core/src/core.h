@@ -13,8 +13,8 @@
 //
 // Duplicates (SPEC 5): the seq and CRC of the last executed command and its reply are kept; the
 // same frame again is not executed, the reply is re-sent (ACK with flags bit0) as a new frame.
-// Queries (is_query: GET_INFO, PING, GET_CONFIG, GET_STATUS, GET_RESULT, CALIB_READ, GET_DIAG) change
-// nothing and are answered afresh when retried, so no stale data reply is ever re-sent.
+// Queries (is_query: GET_INFO, PING, GET_CONFIG, GET_STATUS, GET_RESULT, CALIB_READ, GET_DIAG)
+// change nothing and are answered afresh when retried, so no stale data reply is ever re-sent.
 // Back-pressure (poll): commands are read only while their replies fit the tx buffer, the boot
 // HELLO goes first, so every command gets exactly one reply and none is dropped.
 #ifndef FLAPLAB_CORE_H
@@ -35,7 +35,7 @@ constexpr uint8_t kFwMajor = 0, kFwMinor = 1, kFwPatch = 0;
 constexpr float kFreqMinHz = 0.1f;
 constexpr float kFreqMaxHz = 5.0f;
 constexpr size_t kTxBufferBytes = 1536;
-constexpr size_t kTelemetryReserveBytes = 512;   // tx room kept free for replies
+constexpr size_t kTelemetryReserveBytes = 512;  // tx room kept free for replies
 // Any device frame on the wire (a reply of any type fits), and the smallest host frame that gets
 // a reply (8 bytes before COBS -> 9 encoded + the delimiter): poll()'s back-pressure.
 constexpr size_t kReplyWireMax = protocol::wire_bytes_max(protocol::MAX_PAYLOAD);
@@ -50,9 +50,9 @@ struct DeviceStatus {
 };
 
 struct DeviceInfo {
-  uint8_t device_kind;           // protocol enum device_kind
-  BoardLimits limits;            // loop rate (the board's true timer rate) and hard limits
-  float gravity_gain_counts;     // this board's default for that config field
+  uint8_t device_kind;        // protocol enum device_kind
+  BoardLimits limits;         // loop rate (the board's true timer rate) and hard limits
+  float gravity_gain_counts;  // this board's default for that config field
 };
 
 class Core {
@@ -175,7 +175,7 @@ class Core {
   bool calib_done_to_send_ = false;
   CalibOutcome calib_done_{};
 
-  uint16_t cmd_seq_ = 0;   // the command being executed
+  uint16_t cmd_seq_ = 0;  // the command being executed
   uint8_t cmd_type_ = 0;
   bool have_last_ = false;
   uint16_t last_seq_ = 0;

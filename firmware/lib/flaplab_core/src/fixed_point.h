@@ -29,7 +29,9 @@ namespace flaplab {
   return s0 + (((s1 - s0) * frac) >> 15);
 }
 
-inline int32_t cos_q15(uint32_t angle_bam) { return sin_q15(angle_bam + 0x40000000u); }
+inline int32_t cos_q15(uint32_t angle_bam) {
+  return sin_q15(angle_bam + 0x40000000u);
+}
 
 // (a * s) / 32768 for |a| < 2^30 and |s| <= 32767, in 32-bit arithmetic (two multiplies).
 inline int32_t mul_q15(int32_t a, int32_t s) {
@@ -45,9 +47,15 @@ inline uint32_t rad_q16_to_bam(int32_t x_q16) {
   return whole + frac;
 }
 
-inline int32_t clamp_i32(int32_t v, int32_t lo, int32_t hi) { return v < lo ? lo : (v > hi ? hi : v); }
-inline int64_t clamp_i64(int64_t v, int64_t lo, int64_t hi) { return v < lo ? lo : (v > hi ? hi : v); }
-inline int32_t abs_i32(int32_t v) { return v < 0 ? -v : v; }
+inline int32_t clamp_i32(int32_t v, int32_t lo, int32_t hi) {
+  return v < lo ? lo : (v > hi ? hi : v);
+}
+inline int64_t clamp_i64(int64_t v, int64_t lo, int64_t hi) {
+  return v < lo ? lo : (v > hi ? hi : v);
+}
+inline int32_t abs_i32(int32_t v) {
+  return v < 0 ? -v : v;
+}
 
 // Quintic smoothstep w(s) = 10 s^3 - 15 s^4 + 6 s^5 for s in [0, 1] (s_q20 in 0..2^20), result
 // in q16 (0..65536): the 1025-entry table, linearly interpolated, so w is monotone; w(0) = 0,

@@ -48,7 +48,8 @@ class Pidf {
     y_prev_q16_ = meas_q16;
     const int64_t x64 = -((static_cast<int64_t>(g.kd_rate_q8) * dy) >> 8);
     const int32_t x = static_cast<int32_t>(clamp_i64(x64, -kDInputLimitQ16, kDInputLimitQ16));
-    d_q16_ += static_cast<int32_t>((static_cast<int64_t>(g.d_alpha_q16) * (static_cast<int64_t>(x) - d_q16_)) >> 16);
+    d_q16_ += static_cast<int32_t>(
+        (static_cast<int64_t>(g.d_alpha_q16) * (static_cast<int64_t>(x) - d_q16_)) >> 16);
     const int32_t gcomp = mul_q15(g.gravity_gain_q16, sin_q15(rad_q16_to_bam(meas_q16)));
     const int64_t v_q16 = p + integral_q16_ + d_q16_ + gcomp;
     const int64_t v_q8 = v_q16 >> 8;

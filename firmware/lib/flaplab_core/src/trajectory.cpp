@@ -8,18 +8,21 @@ namespace {
 
 constexpr float kTwoPi = 6.28318530717958647692f;
 constexpr float kQ24 = 16777216.0f;
-constexpr float kTableUnit = 32768.0f / 32767.0f;  // sin_q15 returns 32767*sin; mul_q15 divides by 32768
+constexpr float kTableUnit =
+    32768.0f / 32767.0f;  // sin_q15 returns 32767*sin; mul_q15 divides by 32768
 
-int32_t to_q24(float x) { return static_cast<int32_t>(lroundf(x * kQ24)); }
+int32_t to_q24(float x) {
+  return static_cast<int32_t>(lroundf(x * kQ24));
+}
 
 // A turn fraction t (any sign) to a binary angle, modulo one turn. In two 16-bit halves, so no
 // float -> 64-bit conversion (libgcc does that one in double precision on Cortex-M0+).
 uint32_t turns_to_bam(float t) {
-  const float frac = t - floorf(t);                            // [0, 1]
+  const float frac = t - floorf(t);  // [0, 1]
   const float hi_f = floorf(frac * 65536.0f);
-  const uint32_t hi = static_cast<uint32_t>(hi_f);              // 0..65536
+  const uint32_t hi = static_cast<uint32_t>(hi_f);  // 0..65536
   const uint32_t lo = static_cast<uint32_t>(lroundf((frac * 65536.0f - hi_f) * 65536.0f));
-  return (hi << 16) + lo;                                      // wraps modulo 2^32
+  return (hi << 16) + lo;  // wraps modulo 2^32
 }
 
 }  // namespace

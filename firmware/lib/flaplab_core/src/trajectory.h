@@ -43,10 +43,10 @@ struct AxisFx {
 struct CompiledTrajectory {
   uint32_t episode_id = 0;
   AxisFx axis[kAxes];
-  uint32_t period_ticks = 0;      // round(loop_rate_hz / frequency_hz)
-  uint32_t phase_inc_bam = 0;     // round(2^32 / period_ticks)
-  uint32_t settle_ticks = 0;      // round(unrecorded_half_periods * period_ticks / 2), half up
-  uint32_t record_ticks = 0;      // recorded_periods * period_ticks
+  uint32_t period_ticks = 0;   // round(loop_rate_hz / frequency_hz)
+  uint32_t phase_inc_bam = 0;  // round(2^32 / period_ticks)
+  uint32_t settle_ticks = 0;   // round(unrecorded_half_periods * period_ticks / 2), half up
+  uint32_t record_ticks = 0;   // recorded_periods * period_ticks
 };
 
 // Loop context. spec must be valid (validate_trajectory == 0). loop_rate_hz > 0.
@@ -56,7 +56,9 @@ void compile_trajectory(const TrajectorySpec& spec, float loop_rate_hz, Compiled
 inline int32_t evaluate_axis_q16(const AxisFx& ax, uint32_t theta_bam);
 
 // The rest reference as a trajectory: all zero.
-inline bool axis_is_zero(const AxisFx& ax) { return ax.harmonics == 0 && ax.dc_q24 == 0; }
+inline bool axis_is_zero(const AxisFx& ax) {
+  return ax.harmonics == 0 && ax.dc_q24 == 0;
+}
 
 }  // namespace flaplab
 

@@ -1,4 +1,5 @@
-// Trajectory validation on arrival (SPEC §6.2 "LOAD_TRAJECTORY validation" and §6.5), loop() context, float32.
+// Trajectory validation on arrival (SPEC §6.2 "LOAD_TRAJECTORY validation" and §6.5), loop()
+// context, float32.
 //
 // Rules in this order; the first failure is the answer (NACK code, detail_index, detail_value):
 //   BAD_PERIODS        unrecorded_half_periods > 8 or recorded_periods not in 1..8
@@ -24,11 +25,11 @@ struct TrajectoryLimits {
   float q2_limit_rad;
   float freq_min_hz;
   float freq_max_hz;
-  int harmonics_capacity;      // per axis, <= kHarmonicsPerAxis
+  int harmonics_capacity;  // per axis, <= kHarmonicsPerAxis
 };
 
 struct ValidationResult {
-  uint8_t code = 0;            // 0 = valid, else the protocol nack code
+  uint8_t code = 0;  // 0 = valid, else the protocol nack code
   int16_t detail_index = -1;
   float detail_value = 0.0f;
 };

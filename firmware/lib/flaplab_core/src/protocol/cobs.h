@@ -16,10 +16,13 @@
 namespace flaplab::protocol {
 
 // Largest COBS encoding of n data bytes (no delimiter).
-constexpr size_t cobs_max_encoded(size_t n) { return n + n / 254 + 1; }
+constexpr size_t cobs_max_encoded(size_t n) {
+  return n + n / 254 + 1;
+}
 
 // Incremental COBS encoder into a caller buffer, for encoding a frame from several pieces
-// without copying them together first. Usage: CobsWriter w(out, cap); w.put(...)...; n = w.finish().
+// without copying them together first. Usage: CobsWriter w(out, cap); w.put(...)...; n =
+// w.finish().
 class CobsWriter {
  public:
   CobsWriter(uint8_t* out, size_t cap);

@@ -29,12 +29,18 @@ size_t encode_frame(const Header& header, const uint8_t* payload, size_t payload
 
 const char* to_string(DecodeStatus s) {
   switch (s) {
-    case DecodeStatus::NEED_MORE: return "NEED_MORE";
-    case DecodeStatus::FRAME_READY: return "FRAME_READY";
-    case DecodeStatus::COBS_ERROR: return "COBS_ERROR";
-    case DecodeStatus::LENGTH_ERROR: return "LENGTH_ERROR";
-    case DecodeStatus::CRC_ERROR: return "CRC_ERROR";
-    case DecodeStatus::OVERFLOW_ERROR: return "OVERFLOW_ERROR";
+    case DecodeStatus::NEED_MORE:
+      return "NEED_MORE";
+    case DecodeStatus::FRAME_READY:
+      return "FRAME_READY";
+    case DecodeStatus::COBS_ERROR:
+      return "COBS_ERROR";
+    case DecodeStatus::LENGTH_ERROR:
+      return "LENGTH_ERROR";
+    case DecodeStatus::CRC_ERROR:
+      return "CRC_ERROR";
+    case DecodeStatus::OVERFLOW_ERROR:
+      return "OVERFLOW_ERROR";
   }
   return "?";
 }

@@ -36,8 +36,8 @@ constexpr size_t wire_bytes_max(size_t payload_len) {
 
 struct Header {
   uint8_t version = PROTOCOL_VERSION;
-  uint8_t type = 0;   // a MsgType value (unchecked here: see check_message())
-  uint16_t seq = 0;   // the sender's frame counter (SPEC.md "Sequence numbers")
+  uint8_t type = 0;  // a MsgType value (unchecked here: see check_message())
+  uint16_t seq = 0;  // the sender's frame counter (SPEC.md "Sequence numbers")
 };
 
 // A received frame. payload points into the decoder's buffer: valid until the next push().
@@ -54,19 +54,21 @@ size_t encode_frame(const Header& header, const uint8_t* payload, size_t payload
                     size_t cap);
 
 enum class DecodeStatus : uint8_t {
-  NEED_MORE = 0,   // no complete frame yet (also: an empty frame, 0x00 right after 0x00, is ignored)
-  FRAME_READY,     // frame() holds a valid frame (COBS, length and CRC checked)
-  COBS_ERROR,      // the last COBS block ran past the delimiter
-  LENGTH_ERROR,    // decoded to fewer than MIN_FRAME_BYTES bytes
-  CRC_ERROR,       // CRC mismatch
+  NEED_MORE = 0,  // no complete frame yet (also: an empty frame, 0x00 right after 0x00, is ignored)
+  FRAME_READY,    // frame() holds a valid frame (COBS, length and CRC checked)
+  COBS_ERROR,     // the last COBS block ran past the delimiter
+  LENGTH_ERROR,   // decoded to fewer than MIN_FRAME_BYTES bytes
+  CRC_ERROR,      // CRC mismatch
   OVERFLOW_ERROR,  // more than MAX_ENCODED_BYTES bytes before the delimiter (rest discarded)
 };
 
-inline bool is_error(DecodeStatus s) { return s >= DecodeStatus::COBS_ERROR; }
+inline bool is_error(DecodeStatus s) {
+  return s >= DecodeStatus::COBS_ERROR;
+}
 const char* to_string(DecodeStatus s);
 
 struct DecoderCounters {
-  uint32_t frames = 0;         // FRAME_READY results
+  uint32_t frames = 0;  // FRAME_READY results
   uint32_t cobs_errors = 0;
   uint32_t length_errors = 0;
   uint32_t crc_errors = 0;
