@@ -45,7 +45,9 @@ again reuses every finished run in --out.
                          [--only-seed K] [--only-rig K] [--only-experiment energy|ratio_2]
                          [--only-method twin,bo,ac]  (a part of it: another process)
                          [--summary-only]
-                         [--identify-only]
+                         [--identify-only] [--first-rig-seed 9101] [--first-seed 100]
+(e.g. rigs and seeds the excitation was not tuned on: --identify-only --first-rig-seed 9200
+--rigs 6 --seeds 2 --first-seed 200)
 """
 
 from __future__ import annotations
@@ -95,8 +97,8 @@ REFERENCE_SEARCHES = {
 IDENTIFY_EPISODES = 8
 
 
-def rig_seeds(n: int) -> list[int]:
-    out, seed = [], FIRST_RIG_SEED
+def rig_seeds(n: int, first: int = FIRST_RIG_SEED) -> list[int]:
+    out, seed = [], first
     while len(out) < n:
         if perturbed_rig(seed).gravity_gain_counts <= MAX_GRAVITY_COUNTS:
             out.append(seed)
@@ -243,6 +245,13 @@ def main() -> int:
         help="comma-separated subset of twin,bo,ac to run (the others are only summarised)",
     )
     ap.add_argument(
+        "--first-rig-seed",
+        type=int,
+        default=FIRST_RIG_SEED,
+        help="rigs: perturbed_rig of the first --rigs holdable seeds from here",
+    )
+    ap.add_argument("--first-seed", type=int, default=100, help="seeds: --seeds of them from here")
+    ap.add_argument(
         "--identify-only",
         action="store_true",
         help="identify every rig x seed (and validate), then stop: the identification figures",
@@ -274,7 +283,7 @@ def main() -> int:
         Path(args.result).write_text(json.dumps(result, indent=1) + "\n")
 
     rigs = {}
-    for i, rig_seed in enumerate(rig_seeds(n_rigs)):
+    for i, rig_seed in enumerate(rig_seeds(n_rigs, args.first_rig_seed)):
         if args.only_rig is not None and i != args.only_rig:
             continue
         rig_name = f"rig{rig_seed}"
@@ -291,13 +300,15 @@ def main() -> int:
     idents: dict[tuple[int, str], dict] = {}
     for s in seeds:
         for rig_name, (rdir, truth, truth_toml) in rigs.items():
-            info = ensure_identified(rdir, truth, truth_toml, 100 + s, args.summary_only)
+            info = ensure_identified(
+                rdir, truth, truth_toml, args.first_seed + s, args.summary_only
+            )
             if info is None:
                 continue
             idents[(s, rig_name)] = info
             ident.append(info)
             log(
-                f"{rig_name} s{100 + s}: identified, max param error "
+                f"{rig_name} s{args.first_seed + s}: identified, max param error "
                 f"{100 * max(info['param_rel_err'].values()):.2f} %, effort NRMSE "
                 f"{100 * info['effort_nrmse']:.2f} %"
             )
@@ -316,7 +327,7 @@ def main() -> int:
     # seeds outside, rigs inside: an interrupted bench has every rig at its first seeds
     for s in seeds:
         for rig_name, (rdir, _truth, truth_toml) in rigs.items():
-            seed = 100 + s
+            seed = args.first_seed + s
             toml = rdir / f"identified-s{seed}.toml"
             if (s, rig_name) not in idents:
                 continue
