@@ -12,7 +12,7 @@ from sim_plain_client import matched_config, trajectory
 
 from flaplab import protocol as P
 from flaplab.calibration import import_table
-from flaplab.link import Link
+from flaplab.link import Link, NackError
 
 pytestmark = pytest.mark.slow
 
@@ -125,6 +125,28 @@ def test_stop_and_estop_ending_an_episode_keep_interrupts_off_under_5_us(command
         res = link.wait_for(P.EpisodeResult, timeout_s=5.0)
     assert res.status == P.ResultStatus.ABORTED and res.sample_count > 0
     assert off <= 240, (off, board.m.symbolize(int(st.off_max_pc)))
+
+
+def test_the_doctors_commands_keep_interrupts_off_under_5_us():
+    """GET_DIAG (the tick count and micros() read together) and OPEN_LOOP_STEP, refused and
+    accepted. Measured: 171 and 117 cycles (OPEN_LOOP_STEP was 378 with its float conversions
+    and a memset under the lock)."""
+    with calibrated_image(blend_s=0.2) as link:
+        st = link.port.device.board.m.cycles.state
+        worst = {}
+        for name, cmd in [
+            ("GET_DIAG", P.GetDiag()),
+            ("OPEN_LOOP_STEP", P.OpenLoopStep(effort_counts=5.0, duration_ms=100)),
+            ("OPEN_LOOP_STEP refused", P.OpenLoopStep(effort_counts=5.0, duration_ms=100)),
+        ]:
+            st.off_max = 0
+            try:
+                link.request(cmd)
+                assert name != "OPEN_LOOP_STEP refused"
+            except NackError as exc:  # BUSY: the first one is still stepping
+                assert name == "OPEN_LOOP_STEP refused" and exc.code == P.NackCode.BUSY
+            worst[name] = int(st.off_max)
+    assert max(worst.values()) <= 240, worst
 
 
 def test_the_servo_pulse_is_exact_under_the_control_interrupts_load(image_episode):

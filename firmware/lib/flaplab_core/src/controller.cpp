@@ -692,7 +692,10 @@ CommandReply Controller::open_loop_step(int32_t u_q8, uint32_t ticks) {
   } else if (state_ != state::IDLE) {
     r.nack = nack::BUSY;
   } else {
-    step_ = StepOutcome();
+    step_.status = result_status::COMPLETE;  // (field by field: StepOutcome() is a memset)
+    step_.ticks = 0;
+    step_.q1_start_q16 = 0;
+    step_.q1_end_q16 = 0;
     step_u_q8_ = u_q8;
     step_ticks_total_ = ticks < 1u ? 1u : ticks;
     velocity_ticks_ = 0;

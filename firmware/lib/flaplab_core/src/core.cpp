@@ -440,13 +440,17 @@ void Core::on_open_loop_step(const pr::OpenLoopStep& m) {
     reply_nack(nack::BAD_VALUE, 1, static_cast<float>(m.duration_ms));
     return;
   }
-  const int32_t u_q8 =
+  // volatile: the float conversions stay out of the interrupts-off section below (~260 cycles
+  // of float calls the compiler had moved into it)
+  const volatile int32_t u_q8 =
       static_cast<int32_t>(lroundf(m.effort_counts * config_scale::effort_limit_counts));
-  const float ticks = static_cast<float>(m.duration_ms) * info_.limits.loop_rate_hz * 0.001f + 0.5f;
+  const float ticks_f =
+      static_cast<float>(m.duration_ms) * info_.limits.loop_rate_hz * 0.001f + 0.5f;
+  const volatile uint32_t ticks = ticks_f < 1.0f ? 1u : static_cast<uint32_t>(ticks_f);
   CommandReply r;
   {
     Lock lock(board_);
-    r = ctl_.open_loop_step(u_q8, ticks < 1.0f ? 1u : static_cast<uint32_t>(ticks));
+    r = ctl_.open_loop_step(u_q8, ticks);
   }
   reply_command(r);
 }
