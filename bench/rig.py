@@ -15,7 +15,9 @@ episode_ticks / loop_rate_hz, summed over the executed episodes) / the wall time
 episode's preparation to the last episode's end. HOLD between episodes (the rig waiting for the
 host), out-of-bounds actions (which never reach the rig) and the clearing of faults count as
 idle. ratio_2's exploration faults often (POSITION_LIMIT, RUNAWAY); a run that a lasting fault
-stops is resumed with clear_faults, as an operator would (counted: resumed_after_a_fault).
+stops is resumed with clear_faults, as an operator would (counted: resumed_after_a_fault); a run
+that stops anyway (the link too bad: the watchdog again and again on a loaded machine) is
+measured over what it ran, with `stopped` saying why.
 --serial also runs the same experiment without asking ahead (the host asks, records and loads
 between episodes while the rig holds) and writes its figure as rig_utilisation_serial. It takes
 real time: about 4-5 s per episode (each mode). On a loaded machine the SIL server and this
@@ -51,6 +53,8 @@ BOARD_NICE = 10
 
 def utilisation(records: list[dict]) -> dict:
     """rig_utilisation and its parts from a run's episode records (see the module docstring)."""
+    if not records:
+        return {"utilisation": None, "episodes": 0}
     moving = sum(
         r["result"]["episode_ticks"] / r["result"]["loop_rate_hz"]
         for r in records
@@ -84,6 +88,7 @@ def _board_priority() -> None:
 
 def run_on_pty(episodes: int, seed: int, ask_ahead: bool, run_dir: Path) -> dict:
     os.environ.setdefault("FLAPLAB_ROOT", str(ROOT))
+    from flaplab.errors import FlaplabError  # noqa: PLC0415 (heavy; loaded only when used)
     from flaplab.experiments import load_experiment  # noqa: PLC0415 (heavy; loaded only when used)
     from flaplab.optim.bo import BOConfig  # noqa: PLC0415 (heavy; loaded only when used)
     from flaplab.runs import RunDir  # noqa: PLC0415 (heavy; loaded only when used)
@@ -108,7 +113,7 @@ def run_on_pty(episodes: int, seed: int, ask_ahead: bool, run_dir: Path) -> dict
             raise SystemExit(f"bench/rig.py: `flaplab sil` did not give a pty ({path!r})")
         shutil.rmtree(run_dir, ignore_errors=True)
         t0 = time.process_time()
-        resumes = 0
+        resumes, stopped = 0, None
         try:
             start_run(
                 exp,
@@ -122,17 +127,16 @@ def run_on_pty(episodes: int, seed: int, ask_ahead: bool, run_dir: Path) -> dict
         except RigError as exc:
             # a fault whose cause outlasted the clearing (a runaway's free swing): as an
             # operator would, resume with --clear-faults; the time it took counts as idle
-            while True:
+            stopped = str(exc)
+            while stopped is not None and resumes < MAX_RESUMES:
                 resumes += 1
-                if resumes > MAX_RESUMES:
-                    raise SystemExit(
-                        f"bench/rig.py: the run stops again and again: {exc}"
-                    ) from None
                 try:
                     resume_run(run_dir, progress=False, clear_faults=True, log=lambda m: None)
-                    break
-                except RigError as again:
-                    exc = again
+                    stopped = None
+                except FlaplabError as again:
+                    stopped = str(again)
+        except FlaplabError as exc:  # e.g. the link too bad to use (the watchdog, again and again)
+            stopped = str(exc)
         cpu = time.process_time() - t0
     finally:
         server.terminate()
@@ -142,6 +146,7 @@ def run_on_pty(episodes: int, seed: int, ask_ahead: bool, run_dir: Path) -> dict
     run.close()
     out["host_cpu_s"] = round(cpu, 2)
     out["resumed_after_a_fault"] = resumes
+    out["stopped"] = stopped  # None: all episodes ran; else why the run stopped (over what ran)
     return out
 
 
@@ -186,6 +191,10 @@ def efficiency(seeds: int, episodes: int, runs: Path) -> dict:
     return out
 
 
+def _rounded(x: float | None) -> float | None:
+    return None if x is None else round(x, 4)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=None, help="30 (--efficiency: 100)")
@@ -213,7 +222,7 @@ def main(argv=None) -> int:
     load0 = os.getloadavg()[0]
     ahead = run_on_pty(args.episodes, args.seed, True, args.runs / "ask-ahead")
     out: dict = {
-        "rig_utilisation": round(ahead.pop("utilisation"), 4),
+        "rig_utilisation": _rounded(ahead.pop("utilisation")),
         "rig_utilisation_detail": {
             "experiment": "ratio_2",
             "optimiser": "bo",
@@ -224,7 +233,7 @@ def main(argv=None) -> int:
     }
     if args.serial:
         serial = run_on_pty(args.episodes, args.seed, False, args.runs / "serial")
-        out["rig_utilisation_serial"] = round(serial.pop("utilisation"), 4)
+        out["rig_utilisation_serial"] = _rounded(serial.pop("utilisation"))
         out["rig_utilisation_detail"]["serial"] = serial
     out["rig_utilisation_detail"]["load_average_1min"] = [
         round(load0, 2),
@@ -234,9 +243,12 @@ def main(argv=None) -> int:
     d = out["rig_utilisation_detail"]
     line = (
         f"rig_utilisation {out['rig_utilisation']}  ({d['episodes']} episodes of ratio_2 with BO "
-        f"at real time: {d['episode_s']} s in episodes of {d['wall_s']} s wall; {d['chained']} "
-        f"chained, {d['out_of_bounds']} out of bounds, {d['reruns']} reruns)"
+        f"at real time: {d.get('episode_s')} s in episodes of {d.get('wall_s')} s wall; "
+        f"{d.get('chained')} chained, {d.get('out_of_bounds')} out of bounds, {d.get('reruns')} "
+        "reruns)"
     )
+    if d["stopped"]:
+        line += f"; the run stopped after {d['episodes']} episodes: {d['stopped']}"
     if args.serial:
         line += f"; serial {out['rig_utilisation_serial']}"
     print(line)
