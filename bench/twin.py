@@ -27,7 +27,9 @@ of the goals (a ratio of ~12 repeats within ~0.1 %), so a best single draw is a 
 method's
 figure: the rig episodes (identification included for the twin) until the first episode whose
 reward reaches the goal; the median over rigs x seeds (null when fewer than half reach it within
-the budget). Rewards are the recorded episode rewards (one noisy draw each, as on a rig).
+the budget). A run not finished (still running in another process, or the bench was stopped) is
+summarised as far as it got ("complete": false in per_run): it counts in the median only once it
+has reached the goal. Rewards are the recorded episode rewards (one noisy draw each, as on a rig).
 
 build/twin.json:
     {"identify": {"param_rel_err_max", "param_rel_err": {name: max}, "effort_nrmse" (median),
@@ -352,19 +354,27 @@ def main() -> int:
                 for method, make in methods.items():
                     run = rdir / f"{key}-{method}-s{seed}"
                     t0 = time.time()
-                    if (args.summary_only or method not in only_methods) and not complete(run):
-                        continue
-                    try:
-                        rew = ensure_run(run, make, budget)
-                    except FlaplabError as exc:
-                        log(f"{rig_name} s{seed} {key} {method}: FAILED ({exc}); skipped")
-                        continue
+                    done = complete(run)
+                    if (args.summary_only or method not in only_methods) and not done:
+                        # a run still going (another process) or stopped: summarised as far as
+                        # it got, marked incomplete (it counts only if it reached the goal)
+                        rew = rewards_of(run)
+                        if not rew:
+                            continue
+                    else:
+                        try:
+                            rew = ensure_run(run, make, budget)
+                            done = True
+                        except FlaplabError as exc:
+                            log(f"{rig_name} s{seed} {key} {method}: FAILED ({exc}); skipped")
+                            continue
                     best[key][rig_name] = max(best[key][rig_name], max(rew))
                     runs[key].setdefault(method, {})[f"{rig_name}-s{seed}"] = {
                         "rewards": rew,
                         "offset": IDENTIFY_EPISODES if method == "twin" else 0,
                         "rig": rig_name,
                         "wall_s": time.time() - t0,
+                        "complete": done,
                     }
                     log(f"{rig_name} s{seed} {key} {method}: best {max(rew):.4g}")
                 write()
@@ -417,11 +427,15 @@ def summarise(ident, runs, best, refs, n_rigs, n_seeds, theta_names) -> dict:
                 b = best[key][r["rig"]]
                 goal = b - spec["within"] * abs(b)
                 n = episodes_to_goal(r["rewards"], goal, r["offset"])
-                counts.append(n)
+                done = r.get("complete", True)
+                if done or n is not None:  # an unfinished run that has not reached it: unknown
+                    counts.append(n)
                 per_run.setdefault(method, {})[name] = {
                     "rig_episodes_to_goal": n,
                     "best": max(r["rewards"]),
                     "goal": goal,
+                    "episodes": len(r["rewards"]),
+                    "complete": done,
                     "wall_s": r["wall_s"],
                 }
             to_goal[method] = median_or_null(counts)
