@@ -114,8 +114,8 @@ class BOConfig(OptimiserConfig):
     refit_every: int = 5
     refit_all_below: int = 100
     num_restarts: int = 3
-    raw_samples: int = 128
-    acq_maxiter: int = 15
+    raw_samples: int = 256
+    acq_maxiter: int = 20
     mc_samples: int = 64
     baseline_points: int = 32
     noise_floor: float = 1e-8
