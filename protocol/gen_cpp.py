@@ -379,9 +379,11 @@ def generate_config(schema: Schema) -> str:
     w("};")
     w("")
     w(f"constexpr int kConfigFields = {len(cfg)};")
+    conf = schema.messages_by_name["CONFIG"]
+    own = sum(f.fixed_bytes for f in conf.fields) - setc.fixed_bytes  # re_seq, flags
     w(
         f"static_assert(protocol::SetConfig::FIXED_BYTES == {setc.fixed_bytes}u && "
-        f"protocol::Config::FIXED_BYTES == {setc.fixed_bytes + 2}u,"
+        f"protocol::Config::FIXED_BYTES == {setc.fixed_bytes + own}u,"
     )
     w('              "SET_CONFIG and CONFIG carry exactly the config fields");')
     w("")

@@ -62,7 +62,7 @@ double sil_loop_rate_hz(const sil_device* dev);
 uint64_t sil_ticks(const sil_device* dev);
 
 // Host -> device bytes (as if written to the USB port). Returns bytes accepted (the rest were
-// dropped because the device's receive buffer is full, as on the board).
+// dropped because the device's receive buffer is full, and counted in STATUS rx_bytes_dropped).
 size_t sil_rx(sil_device* dev, const uint8_t* data, size_t n);
 
 // Device -> host bytes waiting; sil_tx copies up to cap of them out and removes them.
@@ -84,8 +84,15 @@ void sil_last(const sil_device* dev, sil_tick_record* out);
 void sil_poll(sil_device* dev);
 
 // 1 if the device rests with nothing to do: IDLE; HOLD with nothing queued; FAULT once its soft
-// stop reached rest. A SIL whose clock is not the wall's stands still while it rests (SPEC 8.1).
+// stop reached rest or from the tick a level-2 fault cut the effort. A SIL whose clock is not the wall's stands still while it rests (SPEC 8.1).
 int sil_resting(const sil_device* dev);
+
+// SIL_RESTART (SPEC 8.3): 1 once after the core accepted one (its episode and attempt written
+// out), else 0. The core has reset its controller; the caller starts the plant of that key and
+// hands its first measurement to sil_restart_plant before the next tick. sil_run returns after
+// the tick whose poll accepted one.
+int sil_take_restart(sil_device* dev, uint32_t* episode, uint32_t* attempt);
+void sil_restart_plant(sil_device* dev, double q1_meas_rad);
 
 // The watchdog_ms of the device's current config.
 uint32_t sil_watchdog_ms(const sil_device* dev);

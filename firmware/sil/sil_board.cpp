@@ -118,6 +118,7 @@ size_t sil_rx(sil_device* dev, const uint8_t* data, size_t n) {
   const size_t room = kRxCapacity - b.rx_pending();
   const size_t k = n < room ? n : room;
   b.rx.insert(b.rx.end(), data, data + k);
+  b.rx_dropped += static_cast<uint32_t>(n - k);
   return k;
 }
 
@@ -147,7 +148,7 @@ uint64_t sil_run(sil_device* dev, uint64_t max_ticks, size_t tx_threshold, sil_t
     const double q1_seen = lockstep_tick(dev, dt);
     if (trace != nullptr && done < trace_cap) fill_record(dev, q1_seen, &trace[done]);
     ++done;
-    if (tx_threshold != 0 && b.tx_pending() >= tx_threshold) {
+    if ((tx_threshold != 0 && b.tx_pending() >= tx_threshold) || b.restart_pending) {
       fill_record(dev, q1_seen, &dev->last);
       return done;
     }
@@ -164,13 +165,30 @@ void sil_poll(sil_device* dev) {
   dev->core.poll();
 }
 
+int sil_take_restart(sil_device* dev, uint32_t* episode, uint32_t* attempt) {
+  SilBoard& b = dev->board;
+  if (!b.restart_pending) return 0;
+  b.restart_pending = false;
+  *episode = b.restart_episode;
+  *attempt = b.restart_attempt;
+  return 1;
+}
+
+void sil_restart_plant(sil_device* dev, double q1_meas_rad) {
+  dev->board.q1_meas_rad = q1_meas_rad;
+  fill_record(dev, q1_meas_rad, &dev->last);
+}
+
 int sil_resting(const sil_device* dev) {
   const flaplab::Controller& c = dev->core.controller();
   const uint8_t st = c.state();
   if (st == flaplab::state::IDLE) return 1;
   if (st == flaplab::state::HOLD) return c.queued() == 0 ? 1 : 0;
   if (st == flaplab::state::FAULT) {
-    // at rest once the fault's soft stop has blended the reference to rest
+    // at rest once the effort is cut (the loop drives nothing, q2 holds where it was) or the
+    // fault's soft stop has blended the reference to rest: from then on nothing the device does
+    // depends on how long the host takes to clear it
+    if (c.effort_cut()) return 1;
     const flaplab::TickSnapshot& s = c.last();
     return (s.q1_ref_q16 == 0 && s.q2_cmd_q16 == 0) ? 1 : 0;
   }

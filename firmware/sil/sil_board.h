@@ -84,6 +84,17 @@ class SilBoard final : public flaplab::Board {
         static_cast<uint64_t>(llround(static_cast<double>(sim_ticks) * 1e6 / loop_rate_hz)));
     return true;
   }
+  // SIL_RESTART: the request is kept for the SIL's owner (sil_take_restart), which starts the
+  // plant and the link's fault draws of that key before the next tick.
+  bool restart_supported() const override { return true; }
+  void restart(uint32_t episode, uint32_t attempt) override {
+    restart_pending = true;
+    restart_episode = episode;
+    restart_attempt = attempt;
+    last_good_q16 = 0;
+    u_q8_ = 0;
+    q2_q16_ = 0;
+  }
 
   size_t serial_read(uint8_t* buf, size_t cap) override {
     const size_t avail = rx.size() - rx_head;
@@ -124,6 +135,10 @@ class SilBoard final : public flaplab::Board {
   std::vector<uint8_t> tx;
   size_t tx_head = 0;
   SilCalibrator calib;
+  uint32_t rx_dropped = 0;  // host bytes sil_rx had no room for
+  bool restart_pending = false;
+  uint32_t restart_episode = 0;
+  uint32_t restart_attempt = 0;
 };
 
 }  // namespace flaplab_sil

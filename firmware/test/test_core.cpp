@@ -106,6 +106,16 @@ class FakeBoard final : public Board {
   size_t tx_room = static_cast<size_t>(-1);
   bool answer_minus_one = false;
   std::vector<uint8_t> rx, tx;
+  // SIL_RESTART: a board that can start again keyed (the SIL does); off like a real board's
+  bool can_restart = false;
+  int restarts = 0;
+  uint32_t restart_episode = 0, restart_attempt = 0;
+  bool restart_supported() const override { return can_restart; }
+  void restart(uint32_t episode, uint32_t attempt) override {
+    ++restarts;
+    restart_episode = episode;
+    restart_attempt = attempt;
+  }
 };
 
 struct Received {
@@ -724,6 +734,103 @@ TEST(a_repeated_frame_is_not_executed_again_and_its_ack_says_duplicate) {
   // The re-sent reply is a new frame: its device seq moved on.
   CHECK(is_ack(r.request(pr::Start{}, s)));  // same seq, different frame: executed
   CHECK_EQ(r.ctl().state(), state::BLEND);
+}
+
+TEST(a_retried_query_is_answered_from_the_cache_with_its_duplicate_marker) {
+  Rig r;
+  short_blend(r);
+  CHECK(is_ack(r.request(traj(1, 5.0f, 0, 1))));
+  CHECK(is_ack(r.request(pr::Start{})));
+  r.run(650 + 1300 + 2);  // episode 1 done: HOLD
+  pr::GetResult g;
+  g.episode_id = 1;
+  const pr::Ping ping{};
+  // Each query, then the identical frame again after 100 ticks: the first try's reply, marked.
+  const uint16_t s_status = r.seq;
+  const pr::Status st1 = as<pr::Status>(r.request(pr::GetStatus{}));
+  r.run(100, false);  // no frame in between (HOLD's watchdog is 500 ms)
+  const pr::Status st2 = as<pr::Status>(r.request(pr::GetStatus{}, s_status));
+  CHECK_EQ(st1.flags, 0);
+  CHECK_EQ(st2.flags, 1);
+  CHECK_EQ(st2.uptime_ms, st1.uptime_ms);  // of the first try: not executed again
+  CHECK_EQ(st2.re_seq, s_status);
+  const uint16_t s_ping = r.seq;
+  const pr::Pong p1 = as<pr::Pong>(r.request(ping));
+  r.run(100, false);
+  const pr::Pong p2 = as<pr::Pong>(r.request(ping, s_ping));
+  CHECK_EQ(p1.flags, 0);
+  CHECK_EQ(p2.flags, 1);
+  CHECK_EQ(p2.uptime_ms, p1.uptime_ms);
+  const uint16_t s_info = r.seq;
+  const pr::Hello h1 = as<pr::Hello>(r.request(pr::GetInfo{}));
+  const pr::Hello h2 = as<pr::Hello>(r.request(pr::GetInfo{}, s_info));
+  CHECK_EQ(h2.flags, h1.flags | 2);  // bit1: duplicate; bit0 (calibration valid) kept
+  const uint16_t s_cfg = r.seq;
+  CHECK_EQ(as<pr::Config>(r.request(pr::GetConfig{})).flags, 0);
+  CHECK_EQ(as<pr::Config>(r.request(pr::GetConfig{}, s_cfg)).flags, 1);
+  const uint16_t s_res = r.seq;
+  const pr::EpisodeResult e1 = as<pr::EpisodeResult>(r.request(g));
+  const pr::EpisodeResult e2 = as<pr::EpisodeResult>(r.request(g, s_res));
+  CHECK_EQ(e1.flags, 0);
+  CHECK_EQ(e2.flags, 1);
+  CHECK_EQ(e2.sum_abs_u_q8, e1.sum_abs_u_q8);
+  // A new seq is a new query: answered afresh.
+  const pr::Status st3 = as<pr::Status>(r.request(pr::GetStatus{}));
+  CHECK_EQ(st3.flags, 0);
+  CHECK(st3.uptime_ms > st1.uptime_ms);
+  CHECK_EQ(st3.replies_dropped, 0u);
+}
+
+TEST(status_counts_the_replies_dropped_and_the_host_bytes_the_board_dropped) {
+  Rig r;
+  r.board.tx_room = 0;  // a board that takes nothing: replies pile up in the core's buffer
+  for (int i = 0; i < 200; ++i) r.send(pr::Ping{});
+  for (int i = 0; i < 50; ++i) r.core.poll();
+  CHECK(r.core.rx_held_polls() > 0);   // reading waited for room: replies deferred ...
+  CHECK_EQ(r.core.replies_dropped(), 0u);  // ... never dropped
+  r.board.tx_room = static_cast<size_t>(-1);
+  for (int i = 0; i < 400; ++i) r.core.poll();
+  r.drain();
+  CHECK_EQ(r.take<pr::Pong>().size(), 200u);
+  const pr::Status st = as<pr::Status>(r.request(pr::GetStatus{}));
+  CHECK(st.rx_held_polls > 0);
+  CHECK_EQ(st.replies_dropped, 0u);
+  CHECK_EQ(st.rx_bytes_dropped, 0u);  // the fake board's buffer never overflows
+}
+
+TEST(sil_restart_is_unsupported_on_a_board_busy_in_an_episode_and_else_starts_again_at_rest) {
+  Rig r;
+  short_blend(r);
+  pr::SilRestart m;
+  m.episode = 7;
+  m.attempt = 2;
+  CHECK_EQ(nack_code(r.request(m)), nack::UNSUPPORTED);  // a real board has no such thing
+  CHECK_EQ(r.board.restarts, 0);
+  r.board.can_restart = true;
+  CHECK(is_ack(r.request(traj(3, 5.0f, 0, 1))));
+  CHECK(is_ack(r.request(pr::Start{})));
+  r.run(10);
+  CHECK_EQ(nack_code(r.request(m)), nack::BUSY);  // an episode runs
+  r.run(650 + 1300);                              // done: HOLD
+  CHECK_EQ(r.ctl().state(), state::HOLD);
+  CHECK(is_ack(r.request(m)));
+  CHECK_EQ(r.board.restarts, 1);
+  CHECK_EQ(r.board.restart_episode, 7u);
+  CHECK_EQ(r.board.restart_attempt, 2u);
+  CHECK_EQ(r.ctl().state(), state::IDLE);
+  CHECK_EQ(r.ctl().faults(), 0u);
+  // The device's memory stays: the kept result, and ids above it only.
+  pr::GetResult g;
+  g.episode_id = 3;
+  CHECK_EQ(as<pr::EpisodeResult>(r.request(g)).episode_id, 3u);
+  CHECK_EQ(nack_code(r.request(traj(3))), 0);  // a known id: the duplicate ACK
+  CHECK_EQ(nack_code(r.request(traj(2))), nack::EPISODE_STALE);
+  // A latched fault does not stop a restart (it is cleared with everything else).
+  r.ctl().latch_from_loop(1u << 3);
+  CHECK_EQ(r.ctl().state(), state::FAULT);
+  CHECK(is_ack(r.request(m)));
+  CHECK_EQ(r.ctl().faults(), 0u);
+  CHECK_EQ(r.ctl().state(), state::IDLE);
 }
 
 TEST(episode_ids_are_idempotent_stale_ids_refused_and_the_queue_bounded) {

@@ -22,7 +22,8 @@ GET_CONFIG, to learn `watchdog_ms` for the keepalive.
 Requests: `request(msg, timeout_s=None, retries=None)` sends a host command and returns its
 reply (the message class named by msg.REPLY). Each try waits `reply_timeout_s`; a retry resends
 the identical frame (same seq), so the device executes it at most once and re-sends its cached
-reply (SPEC §5; a query is answered afresh). Nothing else is sent between a command and its
+reply marked duplicate (SPEC §5: a query's too, so a retried GET_STATUS may return the first
+try's STATUS; `is_duplicate_reply` tells). Nothing else is sent between a command and its
 retries: the device's at-most-once memory covers only the previous command frame.
 NACK -> NackError(.code, .detail_index, .detail_value); no reply after 1 + retries tries ->
 LinkTimeout. Replies are matched by re_seq; a late reply to an earlier try
@@ -42,8 +43,8 @@ one is answered (SPEC §8.1), so it never waits long for the host.
 Counters (`link.counters`, LinkCounters; `.as_dict()`): tx_frames, rx_frames, rx_bytes,
 crc_errors, framing_errors (COBS/length/overflow), resyncs (good frame right after bad ones),
 rejected (valid frames that are not valid device messages), dropped (device seq gaps),
-duplicates, seq_resets, reboots, retries, timeouts, nacks, stale_replies, keepalives,
-unsolicited_overflow. Errors (all FlaplabError): LinkError > LinkTimeout > HelloTimeout,
+duplicates, seq_resets, reboots, retries, timeouts, nacks, stale_replies, duplicate_replies,
+keepalives, unsolicited_overflow. Errors (all FlaplabError): LinkError > LinkTimeout > HelloTimeout,
 DeviceMismatch, NackError.
 
 Integrity: only frames passing COBS, length and CRC checks and the message checks are
@@ -111,7 +112,10 @@ class LinkOptions:
     hello_timeout_s: float = 3.0  # SPEC §8
     hello_retry_s: float = 0.1  # GET_INFO period while waiting for HELLO
     reply_timeout_s: float = 0.25  # per try
-    retries: int = 3  # tries after the first one
+    # tries after the first one: 16 tries span two watchdog periods (with the default 500 ms
+    # watchdog, 1 s) and get a 60-byte reply through a link losing 2 % of its bytes (a try's
+    # round trip then succeeds 1 time in 4) but for 1 request in 100
+    retries: int = 15
     keepalive_s: float | None = None  # None: watchdog_ms / 8 from the device's CONFIG
     read_config: bool = True  # GET_CONFIG at open (for watchdog_ms)
     max_queued: int = 100_000  # unsolicited messages kept
@@ -138,6 +142,7 @@ class LinkCounters:
     timeouts: int = 0
     nacks: int = 0
     stale_replies: int = 0  # replies to no outstanding request
+    duplicate_replies: int = 0  # cached replies re-sent to a retry (their duplicate marker set)
     keepalives: int = 0  # PINGs sent by the link itself
     unsolicited_overflow: int = 0
 
@@ -388,6 +393,8 @@ class Link:
     def _pong(self, msg: P.Pong) -> None:
         """A keepalive's PONG: does the device's clock run faster than ours (SPEC §8.1)?"""
         self._ka_answered = True
+        if is_duplicate_reply(msg):  # its uptime is of the first try's time
+            return
         now = self.clock()
         if self._ka_sample is not None:
             t0, up0 = self._ka_sample
@@ -484,6 +491,8 @@ class Link:
             return
         re_seq = getattr(msg, "re_seq", _UNSOLICITED)
         if re_seq != _UNSOLICITED:
+            if is_duplicate_reply(msg):
+                c.duplicate_replies += 1
             if self._pending == re_seq and self._reply is None:
                 self._reply = msg
             elif re_seq in self._keepalive_seqs and isinstance(msg, P.Pong):
@@ -546,6 +555,13 @@ class Link:
             )
 
 
+def is_duplicate_reply(msg: P.Message) -> bool:
+    """The reply is the device's cached reply to an earlier try of the same frame, re-sent
+    (SPEC 5: flags bit0; HELLO's bit1, DIAG's bit2): its values are of that first try."""
+    bit = 0x02 if isinstance(msg, P.Hello) else 0x04 if isinstance(msg, P.Diag) else 0x01
+    return bool(int(getattr(msg, "flags", 0)) & bit) and not isinstance(msg, P.Nack)
+
+
 def open_link(url: str, **kw) -> Link:
     """Shorthand for Link.open(url, LinkOptions(**kw))."""
     return Link.open(url, LinkOptions(**kw))
@@ -560,5 +576,6 @@ __all__ = [
     "LinkOptions",
     "LinkTimeout",
     "NackError",
+    "is_duplicate_reply",
     "open_link",
 ]

@@ -121,8 +121,10 @@ class LinkFault(RigError):
 
 
 #: attempts (each of the link's 1 + retries tries) at a LOAD_TRAJECTORY before the link is the
-#: episode's fault: a 158-byte frame is the first to suffer on a bad link
-LOAD_ATTEMPTS = 8
+#: episode's fault, while the device answers a PING between them: the 165-byte frame is the
+#: first to suffer on a bad link (with 1 % of the bytes lost and 1 % altered each way, one try in
+#: 35 gets its ACK back; 32 attempts of 16 tries fail once in 10^6)
+LOAD_ATTEMPTS = 32
 
 #: the faults a host's silence (lost frames) causes; everything else is the motion's or the rig's
 LINK_FAULT_BITS = 1 << int(P.FaultBit.WATCHDOG)
@@ -618,7 +620,9 @@ class RigSession:
 
     def _request_idempotent(self, msg, attempts: int = 3):
         """request(), and if the link gives up, the same command again in a new frame: safe for
-        LOAD_TRAJECTORY (same episode id -> duplicate ACK) and START (BUSY if already moving)."""
+        LOAD_TRAJECTORY (same episode id -> duplicate ACK) and START (BUSY if already moving).
+        Between attempts a PING must be answered: a device that answers nothing is not tried
+        `attempts` times (a lossy link answers the short PING long before a long command)."""
 
         for i in range(attempts):
             try:
@@ -629,6 +633,13 @@ class RigSession:
                         f"the device on {self.name} does not answer {msg.NAME} "
                         f"({attempts} x the link's retries); is it connected and powered?"
                     ) from None
+            try:
+                self.link.request(P.Ping(token=i))
+            except LinkTimeout:
+                raise LinkFault(
+                    f"the device on {self.name} answers neither {msg.NAME} nor a PING; is it "
+                    "connected and powered?"
+                ) from None
 
     def _expected_s(self, f_hz: float, uh: int, rp: int) -> float:
         return self._blend_s() + (uh / 2.0 + rp) / f_hz
@@ -745,6 +756,31 @@ class RigSession:
             int(status.last_result_episode_id) + 1,
         )
         self.link.drain()
+
+    # ---------------------------------------------------------------- SIL restarts
+    @property
+    def restartable(self) -> bool:
+        """The device is a SIL (HELLO device_kind SIL): SIL_RESTART keys it (SPEC 8.3)."""
+        return getattr(self.info, "device_kind", None) is P.DeviceKind.SIL
+
+    def restart_keyed(self, episode: int, attempt: int = 0) -> None:
+        """SIL_RESTART(episode, attempt): the SIL starts again at rest as the SIL of that key
+        (its plant, sensor noise and the link's fault draws; its config, episode ids and kept
+        results stay), so what it does next depends on the key alone. A running episode or a
+        soft stop is stopped first (it is given up: only a lost attempt restarts mid-way)."""
+        msg = P.SilRestart(episode=int(episode), attempt=int(attempt))
+        try:
+            self._request_idempotent(msg)
+        except NackError as nack:
+            if nack.code is not P.NackCode.BUSY:
+                raise RigError(
+                    f"the device on {self.name} refused SIL_RESTART: {nack.code}"
+                ) from None
+            self._request_idempotent(P.Stop())
+            self._wait_state(AT_REST, timeout_s=self._blend_s() + 5.0)
+            self._request_idempotent(msg)
+        self._moving = False
+        self.link.drain()  # what the SIL said before it started again
 
     # ---------------------------------------------------------------- closing
     def stop(self) -> None:

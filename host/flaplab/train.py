@@ -143,13 +143,20 @@ class RigEvaluator:
     experiment's on_fault; with "punish", SAME_FAULT_LIMIT episodes in a row ending in the same
     faults stop the run (a run whose every reward is a punishment is not a result).
 
-    On the in-process SIL (a sil:// URL given as `url`) the run is cut into segments of
-    `checkpoint_every` episodes, and each segment runs on a fresh SIL opened for its first
-    episode E (`sil://...&episode=E`: its sensor noise and fault draws are keyed by the run's
-    seed and E, its plant starts at rest). So what the SIL does in episode e depends only on the
-    run's seed and the episodes of e's segment, never on how long a process has lived: a resumed
-    run opens the SIL of its segment, `fast_forward`s through the segment's recorded episodes,
-    and continues exactly as the uninterrupted run did, bit for bit.
+    On a SIL (HELLO device_kind SIL: in-process `sil://` or `flaplab sil` on a pty) every
+    attempt at episode e starts with SIL_RESTART(e, attempt) (SPEC 8.3): the SIL starts again at
+    rest, its sensor noise keyed by the run's seed and e, the link's fault draws (`sil://?drop=`,
+    ...) by the attempt too. So what the SIL does in episode e is a function of (seed, e) and
+    the action alone: never of how long a process has lived, of the episodes before it, of how
+    long the host took between episodes or of what the link lost. A resumed run's episode e is
+    the uninterrupted run's, a run over the pty is the run in-process, and a run over a faulty
+    link gives every result of the same run over a perfect one.
+
+    A run that asks ahead (`keyed=False`: the next episode is chained behind the running one, no
+    restart between them) is cut instead, on the in-process SIL, into segments of
+    `checkpoint_every` episodes, each on a fresh SIL opened for its first episode E
+    (`sil://...&episode=E`); a resumed run opens the SIL of its segment and `fast_forward`s
+    through the segment's recorded episodes first.
     """
 
     def __init__(
@@ -159,6 +166,7 @@ class RigEvaluator:
         url: str | None = None,
         clear_faults: bool = False,
         segment_start: int = 0,
+        keyed: bool = True,
     ):
         self.experiment = experiment
         self.rig = rig
@@ -166,15 +174,21 @@ class RigEvaluator:
         self._same_fault: tuple[tuple[str, ...], int] = ((), 0)
         self.url = url
         self.clear_faults = clear_faults
+        #: every attempt at an episode starts on a SIL restarted for it (SIL_RESTART)
+        self.keyed = keyed and bool(getattr(rig, "restartable", False))
+        self.episode = segment_start
         self.segment_start = segment_start
-        self.segment_episodes = experiment.checkpoint_every if is_inprocess_sil(url) else None
+        self.segment_episodes = (
+            experiment.checkpoint_every if is_inprocess_sil(url) and not self.keyed else None
+        )
         self.hold_faults = 0  # faults latched while the rig held between episodes (cleared)
         self._queued: list[_Prepared] = []  # the actions chain() prepared (and queued), in order
         self._queue_unknown = False  # a chained load was lost: the device's queue is unknown
 
     def before_episode(self, episode: int) -> None:
-        """Called by the run loop before episode `episode`: on the in-process SIL, the first
-        episode of a segment gets its fresh SIL."""
+        """Called by the run loop before episode `episode` (the key of its SIL); unkeyed on the
+        in-process SIL, the first episode of a segment gets its fresh SIL."""
+        self.episode = episode
         n = self.segment_episodes
         if n is None or self.url is None or episode == self.segment_start or episode % n:
             return
@@ -270,6 +284,8 @@ class RigEvaluator:
         prep.behind = None  # begun: nothing before it is waiting any more
         if prep.submitted is None and not prep.check.out_of_bounds:
             try:
+                if self.keyed:
+                    self.rig.restart_keyed(self.episode, 0)
                 prep.submitted = self.rig.submit(prep.traj, self.experiment.episode_timing)
             except (FlaplabError, LinkTimeout) as exc:
                 prep.error = exc
@@ -374,8 +390,10 @@ class RigEvaluator:
                 raise
             self._count_same_fault(fault)
             # the experiment file decided that faults are part of the search: clear what this
-            # episode latched (its fault and any the soft stop after it added)
-            self.rig.clear_faults_of_episode()
+            # episode latched (its fault and any the soft stop after it added); a keyed SIL is
+            # not cleared but restarted (the next episode's SIL_RESTART)
+            if not self.keyed:
+                self.rig.clear_faults_of_episode()
             progress, past = fault_extent(exp, fault.episode, self.rig.config)
             reward = exp.punishment.fault_reward(progress, past)
             record.update(
@@ -404,10 +422,15 @@ class RigEvaluator:
 
     def _run_recovering(self, traj: Trajectory, prep: _Prepared | None = None):
         """run_episode (or: what begin() started for traj, collected, or its submission's
-        error, raised), again (a new episode id) after each fault of the link."""
+        error, raised), again (a new episode id) after each fault of the link: on a board after
+        recover(), on a keyed SIL restarted for the episode's next attempt."""
         last: Exception | None = None
-        for _ in range(LINK_ATTEMPTS):
+        # begin() restarted the SIL for the first attempt and submitted it (or failed to)
+        begun = prep is not None and (prep.submitted is not None or prep.error is not None)
+        for attempt in range(LINK_ATTEMPTS):
             try:
+                if self.keyed and (attempt or not begun):
+                    self.rig.restart_keyed(self.episode, attempt)
                 if prep is not None and prep.error is not None:
                     error, prep.error = prep.error, None
                     raise error
@@ -424,6 +447,8 @@ class RigEvaluator:
             except (LinkFault, LinkTimeout) as fault:
                 self.reruns += 1
                 last = fault
+                if self.keyed:
+                    continue
                 try:
                     self.rig.recover()
                 except (LinkFault, LinkTimeout) as again:
@@ -529,29 +554,55 @@ def is_inprocess_sil(url: str | None) -> bool:
     return bool(url) and str(url).startswith("sil://")
 
 
-def sil_url_at(url: str, episode: int) -> str:
-    """The in-process SIL URL for the segment starting at `episode` (its `episode=` option keys
-    the SIL's random streams by the run's seed and that episode; see RigEvaluator)."""
+def sil_url_at(url: str, episode: int, attempt: int = 0) -> str:
+    """The in-process SIL URL of `episode` (its `episode=` option keys the SIL's random streams
+    by the run's seed and that episode) and of the link's `attempt` at opening it (`attempt=`
+    keys the link's fault draws alone); see RigEvaluator."""
     base, _, query = url.partition("?")
-    keep = [kv for kv in query.split("&") if kv and not kv.startswith("episode=")]
+    keep = [
+        kv
+        for kv in query.split("&")
+        if kv and not kv.startswith("episode=") and not kv.startswith("attempt=")
+    ]
     if episode:
         keep.append(f"episode={int(episode)}")
+    if attempt:
+        keep.append(f"attempt={int(attempt)}")
     return f"{base}?{'&'.join(keep)}" if keep else base
 
 
 def open_evaluator(
-    experiment: Experiment, url: str, clear_faults: bool = False, first_episode: int = 0
+    experiment: Experiment,
+    url: str,
+    clear_faults: bool = False,
+    first_episode: int = 0,
+    keyed: bool = True,
 ):
-    """The evaluator of a run at `first_episode`. On the in-process SIL it is opened on the SIL of
-    that episode's segment (RigEvaluator): a caller starting mid-segment fast-forwards through
-    the segment's recorded episodes first."""
+    """The evaluator of a run at `first_episode`. keyed (a run that does not ask ahead): on a
+    SIL every attempt at an episode starts on the SIL restarted for it. Unkeyed on the
+    in-process SIL it is opened on the SIL of that episode's segment (RigEvaluator): a caller
+    starting mid-segment fast-forwards through the segment's recorded episodes first. The
+    in-process SIL's setup is tried again (with other fault draws) when the link loses it: it is
+    an attempt lost to the link."""
     if url == "shape":
         return ShapeEvaluator(experiment)
     if not is_inprocess_sil(url):
-        return RigEvaluator(experiment, open_session(url, experiment, clear_faults))
-    start = first_episode - first_episode % experiment.checkpoint_every
-    rig = open_session(sil_url_at(url, start), experiment, clear_faults)
-    return RigEvaluator(experiment, rig, url, clear_faults, start)
+        return RigEvaluator(experiment, open_session(url, experiment, clear_faults), keyed=keyed)
+    start = first_episode if keyed else first_episode - first_episode % experiment.checkpoint_every
+    attempt = 0
+    while True:
+        try:
+            rig = open_session(sil_url_at(url, start, attempt), experiment, clear_faults)
+            break
+        except (LinkTooBad, LinkTimeout):
+            attempt += 1
+            if attempt == LINK_ATTEMPTS:
+                raise
+    return RigEvaluator(experiment, rig, url, clear_faults, start, keyed=keyed)
+
+
+class LinkTooBad(FlaplabError):
+    """A session could not even be set up over the link (a one-line error)."""
 
 
 def open_session(url: str, experiment: Experiment, clear_faults: bool) -> RigSession:
@@ -561,7 +612,7 @@ def open_session(url: str, experiment: Experiment, clear_faults: bool) -> RigSes
     except LinkTimeout as exc:
         if isinstance(exc, HelloTimeout):
             raise
-        raise FlaplabError(f"the link to {url} is too bad to use (setting up: {exc})") from None
+        raise LinkTooBad(f"the link to {url} is too bad to use (setting up: {exc})") from None
 
 
 # ------------------------------------------------------------------------------------------------
@@ -634,7 +685,7 @@ def start_run(
         from .twin import check_twin_file  # noqa: PLC0415 (flaplab.twin uses this module)
 
         check_twin_file(experiment.twin)
-    evaluator = open_evaluator(experiment, url, clear_faults)
+    evaluator = open_evaluator(experiment, url, clear_faults, keyed=not ask_ahead)
     runner = None
     try:
         extra = {"ask_ahead": True} if ask_ahead else {}
@@ -756,7 +807,9 @@ def resume_run(
     # the run's own rig unless told otherwise; a sil:// URL gives a fresh simulated device
     url = rig_url(experiment, rig, seed) if rig is not None else run.config["rig"]
     try:
-        evaluator = open_evaluator(experiment, url, clear_faults, first_episode=done)
+        evaluator = open_evaluator(
+            experiment, url, clear_faults, first_episode=done, keyed=not ask_ahead
+        )
     except BaseException:
         if runner is not None:
             runner.finish()

@@ -141,6 +141,9 @@ class FakeLink:
             self.name,
         )
 
+    def _ping(self, msg):
+        return P.Pong(re_seq=0, token=msg.token, uptime_ms=int(self.t * 1000))
+
     def _get_status(self, msg):
         return P.Status(
             re_seq=0,

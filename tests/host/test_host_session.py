@@ -248,9 +248,8 @@ def test_a_sil_run_killed_mid_run_resumes_with_every_episode_exactly_once(tmp_pa
     assert all(s["hello"]["device_kind"] == "SIL" for s in sessions)
     ran = [e for e in eps if e["result"]]
     assert len(ran) > 30 and all(e["result"]["status"] == "COMPLETE" or e["fault"] for e in ran)
-    for lo in range(0, 60, 7):  # a fresh SIL per segment of checkpoint_every episodes
-        ids = [e["result"]["device_episode_id"] for e in ran if lo <= e["episode"] < lo + 7]
-        assert ids == sorted(set(ids))  # ids rise within each, never repeat
+    # every episode ran on a fresh SIL of its own (its first and only episode there)
+    assert all(e["result"]["device_episode_id"] == 1 for e in ran)
 
 
 def test_over_a_link_that_drops_and_corrupts_bytes_every_episode_runs_exactly_once():

@@ -103,13 +103,13 @@ def test_a_device_that_stops_answering_gives_link_timeout_after_bounded_retries(
     before = len(dev.rx_times)
     t0 = dev.now
     with pytest.raises(
-        LinkTimeout, match=r"PING \(seq \d+\) got no reply from fake://device after 4 tries"
+        LinkTimeout, match=r"PING \(seq \d+\) got no reply from fake://device after 16 tries"
     ):
         link.request(P.Ping(token=1))
-    assert link.counters.retries == 3 and link.counters.timeouts == 1
-    assert dev.now - t0 == pytest.approx(4 * min(0.25, link.keepalive_s), abs=0.05)
+    assert link.counters.retries == 15 and link.counters.timeouts == 1
+    assert dev.now - t0 == pytest.approx(16 * min(0.25, link.keepalive_s), abs=0.05)
     assert len(dev.rx_times) == before  # mute device counts nothing; the frames were sent:
-    assert link.counters.tx_frames >= 4
+    assert link.counters.tx_frames >= 16
 
 
 def test_retries_of_an_unanswered_command_come_often_enough_to_feed_the_watchdog():
@@ -121,7 +121,7 @@ def test_retries_of_an_unanswered_command_come_often_enough_to_feed_the_watchdog
     link.port.write = lambda data: (sent.append(link.clock()), port_write(data))[1]
     with pytest.raises(LinkTimeout):
         link.request(P.Ping(token=1))
-    assert len(sent) == 4
+    assert len(sent) == 1 + link.options.retries
     assert (
         max(b - a for a, b in zip(sent, sent[1:], strict=False)) < 0.15
     )  # each try waits <= watchdog / 3

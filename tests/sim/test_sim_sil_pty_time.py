@@ -15,7 +15,7 @@ import flaplab  # noqa: F401
 from flaplab.action import ActionSpace, AxisSpec
 from flaplab.experiments import load_experiment
 from flaplab.optim.random_search import RandomSearchConfig
-from flaplab.train import start_run
+from flaplab.train import resume_run, start_run
 
 ROOT = Path(__file__).resolve().parents[2]
 EXP = load_experiment("energy_sil").replace(
@@ -101,3 +101,20 @@ def test_a_run_over_a_batch_delivering_sil_equals_the_same_run_over_one_that_del
     tel = [sorted((r / "telemetry").iterdir()) for r in runs]
     assert len(tel[0]) >= 2 and [p.name for p in tel[0]] == [p.name for p in tel[1]]
     assert all(x.read_bytes() == y.read_bytes() for x, y in zip(*tel, strict=True))
+
+
+def test_a_run_over_the_pty_and_its_resume_on_a_new_pty_sil_equal_the_run_in_process(
+    pty_sil, tmp_path
+):
+    # SIL_RESTART keys every episode by (seed, episode) over the pty as in-process (SPEC 8.3):
+    # the pty SIL's episodes after the first, and a resume on another pty SIL (a new process,
+    # its device already past other episodes), are the in-process run's.
+    exp = EXP.replace(episodes=5)
+    ref = start_run(exp, rig="sil", seed=4, run_dir=tmp_path / "inproc", progress=False)
+    first = pty_sil("--free")
+    run = start_run(exp, rig=first, episodes=3, seed=4, run_dir=tmp_path / "pty", progress=False)
+    other = pty_sil("--free")
+    resume_run(run, episodes=5, rig=other, progress=False, log=lambda m: None)
+    a, b = _records(ref), _records(run)
+    assert sum(r["result"] is not None for r in a[3:]) >= 1, "the resume needs executed episodes"
+    assert b == a

@@ -1,7 +1,7 @@
 """No reply silently lost (SPEC §5): every command gets exactly one reply however many arrive at
-once; the boot HELLO is the device's frame 0; a retried query is answered afresh; a retried
-command is not run again; and the SIL keeps a calibration table that exports and imports like a
-board's."""
+once; the boot HELLO is the device's frame 0; a retried command, a query too, is not run again
+and its cached reply comes back marked duplicate; every drop is counted in STATUS; and the SIL
+keeps a calibration table that exports and imports like a board's."""
 
 from __future__ import annotations
 
@@ -48,22 +48,57 @@ def test_the_boot_hello_is_frame_0_even_when_a_get_info_arrives_before_the_first
     assert (s1, type(m1), m1.re_seq) == (1, P.Hello, 7)
 
 
-def test_a_retried_query_is_answered_afresh_and_a_retried_command_is_not_run_again():
+@pytest.mark.parametrize(
+    ("query", "reply"),
+    [(P.GetStatus(), P.Status), (P.Ping(token=9), P.Pong), (P.GetConfig(), P.Config)],
+)
+def test_a_retried_query_gets_its_first_reply_again_marked_duplicate(query, reply):
     port = serial.serial_for_url("sil://?rest=run", timeout=0.01)
     frames(port, 0.05)  # the boot HELLO
-    status = P.encode(P.GetStatus(), 3)
-    port.write(status)
+    frame = P.encode(query, 3)
+    port.write(frame)
     ((_, first),) = frames(port, 0.1)
-    port.write(status)  # the identical frame again: a retry
+    port.write(frame)  # the identical frame again: a retry, 0.1 s later
     ((_, again),) = frames(port, 0.1)
-    assert isinstance(again, P.Status) and again.re_seq == 3
-    assert again.uptime_ms > first.uptime_ms  # not the cached, stale STATUS
+    assert isinstance(again, reply) and again.re_seq == 3
+    assert (first.flags, again.flags) == (0, 1)  # "duplicate: the first try's values"
+    assert {**vars(again), "flags": 0} == vars(first)  # uptime_ms too: of the first try
+    port.write(P.encode(query, 4))  # a new frame is a new query
+    ((_, fresh),) = frames(port, 0.1)
+    assert fresh.flags == 0
+
+
+def test_a_retried_command_is_not_run_again():
+    port = serial.serial_for_url("sil://?rest=run", timeout=0.01)
+    frames(port, 0.05)  # the boot HELLO
     stop = P.encode(P.Stop(), 4)
     port.write(stop)
     ((_, ack),) = frames(port, 0.05)
     port.write(stop)
     ((_, dup),) = frames(port, 0.05)
     assert (ack.flags, dup.flags) == (0, 1)  # ACK, then "duplicate: not executed again"
+
+
+def test_status_counts_host_bytes_the_device_had_no_room_for_and_no_reply_is_dropped():
+    from flaplab_sim.rig import RigPlant  # noqa: PLC0415
+    from flaplab_sim.sil.native import SilDevice  # noqa: PLC0415
+
+    with SilDevice(RigPlant()) as dev:
+        dev.poll()
+        pings = b"".join(P.encode(P.Ping(token=i), i) for i in range(500))  # 8 KB at once
+        taken = dev.rx(pings)  # straight into the 4 KiB buffer, no port holding the rest back
+        assert taken < len(pings)
+        for _ in range(100):
+            dev.poll()
+        dev.rx(b"\x00" + P.encode(P.GetStatus(), 999))  # after the cut-off frame
+        dev.poll()
+        dec = P.FrameDecoder()
+        msgs = [P.decode_message(e.frame, sender="device") for e in dec.feed(dev.tx())]
+        (status,) = [m for m in msgs if isinstance(m, P.Status)]
+        assert status.rx_bytes_dropped == len(pings) - taken
+        assert status.replies_dropped == 0
+        whole = taken // len(P.encode(P.Ping(token=0), 0))  # the frames that arrived whole
+        assert sum(isinstance(m, P.Pong) for m in msgs) == whole  # each one answered
 
 
 def test_the_sils_calibration_table_exports_and_imports_like_a_boards():

@@ -243,7 +243,9 @@ class NoiseFreeEvaluator:
         else:
             exp, url, self.reruns = experiment, "shape", 1
         self.url = url
-        self._evaluator = open_evaluator(exp, url)
+        # unkeyed: each of the reruns of one action sees its own sensor noise (a SIL restarted
+        # for one key would give them all the same)
+        self._evaluator = open_evaluator(exp, url, keyed=False)
         self._cache: dict[bytes, float] = {}
 
     def __call__(self, z: np.ndarray) -> float:

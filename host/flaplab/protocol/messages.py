@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from .codec import Message, WireEnum
 
 PROTOCOL_VERSION = 2
-SCHEMA_HASH = 0x166B3737
+SCHEMA_HASH = 0x4EE5F776
 MAX_PAYLOAD = 200
 
 # [constants]
@@ -140,7 +140,7 @@ class Hello(Message):
     effort_max_counts: float = 0.0
     max_payload: int = 0
     queue_capacity: int = 0
-    # bit0: calibration valid
+    # bit0: calibration valid; bit1: duplicate (a retried GET_INFO answered from the cache)
     flags: int = 0
 
 
@@ -184,6 +184,8 @@ class Pong(Message):
     SENDER = "device"
 
     re_seq: int = 0
+    # bit0: duplicate (the first try's reply re-sent: uptime_ms is of then)
+    flags: int = 0
     token: int = 0
     uptime_ms: int = 0
 
@@ -198,6 +200,8 @@ class Config(Message):
     SENDER = "device"
 
     re_seq: int = 0
+    # bit0: duplicate (a retried GET_CONFIG answered from the cache)
+    flags: int = 0
     # proportional gain
     kp_counts_per_rad: float = 0.0
     # integral gain
@@ -240,6 +244,8 @@ class Status(Message):
     SENDER = "device"
 
     re_seq: int = 0
+    # bit0: duplicate (the first try's reply re-sent: every value is of then)
+    flags: int = 0
     state: State | int = State.IDLE
     queued: int = 0
     faults: int = 0
@@ -253,6 +259,13 @@ class Status(Message):
     telemetry_dropped: int = 0
     loop_overruns: int = 0
     encoder_errors: int = 0
+    # host bytes the board's receive buffer had no room for (0 where the transport holds the host
+    # back)
+    rx_bytes_dropped: int = 0
+    # replies that did not fit the tx buffer (0: back-pressure keeps room)
+    replies_dropped: int = 0
+    # polls that left host bytes unread until replies drained (replies deferred, none dropped)
+    rx_held_polls: int = 0
 
 
 @dataclass(frozen=True)
@@ -288,7 +301,8 @@ class EpisodeResult(Message):
 
     re_seq: int = 0
     status: ResultStatus | int = ResultStatus.COMPLETE
-    reserved: int = 0
+    # bit0: duplicate (a retried GET_RESULT answered from the cache); 0 when unsolicited
+    flags: int = 0
     episode_id: int = 0
     sample_count: int = 0
     sum_abs_u_q8: int = 0
@@ -339,6 +353,8 @@ class CalibData(Message):
     SENDER = "device"
 
     re_seq: int = 0
+    # bit0: duplicate (a retried CALIB_READ answered from the cache)
+    flags: int = 0
     chunk: int = 0
     chunks: int = 0
     data: bytes = b""
@@ -370,7 +386,7 @@ class Diag(Message):
 
     re_seq: int = 0
     # bit0: clock_us is the board's own clock; bit1: encoder_diag is the encoder's diagnostics
-    # register
+    # register; bit2: duplicate (a retried GET_DIAG answered from the cache)
     flags: int = 0
     # how the last open-loop step ended (COMPLETE: its whole duration; ABORTED: STOP or ESTOP;
     # FAULTED: a fault cut it); valid when step_ticks > 0
@@ -602,6 +618,20 @@ class CalibWrite(Message):
     data: bytes = b""
 
 
+@dataclass(frozen=True)
+class SilRestart(Message):
+    """SIL only (a board answers NACK UNSUPPORTED): start again as the SIL keyed (episode,
+    attempt), keeping its config, episode ids, kept results and calibration table (SPEC 8.3).
+    BUSY while an episode runs or a soft stop blends (STOPPING, CALIBRATING)."""
+
+    TYPE = 0x30
+    NAME = "SIL_RESTART"
+    SENDER = "host"
+
+    episode: int = 0
+    attempt: int = 0
+
+
 ENUM_CLASSES: dict[str, type[WireEnum]] = {
     "device_kind": DeviceKind,
     "state": State,
@@ -641,6 +671,7 @@ MESSAGE_CLASSES: tuple[type[Message], ...] = (
     CalibRun,
     CalibRead,
     CalibWrite,
+    SilRestart,
 )
 
 __all__ = [
@@ -697,6 +728,7 @@ __all__ = [
     "CalibRun",
     "CalibRead",
     "CalibWrite",
+    "SilRestart",
     "ENUM_CLASSES",
     "MESSAGE_CLASSES",
 ]

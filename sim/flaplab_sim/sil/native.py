@@ -104,6 +104,11 @@ def load_library(build: bool = True) -> ctypes.CDLL:
             "sil_watchdog_ms": (ctypes.c_uint32, [dev_p]),
             "sil_run_active": (ctypes.c_uint64, [dev_p, ctypes.c_uint64, ctypes.c_size_t]),
             "sil_rx_room": (ctypes.c_size_t, [dev_p]),
+            "sil_take_restart": (
+                ctypes.c_int,
+                [dev_p, ctypes.POINTER(ctypes.c_uint32), ctypes.POINTER(ctypes.c_uint32)],
+            ),
+            "sil_restart_plant": (None, [dev_p, ctypes.c_double]),
             "sil_validate_trajectory": (
                 ctypes.c_int,
                 [
@@ -275,7 +280,8 @@ class SilDevice:
         self._tx_maybe = True
 
     def resting(self) -> bool:
-        """IDLE, HOLD with nothing queued, or FAULT at rest (sil_api.h sil_resting)."""
+        """IDLE, HOLD with nothing queued, or FAULT at rest or with its effort cut (sil_api.h
+        sil_resting)."""
         return bool(self.lib.sil_resting(self.handle))
 
     def watchdog_ms(self) -> int:
@@ -284,6 +290,18 @@ class SilDevice:
     def rx_room(self) -> int:
         """Bytes the device's receive buffer takes now."""
         return int(self.lib.sil_rx_room(self.handle))
+
+    def take_restart(self) -> tuple[int, int] | None:
+        """(episode, attempt) of a SIL_RESTART the core accepted since the last call, once; the
+        caller starts the plant of that key and calls restart_plant before the next tick."""
+        episode, attempt = ctypes.c_uint32(), ctypes.c_uint32()
+        if not self.lib.sil_take_restart(self.handle, ctypes.byref(episode), ctypes.byref(attempt)):
+            return None
+        return int(episode.value), int(attempt.value)
+
+    def restart_plant(self, q1_meas_rad: float) -> None:
+        """The restarted plant's first measurement (see take_restart)."""
+        self.lib.sil_restart_plant(self.handle, float(q1_meas_rad))
 
     def last(self) -> TickRecord:
         rec = TickRecord()

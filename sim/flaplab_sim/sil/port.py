@@ -11,9 +11,10 @@ behind it instead of a USB cable. There is no wall clock in it (protocol/SPEC.md
   runs at once (as the board's loop() runs many times between two ticks): a command is answered
   at the device time it arrives, without a tick passing;
 - the device ticks only while it does something: it **stands still while it rests** (IDLE, HOLD
-  with nothing queued, FAULT once its soft stop reached rest; `rest=run` makes it tick on like a
-  board). So the time a host spends waiting at rest (a retried command, a lost reply) changes
-  nothing the device does: the same actions give the same results whatever the link did.
+  with nothing queued, FAULT once its soft stop reached rest or its effort is cut; `rest=run`
+  makes it tick on like a board). So the time a host spends waiting at rest (a retried
+  command, a lost reply) changes nothing the device does: the same actions give the same
+  results whatever the link did.
   The device's own clock (`port.ticks`, uptime_ms in PONG and STATUS) is then behind
   `port.clock()` by the time it rested.
 
@@ -28,6 +29,9 @@ URL options (all optional; sil:// alone is an ideal, fault-free rig):
                       random stream (sensor noise, fault draws), so the SIL a run opens for its
                       episode E is the same whenever, and however often, it is opened (a resumed
                       run's SIL is the uninterrupted run's); episode 0 is seed's own streams
+    attempt=INT       keys the link's fault draws alone (default 0): the SIL a run reopens to
+                      run episode E again after the link lost an attempt has E's plant and noise,
+                      and other byte faults than the attempt the link lost
     noise=X           sensor: 0 ideal (default); X > 0 = AS5047 14-bit quantisation and X times
                       the default encoder noise (flaplab_sim.rig.ENCODER_NOISE_RAD, 0.01 deg rms)
     drop=P            probability that a byte is lost, per byte, each direction
@@ -73,7 +77,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import TYPE_CHECKING
 from urllib.parse import parse_qs, urlsplit
 
@@ -96,6 +100,7 @@ class SilOptions:
 
     seed: int = 0
     episode: int = 0
+    attempt: int = 0
     noise: float = 0.0
     drop: float = 0.0
     corrupt: float = 0.0
@@ -133,6 +138,8 @@ class SilOptions:
                     raise ValueError(f"sil:// option {name}= needs board=image")
         if self.episode < 0:
             raise ValueError(f"sil:// option episode={self.episode!r}: an episode number >= 0")
+        if self.attempt < 0:
+            raise ValueError(f"sil:// option attempt={self.attempt!r}: an attempt number >= 0")
         for name in ("drop", "corrupt", "delay"):
             v = getattr(self, name)
             if not (math.isfinite(v) and 0.0 <= v <= 1.0):
@@ -167,7 +174,7 @@ class SilOptions:
                 values[key] = raw
                 continue
             try:
-                values[key] = int(raw, 0) if key in ("seed", "episode") else float(raw)
+                values[key] = int(raw, 0) if key in ("seed", "episode", "attempt") else float(raw)
             except ValueError:
                 raise ValueError(f"sil:// option {key}={raw!r} is not a number") from None
         return cls(**values)
@@ -189,6 +196,16 @@ class SilOptions:
 _BATCH_BYTES = 1 << 16  # deliver=batch: a read returns once this much is waiting
 
 
+def _fault_seeds(
+    opts: SilOptions,
+) -> tuple[np.random.SeedSequence, np.random.SeedSequence]:
+    """The seeds of the two directions' fault draws: of (seed, episode) and the attempt."""
+    extra = [opts.attempt] if opts.attempt else []
+    ss = np.random.SeedSequence([int(opts.stream_seed) & 0xFFFFFFFF, 0x51F, *extra])
+    to_dev, to_host = ss.spawn(2)
+    return to_dev, to_host
+
+
 class _Channel:
     """One direction of the wire with its injected faults. Bytes keep their order."""
 
@@ -200,14 +217,18 @@ class _Channel:
         delay: float,
         delay_ticks: int,
     ) -> None:
-        gens = [np.random.Generator(np.random.PCG64(s)) for s in seed_seq.spawn(4)]
-        self._g_drop, self._g_corrupt, self._g_value, self._g_delay = gens
+        self.reseed(seed_seq)
         self.drop, self.corrupt, self.delay = drop, corrupt, delay
         self.delay_ticks = int(delay_ticks)
         self.active = drop > 0 or corrupt > 0 or delay > 0
         self._queue: deque = deque()  # (release ticks: int or int64 array, bytes)
         self._floor = 0
         self.dropped = self.corrupted = self.delayed = 0
+
+    def reseed(self, seed_seq: np.random.SeedSequence) -> None:
+        """Draw the faults of the bytes from now on from seed_seq (bytes on the wire stay)."""
+        gens = [np.random.Generator(np.random.PCG64(s)) for s in seed_seq.spawn(4)]
+        self._g_drop, self._g_corrupt, self._g_value, self._g_delay = gens
 
     def push(self, data: bytes, now: int) -> None:
         n = len(data)
@@ -317,8 +338,7 @@ class SilPort(SerialBase):
         else:
             self.device = SilDevice(self.plant, opts.gravity_gain)
         self.rate_hz = self.device.loop_rate_hz
-        ss = np.random.SeedSequence([int(seed) & 0xFFFFFFFF, 0x51F])
-        to_dev_ss, to_host_ss = ss.spawn(2)
+        to_dev_ss, to_host_ss = _fault_seeds(opts)
         delay_ticks = int(round(opts.delay_ms * 1e-3 * self.rate_hz))
         self._to_dev = _Channel(to_dev_ss, opts.drop, opts.corrupt, opts.delay, delay_ticks)
         self._to_host = _Channel(to_host_ss, opts.drop, opts.corrupt, opts.delay, delay_ticks)
@@ -339,6 +359,7 @@ class SilPort(SerialBase):
         self._overflow = 0
         self._resets = 0
         self._lost_in_reset = 0
+        self._restarts = 0
         self.is_open = True
 
     def close(self) -> None:
@@ -372,6 +393,25 @@ class SilPort(SerialBase):
         """The device's loop() without a tick (a device that runs its own loop(): nothing)."""
         if isinstance(self.device, SilDevice):
             self.device.poll()
+            self._take_restart()
+
+    def _take_restart(self) -> None:
+        """A SIL_RESTART the core accepted (SPEC 8.3): from here on the SIL is the one a
+        `sil://...&episode=E&attempt=A` URL opens -- its plant at its start, sensor noise of
+        (seed, E), the link's fault draws of (seed, E, A) -- with the core's config and memory."""
+        dev = self.device
+        key = dev.take_restart() if isinstance(dev, SilDevice) else None
+        if key is None:
+            return
+        episode, attempt = key
+        self.options = opts = replace(self.options, episode=episode, attempt=attempt)
+        self.plant.seed = opts.stream_seed
+        self.plant.reset(opts.q1)
+        dev.restart_plant(self.plant.q1_meas_rad)
+        to_dev_ss, to_host_ss = _fault_seeds(opts)
+        self._to_dev.reseed(to_dev_ss)
+        self._to_host.reseed(to_host_ss)
+        self._restarts += 1
 
     def device_watchdog_ms(self) -> int:
         return self.device.watchdog_ms() if isinstance(self.device, SilDevice) else 500
@@ -426,8 +466,11 @@ class SilPort(SerialBase):
         """Tick the device up to n ticks (while it does not rest, if freeze): ticks run."""
         dev = self.device
         if not freeze or not isinstance(dev, SilDevice):  # freeze: only a SilDevice rests
-            return dev.run(n, threshold)
-        return dev.run_active(n, threshold)  # 0 if it rests now
+            ran = dev.run(n, threshold)
+        else:
+            ran = dev.run_active(n, threshold)  # 0 if it rests now
+        self._take_restart()  # a tick's poll may have accepted one (sil_run stops after it)
+        return ran
 
     def _advance(
         self, limit_tick: int, stop_on_bytes: bool, freeze: bool | None = None, batch: bool = False
@@ -540,6 +583,7 @@ class SilPort(SerialBase):
             "waiting_for_device_rx": len(self._to_device),
             "resets": self._resets,
             "lost_in_reset": self._lost_in_reset,
+            "restarts": self._restarts,
         }
 
     # modem lines: a USB CDC device has none that matter here

@@ -14,8 +14,8 @@ is written back as it appears. How simulated time follows the wall (protocol/SPE
 - **faster than real time** (`speed` > 1, at most that fast; or 0, `--free`: as fast as it
   goes) the device's clock follows the host, so that the same commands give the same results as
   over the in-process `sil://` port, whatever the host's and the machine's speed:
-  1. it **stands still while the device rests** (IDLE, HOLD with nothing queued, FAULT at rest)
-     and runs again when a command gives it something to do;
+  1. it **stands still while the device rests** (IDLE, HOLD with nothing queued, FAULT at rest
+     or with the effort cut) and runs again when a command gives it something to do;
   2. it never runs more than **half of watchdog_ms** of simulated time past the last bytes from
      the host (it waits for the host's next frame, e.g. a keepalive PING), unless the host has
      been silent for watchdog_ms of *wall* time: then it runs on and the watchdog fires, as for a

@@ -37,6 +37,15 @@ class Board : public TickIo, public ByteChannel {
   // The board's calibrator, or nullptr (the core answers calibration commands UNSUPPORTED).
   virtual Calibrator* calibrator() { return nullptr; }
   const Calibrator* calibrator() const { return const_cast<Board*>(this)->calibrator(); }
+  // A simulated board that can start again as the simulation keyed (episode, attempt) (the
+  // SIL, SPEC 8.3): restart_supported() true, and restart() (loop context, after the core reset
+  // its controller) starts the plant and the link's fault draws of that key. A real board has
+  // neither (SIL_RESTART: UNSUPPORTED).
+  virtual bool restart_supported() const { return false; }
+  virtual void restart(uint32_t episode, uint32_t attempt) {
+    (void)episode;
+    (void)attempt;
+  }
 
  protected:
   ~Board() = default;

@@ -15,6 +15,9 @@ class ByteChannel {
   // Hands bytes to the host link; returns how many were taken (possibly fewer, 0 when the link
   // is full or down), never more than n.
   virtual size_t serial_write(const uint8_t* buf, size_t n) = 0;
+  // Host bytes lost because the receive buffer had no room, since boot (0 where the transport
+  // holds the host back, as USB does).
+  virtual uint32_t serial_rx_dropped() const { return 0; }
 
  protected:
   ~ByteChannel() = default;

@@ -51,7 +51,7 @@ struct Config {
 };
 
 constexpr int kConfigFields = 15;
-static_assert(protocol::SetConfig::FIXED_BYTES == 56u && protocol::Config::FIXED_BYTES == 58u,
+static_assert(protocol::SetConfig::FIXED_BYTES == 56u && protocol::Config::FIXED_BYTES == 59u,
               "SET_CONFIG and CONFIG carry exactly the config fields");
 
 // Fixed-point scale of a field's ControlFx form.

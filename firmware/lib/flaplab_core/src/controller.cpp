@@ -38,6 +38,26 @@ void Controller::reset(const Config& cfg) {
   fx_ = make_control_fx(cfg, rate_hz_);
 }
 
+void Controller::restart() {
+  const Config cfg = cfg_;
+  const uint32_t ticks = tick_count_;
+  Counters counters = counters_;
+  counters.telemetry_dropped += tel_head_ - tel_tail_;
+  const uint32_t posted = results_posted_;
+  const bool any = any_accepted_;
+  const uint32_t highest = highest_accepted_;
+  EpisodeResult kept[kKeptResults];
+  for (int i = 0; i < kKeptResults; ++i) kept[i] = kept_[i];
+  reset(cfg);
+  tick_count_ = ticks;
+  last_rx_tick_ = ticks;
+  counters_ = counters;
+  results_posted_ = posted;
+  any_accepted_ = any;
+  highest_accepted_ = highest;
+  for (int i = 0; i < kKeptResults; ++i) kept_[i] = kept[i];
+}
+
 bool Controller::moving() const {
   return protocol::is_moving(static_cast<protocol::State>(state_));
 }

@@ -126,6 +126,12 @@ class Controller {
 
   // Boot state with cfg applied (cfg must be valid).
   void reset(const Config& cfg);
+  // SIL_RESTART (loop context, lock held, at rest): the controller as reset(config()) leaves
+  // it -- no fault, nothing queued, the PIDF and every filter and detector at their start --
+  // keeping what the device must remember across it: the config, the episode ids accepted and
+  // the results kept (ids stay increasing, GET_RESULT still answers), the tick count and the
+  // counters (telemetry still in the ring is counted dropped).
+  void restart();
 
   // ---- tick context ----
   void tick();
@@ -222,6 +228,8 @@ class Controller {
     return results_posted_ ? kept_[(results_posted_ - 1) % kKeptResults].episode_id : 0;
   }
   uint32_t tick_count() const { return tick_count_; }
+  // A level-2 fault cut the effort (FAULT): the loop drives nothing until the fault is cleared.
+  bool effort_cut() const { return effort_cut_; }
   const TickSnapshot& last() const { return snap_; }
   const Counters& counters() const { return counters_; }
   const Config& config() const { return cfg_; }

@@ -12,6 +12,11 @@ constexpr float kQ16ToUnit = 1.0f / 65536.0f;
 constexpr float kQ8ToUnit = 1.0f / config_scale::effort_limit_counts;  // effort u_q8 -> counts
 constexpr uint8_t kAckDuplicate = 0x01;
 constexpr uint8_t kHelloCalibrationValid = 0x01;
+// The duplicate marker of a re-sent cached reply: bit0 of its flags (HELLO: bit1, bit0 being
+// "calibration valid").
+constexpr uint8_t kReplyDuplicate = 0x01;
+constexpr uint8_t kHelloDuplicate = 0x02;
+constexpr uint8_t kDiagDuplicate = 0x04;  // DIAG's bit0 and bit1 say what its values are
 
 float q16(int32_t v) {
   return static_cast<float>(v) * kQ16ToUnit;
@@ -131,6 +136,52 @@ pr::EpisodeResult Core::to_wire(const EpisodeResult& r, uint16_t re_seq) const {
   return m;
 }
 
+namespace {
+// The cached reply payload p (len bytes) of message M, with bit `bit` set in its flags.
+template <class M>
+bool with_flag(uint8_t* p, size_t len, uint8_t bit) {
+  M m;
+  if (!pr::unpack(p, len, m)) return false;
+  m.flags = static_cast<uint8_t>(m.flags | bit);
+  size_t out = 0;
+  return pr::pack(m, p, len, out) && out == len;
+}
+}  // namespace
+
+void Core::resend_duplicate() {
+  uint8_t p[pr::MAX_PAYLOAD];
+  memcpy(p, reply_payload_, reply_len_);
+  switch (reply_type_) {
+    case pr::MsgType::ACK:
+      with_flag<pr::Ack>(p, reply_len_, kAckDuplicate);
+      break;
+    case pr::MsgType::HELLO:
+      with_flag<pr::Hello>(p, reply_len_, kHelloDuplicate);
+      break;
+    case pr::MsgType::PONG:
+      with_flag<pr::Pong>(p, reply_len_, kReplyDuplicate);
+      break;
+    case pr::MsgType::CONFIG:
+      with_flag<pr::Config>(p, reply_len_, kReplyDuplicate);
+      break;
+    case pr::MsgType::STATUS:
+      with_flag<pr::Status>(p, reply_len_, kReplyDuplicate);
+      break;
+    case pr::MsgType::EPISODE_RESULT:
+      with_flag<pr::EpisodeResult>(p, reply_len_, kReplyDuplicate);
+      break;
+    case pr::MsgType::CALIB_DATA:
+      with_flag<pr::CalibData>(p, reply_len_, kReplyDuplicate);
+      break;
+    case pr::MsgType::DIAG:
+      with_flag<pr::Diag>(p, reply_len_, kDiagDuplicate);
+      break;
+    default:
+      break;  // NACK: the same refusal again (nothing was executed either time)
+  }
+  if (!queue_payload(reply_type_, p, reply_len_)) ++replies_dropped_;
+}
+
 void Core::reply_ack(bool duplicate) {
   pr::Ack a;
   a.re_seq = cmd_seq_;
@@ -190,12 +241,8 @@ void Core::handle_frame(const pr::FrameView& f) {
   uint8_t hdr[pr::HEADER_BYTES] = {f.header.version, type, static_cast<uint8_t>(seq),
                                    static_cast<uint8_t>(seq >> 8)};
   const uint32_t crc = pr::crc32(f.payload, f.payload_len, pr::crc32(hdr, sizeof hdr));
-  if (have_last_ && seq == last_seq_ && crc == last_crc_ && !is_query(type)) {
-    uint8_t p[pr::MAX_PAYLOAD];
-    memcpy(p, reply_payload_, reply_len_);
-    if (reply_type_ == pr::MsgType::ACK && reply_len_ >= pr::Ack::FIXED_BYTES)
-      p[3] |= kAckDuplicate;
-    queue_payload(reply_type_, p, reply_len_);
+  if (have_last_ && seq == last_seq_ && crc == last_crc_) {
+    resend_duplicate();
     return;
   }
   execute(f);
@@ -249,6 +296,8 @@ void Core::execute(const pr::FrameView& f) {
       return on_calib_read(decoded<pr::CalibRead>(f));
     case pr::MsgType::CALIB_WRITE:
       return on_calib_write(decoded<pr::CalibWrite>(f));
+    case pr::MsgType::SIL_RESTART:
+      return on_sil_restart(decoded<pr::SilRestart>(f));
     default:
       return reply_nack(nack::UNKNOWN_TYPE);
   }
@@ -361,6 +410,27 @@ void Core::on_load_trajectory(const pr::LoadTrajectory& m) {
   reply_command(r);
 }
 
+void Core::on_sil_restart(const pr::SilRestart& m) {
+  if (!board_.restart_supported()) {
+    reply_nack(nack::UNSUPPORTED);
+    return;
+  }
+  {
+    Lock lock(board_);
+    const uint8_t st = ctl_.state();
+    const bool rests =
+        st == state::IDLE || st == state::FAULT || (st == state::HOLD && ctl_.queued() == 0);
+    if (!rests) {
+      reply_nack(nack::BUSY);
+      return;
+    }
+    ctl_.restart();
+  }
+  faults_to_send_ = 0;  // reports of what the restart cleared
+  board_.restart(m.episode, m.attempt);
+  reply_ack(false);
+}
+
 void Core::on_clear_faults(const pr::ClearFaults& m) {
   CommandReply r;
   {
@@ -390,6 +460,9 @@ void Core::on_get_status() {
   s.rx_crc_errors = dec_.counters().crc_errors;
   s.rx_framing_errors = dec_.counters().framing_errors();
   s.tx_frames = tx_frames_;
+  s.rx_bytes_dropped = board_.serial_rx_dropped();
+  s.replies_dropped = replies_dropped_;
+  s.rx_held_polls = rx_held_polls_;
   reply(s);
 }
 

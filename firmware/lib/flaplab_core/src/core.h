@@ -12,11 +12,13 @@
 // samples when full, so neither side ever blocks. Replies and results are never dropped here.
 //
 // Duplicates (SPEC 5): the seq and CRC of the last executed command and its reply are kept; the
-// same frame again is not executed, the reply is re-sent (ACK with flags bit0) as a new frame.
-// Queries (is_query: GET_INFO, PING, GET_CONFIG, GET_STATUS, GET_RESULT, CALIB_READ, GET_DIAG)
-// change nothing and are answered afresh when retried, so no stale data reply is ever re-sent.
+// same frame again, any command's and a query's too, is not executed: the cached reply is
+// re-sent as a new frame with its duplicate marker set (flags bit0 of ACK, PONG, CONFIG,
+// STATUS, EPISODE_RESULT, CALIB_DATA; bit1 of HELLO's, bit2 of DIAG's), so a re-sent STATUS or
+// PONG says that its values are of the first try. A re-sent NACK is the same refusal, unmarked.
 // Back-pressure (poll): commands are read only while their replies fit the tx buffer, the boot
-// HELLO goes first, so every command gets exactly one reply and none is dropped.
+// HELLO goes first, so every command gets exactly one reply and none is dropped (STATUS counts
+// replies_dropped, which stays 0, and rx_held_polls, the polls that deferred reading).
 #ifndef FLAPLAB_CORE_H
 #define FLAPLAB_CORE_H
 
@@ -78,22 +80,8 @@ class Core {
   uint32_t tx_frames() const { return tx_frames_; }
   // polls that left host bytes unread because replies filled the tx buffer (back-pressure)
   uint32_t rx_held_polls() const { return rx_held_polls_; }
-  // Queries change nothing: a retried one is answered afresh (never from the at-most-once
-  // cache), so a re-sent STATUS or PONG is never stale (SPEC 5).
-  static bool is_query(uint8_t type) {
-    switch (static_cast<protocol::MsgType>(type)) {
-      case protocol::MsgType::GET_INFO:
-      case protocol::MsgType::PING:
-      case protocol::MsgType::GET_CONFIG:
-      case protocol::MsgType::GET_STATUS:
-      case protocol::MsgType::GET_RESULT:
-      case protocol::MsgType::CALIB_READ:
-      case protocol::MsgType::GET_DIAG:
-        return true;
-      default:
-        return false;
-    }
-  }
+  // replies that did not fit the tx buffer (back-pressure keeps this 0)
+  uint32_t replies_dropped() const { return replies_dropped_; }
   uint32_t uptime_ms() const;
 
  private:
@@ -117,6 +105,10 @@ class Core {
   void on_get_result(const protocol::GetResult& m);
   void on_calib_read(const protocol::CalibRead& m);
   void on_calib_write(const protocol::CalibWrite& m);
+  // SIL_RESTART: a board that can start again keyed (the SIL) does so at rest (SPEC 8.3).
+  void on_sil_restart(const protocol::SilRestart& m);
+  // The cached reply again, marked duplicate (a retried command frame).
+  void resend_duplicate();
   // A Controller command run under the board lock; a result it ended (STOP, ESTOP) is copied
   // after the lock and published under it again (Controller::result_deferred).
   CommandReply locked(CommandReply (Controller::*command)());
@@ -148,7 +140,7 @@ class Core {
     if (!protocol::pack(m, reply_payload_, sizeof reply_payload_, len)) return;
     reply_type_ = M::TYPE;
     reply_len_ = len;
-    queue_payload(reply_type_, reply_payload_, reply_len_);
+    if (!queue_payload(reply_type_, reply_payload_, reply_len_)) ++replies_dropped_;
   }
   // Replies to the command being executed (cmd_seq_, cmd_type_).
   void reply_ack(bool duplicate);
@@ -167,6 +159,7 @@ class Core {
   uint16_t tx_seq_ = 0;
   uint32_t tx_frames_ = 0;
   uint32_t rx_held_polls_ = 0;
+  uint32_t replies_dropped_ = 0;
 
   bool hello_pending_ = false;
   uint32_t results_sent_ = 0;

@@ -215,6 +215,9 @@
 #ifdef SIL
 #error "macro SIL collides with a flaplab protocol enumerator; #undef it before protocol_schema.h"
 #endif
+#ifdef SIL_RESTART
+#error "macro SIL_RESTART collides with a flaplab protocol enumerator; #undef it before protocol_schema.h"
+#endif
 #ifdef START
 #error "macro START collides with a flaplab protocol enumerator; #undef it before protocol_schema.h"
 #endif
@@ -255,7 +258,7 @@
 namespace flaplab::protocol {
 
 constexpr uint8_t PROTOCOL_VERSION = 2;
-constexpr uint32_t SCHEMA_HASH = 0x166B3737u;  // CRC-32 of the canonical schema (SPEC.md)
+constexpr uint32_t SCHEMA_HASH = 0x4EE5F776u;  // CRC-32 of the canonical schema (SPEC.md)
 constexpr size_t MAX_PAYLOAD = 200;  // payload bytes per frame
 
 constexpr uint32_t MAX_HARMONICS = 8u;
@@ -309,6 +312,7 @@ enum class MsgType : uint8_t {
   CALIB_RUN = 0x20,
   CALIB_READ = 0x21,
   CALIB_WRITE = 0x22,
+  SIL_RESTART = 0x30,
 };
 
 enum class DeviceKind : uint8_t {
@@ -500,7 +504,7 @@ struct Hello {
   float effort_max_counts = 0;
   uint16_t max_payload = 0;
   uint8_t queue_capacity = 0;
-  uint8_t flags = 0;  // bit0: calibration valid
+  uint8_t flags = 0;  // bit0: calibration valid; bit1: duplicate (a retried GET_INFO answered from the cache)
 };
 inline bool pack(const Hello& m, uint8_t* out, size_t cap, size_t& len) {
   if (cap < 40u) return false;
@@ -672,52 +676,58 @@ inline void for_each_field(const Nack& m, F&& f) {
   f("detail_value", m.detail_value);
 }
 
-// PONG (0x04), sent by the device; 10 payload bytes.
+// PONG (0x04), sent by the device; 11 payload bytes.
 struct Pong {
   static constexpr MsgType TYPE = MsgType::PONG;
   static constexpr Sender SENDER = Sender::DEVICE;
-  static constexpr size_t FIXED_BYTES = 10;
-  static constexpr size_t MAX_BYTES = 10;
+  static constexpr size_t FIXED_BYTES = 11;
+  static constexpr size_t MAX_BYTES = 11;
   uint16_t re_seq = 0;
+  uint8_t flags = 0;  // bit0: duplicate (the first try's reply re-sent: uptime_ms is of then)
   uint32_t token = 0;
   uint32_t uptime_ms = 0;
 };
 inline bool pack(const Pong& m, uint8_t* out, size_t cap, size_t& len) {
-  if (cap < 10u) return false;
+  if (cap < 11u) return false;
   wire::put_u16(out + 0, m.re_seq);
-  wire::put_u32(out + 2, m.token);
-  wire::put_u32(out + 6, m.uptime_ms);
-  len = 10u;
+  wire::put_u8(out + 2, m.flags);
+  wire::put_u32(out + 3, m.token);
+  wire::put_u32(out + 7, m.uptime_ms);
+  len = 11u;
   return true;
 }
 inline bool unpack(const uint8_t* in, size_t len, Pong& m) {
-  if (len != 10u) return false;
+  if (len != 11u) return false;
   m.re_seq = wire::get_u16(in + 0);
-  m.token = wire::get_u32(in + 2);
-  m.uptime_ms = wire::get_u32(in + 6);
+  m.flags = wire::get_u8(in + 2);
+  m.token = wire::get_u32(in + 3);
+  m.uptime_ms = wire::get_u32(in + 7);
   return true;
 }
 template <class F>
 inline void for_each_field(Pong& m, F&& f) {
   f("re_seq", m.re_seq);
+  f("flags", m.flags);
   f("token", m.token);
   f("uptime_ms", m.uptime_ms);
 }
 template <class F>
 inline void for_each_field(const Pong& m, F&& f) {
   f("re_seq", m.re_seq);
+  f("flags", m.flags);
   f("token", m.token);
   f("uptime_ms", m.uptime_ms);
 }
 
-// CONFIG (0x05), sent by the device; 58 payload bytes.
+// CONFIG (0x05), sent by the device; 59 payload bytes.
 // Reply to GET_CONFIG: re_seq, then the device config (the [[config]] fields, as in SET_CONFIG).
 struct Config {
   static constexpr MsgType TYPE = MsgType::CONFIG;
   static constexpr Sender SENDER = Sender::DEVICE;
-  static constexpr size_t FIXED_BYTES = 58;
-  static constexpr size_t MAX_BYTES = 58;
+  static constexpr size_t FIXED_BYTES = 59;
+  static constexpr size_t MAX_BYTES = 59;
   uint16_t re_seq = 0;
+  uint8_t flags = 0;  // bit0: duplicate (a retried GET_CONFIG answered from the cache)
   float kp_counts_per_rad = 0;  // proportional gain
   float ki_counts_per_rad_s = 0;  // integral gain
   float kd_counts_s_per_rad = 0;  // derivative gain, on the measurement
@@ -735,49 +745,52 @@ struct Config {
   float runaway_velocity_rad_s = 0;  // RUNAWAY when q1 moves faster than this (over 10 ms) with the reference at rest or in an open-loop step (ControlFx runaway_travel_q16)
 };
 inline bool pack(const Config& m, uint8_t* out, size_t cap, size_t& len) {
-  if (cap < 58u) return false;
+  if (cap < 59u) return false;
   wire::put_u16(out + 0, m.re_seq);
-  wire::put_f32(out + 2, m.kp_counts_per_rad);
-  wire::put_f32(out + 6, m.ki_counts_per_rad_s);
-  wire::put_f32(out + 10, m.kd_counts_s_per_rad);
-  wire::put_f32(out + 14, m.d_cutoff_hz);
-  wire::put_f32(out + 18, m.integral_limit_counts);
-  wire::put_f32(out + 22, m.gravity_gain_counts);
-  wire::put_f32(out + 26, m.effort_limit_counts);
-  wire::put_f32(out + 30, m.q1_limit_rad);
-  wire::put_f32(out + 34, m.q2_limit_rad);
-  wire::put_f32(out + 38, m.tracking_limit_rad);
-  wire::put_f32(out + 42, m.q2_rate_limit_rad_s);
-  wire::put_f32(out + 46, m.blend_s);
-  wire::put_u16(out + 50, m.watchdog_ms);
-  wire::put_u16(out + 52, m.telemetry_decimation);
-  wire::put_f32(out + 54, m.runaway_velocity_rad_s);
-  len = 58u;
+  wire::put_u8(out + 2, m.flags);
+  wire::put_f32(out + 3, m.kp_counts_per_rad);
+  wire::put_f32(out + 7, m.ki_counts_per_rad_s);
+  wire::put_f32(out + 11, m.kd_counts_s_per_rad);
+  wire::put_f32(out + 15, m.d_cutoff_hz);
+  wire::put_f32(out + 19, m.integral_limit_counts);
+  wire::put_f32(out + 23, m.gravity_gain_counts);
+  wire::put_f32(out + 27, m.effort_limit_counts);
+  wire::put_f32(out + 31, m.q1_limit_rad);
+  wire::put_f32(out + 35, m.q2_limit_rad);
+  wire::put_f32(out + 39, m.tracking_limit_rad);
+  wire::put_f32(out + 43, m.q2_rate_limit_rad_s);
+  wire::put_f32(out + 47, m.blend_s);
+  wire::put_u16(out + 51, m.watchdog_ms);
+  wire::put_u16(out + 53, m.telemetry_decimation);
+  wire::put_f32(out + 55, m.runaway_velocity_rad_s);
+  len = 59u;
   return true;
 }
 inline bool unpack(const uint8_t* in, size_t len, Config& m) {
-  if (len != 58u) return false;
+  if (len != 59u) return false;
   m.re_seq = wire::get_u16(in + 0);
-  m.kp_counts_per_rad = wire::get_f32(in + 2);
-  m.ki_counts_per_rad_s = wire::get_f32(in + 6);
-  m.kd_counts_s_per_rad = wire::get_f32(in + 10);
-  m.d_cutoff_hz = wire::get_f32(in + 14);
-  m.integral_limit_counts = wire::get_f32(in + 18);
-  m.gravity_gain_counts = wire::get_f32(in + 22);
-  m.effort_limit_counts = wire::get_f32(in + 26);
-  m.q1_limit_rad = wire::get_f32(in + 30);
-  m.q2_limit_rad = wire::get_f32(in + 34);
-  m.tracking_limit_rad = wire::get_f32(in + 38);
-  m.q2_rate_limit_rad_s = wire::get_f32(in + 42);
-  m.blend_s = wire::get_f32(in + 46);
-  m.watchdog_ms = wire::get_u16(in + 50);
-  m.telemetry_decimation = wire::get_u16(in + 52);
-  m.runaway_velocity_rad_s = wire::get_f32(in + 54);
+  m.flags = wire::get_u8(in + 2);
+  m.kp_counts_per_rad = wire::get_f32(in + 3);
+  m.ki_counts_per_rad_s = wire::get_f32(in + 7);
+  m.kd_counts_s_per_rad = wire::get_f32(in + 11);
+  m.d_cutoff_hz = wire::get_f32(in + 15);
+  m.integral_limit_counts = wire::get_f32(in + 19);
+  m.gravity_gain_counts = wire::get_f32(in + 23);
+  m.effort_limit_counts = wire::get_f32(in + 27);
+  m.q1_limit_rad = wire::get_f32(in + 31);
+  m.q2_limit_rad = wire::get_f32(in + 35);
+  m.tracking_limit_rad = wire::get_f32(in + 39);
+  m.q2_rate_limit_rad_s = wire::get_f32(in + 43);
+  m.blend_s = wire::get_f32(in + 47);
+  m.watchdog_ms = wire::get_u16(in + 51);
+  m.telemetry_decimation = wire::get_u16(in + 53);
+  m.runaway_velocity_rad_s = wire::get_f32(in + 55);
   return true;
 }
 template <class F>
 inline void for_each_field(Config& m, F&& f) {
   f("re_seq", m.re_seq);
+  f("flags", m.flags);
   f("kp_counts_per_rad", m.kp_counts_per_rad);
   f("ki_counts_per_rad_s", m.ki_counts_per_rad_s);
   f("kd_counts_s_per_rad", m.kd_counts_s_per_rad);
@@ -797,6 +810,7 @@ inline void for_each_field(Config& m, F&& f) {
 template <class F>
 inline void for_each_field(const Config& m, F&& f) {
   f("re_seq", m.re_seq);
+  f("flags", m.flags);
   f("kp_counts_per_rad", m.kp_counts_per_rad);
   f("ki_counts_per_rad_s", m.ki_counts_per_rad_s);
   f("kd_counts_s_per_rad", m.kd_counts_s_per_rad);
@@ -814,13 +828,14 @@ inline void for_each_field(const Config& m, F&& f) {
   f("runaway_velocity_rad_s", m.runaway_velocity_rad_s);
 }
 
-// STATUS (0x06), sent by the device; 48 payload bytes.
+// STATUS (0x06), sent by the device; 61 payload bytes.
 struct Status {
   static constexpr MsgType TYPE = MsgType::STATUS;
   static constexpr Sender SENDER = Sender::DEVICE;
-  static constexpr size_t FIXED_BYTES = 48;
-  static constexpr size_t MAX_BYTES = 48;
+  static constexpr size_t FIXED_BYTES = 61;
+  static constexpr size_t MAX_BYTES = 61;
   uint16_t re_seq = 0;
+  uint8_t flags = 0;  // bit0: duplicate (the first try's reply re-sent: every value is of then)
   State state = State::IDLE;
   uint8_t queued = 0;
   uint32_t faults = 0;
@@ -834,47 +849,59 @@ struct Status {
   uint32_t telemetry_dropped = 0;
   uint32_t loop_overruns = 0;
   uint32_t encoder_errors = 0;
+  uint32_t rx_bytes_dropped = 0;  // host bytes the board's receive buffer had no room for (0 where the transport holds the host back)
+  uint32_t replies_dropped = 0;  // replies that did not fit the tx buffer (0: back-pressure keeps room)
+  uint32_t rx_held_polls = 0;  // polls that left host bytes unread until replies drained (replies deferred, none dropped)
 };
 inline bool pack(const Status& m, uint8_t* out, size_t cap, size_t& len) {
-  if (cap < 48u) return false;
+  if (cap < 61u) return false;
   wire::put_u16(out + 0, m.re_seq);
-  wire::put_u8(out + 2, static_cast<uint8_t>(m.state));
-  wire::put_u8(out + 3, m.queued);
-  wire::put_u32(out + 4, m.faults);
-  wire::put_u32(out + 8, m.active_episode_id);
-  wire::put_u32(out + 12, m.last_result_episode_id);
-  wire::put_u32(out + 16, m.uptime_ms);
-  wire::put_u32(out + 20, m.rx_frames);
-  wire::put_u32(out + 24, m.rx_crc_errors);
-  wire::put_u32(out + 28, m.rx_framing_errors);
-  wire::put_u32(out + 32, m.tx_frames);
-  wire::put_u32(out + 36, m.telemetry_dropped);
-  wire::put_u32(out + 40, m.loop_overruns);
-  wire::put_u32(out + 44, m.encoder_errors);
-  len = 48u;
+  wire::put_u8(out + 2, m.flags);
+  wire::put_u8(out + 3, static_cast<uint8_t>(m.state));
+  wire::put_u8(out + 4, m.queued);
+  wire::put_u32(out + 5, m.faults);
+  wire::put_u32(out + 9, m.active_episode_id);
+  wire::put_u32(out + 13, m.last_result_episode_id);
+  wire::put_u32(out + 17, m.uptime_ms);
+  wire::put_u32(out + 21, m.rx_frames);
+  wire::put_u32(out + 25, m.rx_crc_errors);
+  wire::put_u32(out + 29, m.rx_framing_errors);
+  wire::put_u32(out + 33, m.tx_frames);
+  wire::put_u32(out + 37, m.telemetry_dropped);
+  wire::put_u32(out + 41, m.loop_overruns);
+  wire::put_u32(out + 45, m.encoder_errors);
+  wire::put_u32(out + 49, m.rx_bytes_dropped);
+  wire::put_u32(out + 53, m.replies_dropped);
+  wire::put_u32(out + 57, m.rx_held_polls);
+  len = 61u;
   return true;
 }
 inline bool unpack(const uint8_t* in, size_t len, Status& m) {
-  if (len != 48u) return false;
+  if (len != 61u) return false;
   m.re_seq = wire::get_u16(in + 0);
-  m.state = static_cast<State>(wire::get_u8(in + 2));
-  m.queued = wire::get_u8(in + 3);
-  m.faults = wire::get_u32(in + 4);
-  m.active_episode_id = wire::get_u32(in + 8);
-  m.last_result_episode_id = wire::get_u32(in + 12);
-  m.uptime_ms = wire::get_u32(in + 16);
-  m.rx_frames = wire::get_u32(in + 20);
-  m.rx_crc_errors = wire::get_u32(in + 24);
-  m.rx_framing_errors = wire::get_u32(in + 28);
-  m.tx_frames = wire::get_u32(in + 32);
-  m.telemetry_dropped = wire::get_u32(in + 36);
-  m.loop_overruns = wire::get_u32(in + 40);
-  m.encoder_errors = wire::get_u32(in + 44);
+  m.flags = wire::get_u8(in + 2);
+  m.state = static_cast<State>(wire::get_u8(in + 3));
+  m.queued = wire::get_u8(in + 4);
+  m.faults = wire::get_u32(in + 5);
+  m.active_episode_id = wire::get_u32(in + 9);
+  m.last_result_episode_id = wire::get_u32(in + 13);
+  m.uptime_ms = wire::get_u32(in + 17);
+  m.rx_frames = wire::get_u32(in + 21);
+  m.rx_crc_errors = wire::get_u32(in + 25);
+  m.rx_framing_errors = wire::get_u32(in + 29);
+  m.tx_frames = wire::get_u32(in + 33);
+  m.telemetry_dropped = wire::get_u32(in + 37);
+  m.loop_overruns = wire::get_u32(in + 41);
+  m.encoder_errors = wire::get_u32(in + 45);
+  m.rx_bytes_dropped = wire::get_u32(in + 49);
+  m.replies_dropped = wire::get_u32(in + 53);
+  m.rx_held_polls = wire::get_u32(in + 57);
   return true;
 }
 template <class F>
 inline void for_each_field(Status& m, F&& f) {
   f("re_seq", m.re_seq);
+  f("flags", m.flags);
   f("state", m.state);
   f("queued", m.queued);
   f("faults", m.faults);
@@ -888,10 +915,14 @@ inline void for_each_field(Status& m, F&& f) {
   f("telemetry_dropped", m.telemetry_dropped);
   f("loop_overruns", m.loop_overruns);
   f("encoder_errors", m.encoder_errors);
+  f("rx_bytes_dropped", m.rx_bytes_dropped);
+  f("replies_dropped", m.replies_dropped);
+  f("rx_held_polls", m.rx_held_polls);
 }
 template <class F>
 inline void for_each_field(const Status& m, F&& f) {
   f("re_seq", m.re_seq);
+  f("flags", m.flags);
   f("state", m.state);
   f("queued", m.queued);
   f("faults", m.faults);
@@ -905,6 +936,9 @@ inline void for_each_field(const Status& m, F&& f) {
   f("telemetry_dropped", m.telemetry_dropped);
   f("loop_overruns", m.loop_overruns);
   f("encoder_errors", m.encoder_errors);
+  f("rx_bytes_dropped", m.rx_bytes_dropped);
+  f("replies_dropped", m.replies_dropped);
+  f("rx_held_polls", m.rx_held_polls);
 }
 
 // TELEMETRY (0x07), sent by the device; 24 payload bytes.
@@ -975,7 +1009,7 @@ struct EpisodeResult {
   static constexpr int32_t sum_u2_q16_scale = 65536;  // wire value per unit
   uint16_t re_seq = 0;
   ResultStatus status = ResultStatus::COMPLETE;
-  uint8_t reserved = 0;
+  uint8_t flags = 0;  // bit0: duplicate (a retried GET_RESULT answered from the cache); 0 when unsolicited
   uint32_t episode_id = 0;
   uint32_t sample_count = 0;
   int64_t sum_abs_u_q8 = 0;
@@ -992,7 +1026,7 @@ inline bool pack(const EpisodeResult& m, uint8_t* out, size_t cap, size_t& len) 
   if (cap < 60u) return false;
   wire::put_u16(out + 0, m.re_seq);
   wire::put_u8(out + 2, static_cast<uint8_t>(m.status));
-  wire::put_u8(out + 3, m.reserved);
+  wire::put_u8(out + 3, m.flags);
   wire::put_u32(out + 4, m.episode_id);
   wire::put_u32(out + 8, m.sample_count);
   wire::put_i64(out + 12, m.sum_abs_u_q8);
@@ -1011,7 +1045,7 @@ inline bool unpack(const uint8_t* in, size_t len, EpisodeResult& m) {
   if (len != 60u) return false;
   m.re_seq = wire::get_u16(in + 0);
   m.status = static_cast<ResultStatus>(wire::get_u8(in + 2));
-  m.reserved = wire::get_u8(in + 3);
+  m.flags = wire::get_u8(in + 3);
   m.episode_id = wire::get_u32(in + 4);
   m.sample_count = wire::get_u32(in + 8);
   m.sum_abs_u_q8 = wire::get_i64(in + 12);
@@ -1029,7 +1063,7 @@ template <class F>
 inline void for_each_field(EpisodeResult& m, F&& f) {
   f("re_seq", m.re_seq);
   f("status", m.status);
-  f("reserved", m.reserved);
+  f("flags", m.flags);
   f("episode_id", m.episode_id);
   f("sample_count", m.sample_count);
   f("sum_abs_u_q8", m.sum_abs_u_q8);
@@ -1046,7 +1080,7 @@ template <class F>
 inline void for_each_field(const EpisodeResult& m, F&& f) {
   f("re_seq", m.re_seq);
   f("status", m.status);
-  f("reserved", m.reserved);
+  f("flags", m.flags);
   f("episode_id", m.episode_id);
   f("sample_count", m.sample_count);
   f("sum_abs_u_q8", m.sum_abs_u_q8);
@@ -1139,13 +1173,14 @@ inline void for_each_field(const Log& m, F&& f) {
   f("text", m.text, m.text_len);
 }
 
-// CALIB_DATA (0x0B), sent by the device; 6..38 payload bytes.
+// CALIB_DATA (0x0B), sent by the device; 7..39 payload bytes.
 struct CalibData {
   static constexpr MsgType TYPE = MsgType::CALIB_DATA;
   static constexpr Sender SENDER = Sender::DEVICE;
-  static constexpr size_t FIXED_BYTES = 6;
-  static constexpr size_t MAX_BYTES = 38;
+  static constexpr size_t FIXED_BYTES = 7;
+  static constexpr size_t MAX_BYTES = 39;
   uint16_t re_seq = 0;
+  uint8_t flags = 0;  // bit0: duplicate (a retried CALIB_READ answered from the cache)
   uint16_t chunk = 0;
   uint16_t chunks = 0;
   uint8_t data[32] = {};
@@ -1153,26 +1188,29 @@ struct CalibData {
 };
 inline bool pack(const CalibData& m, uint8_t* out, size_t cap, size_t& len) {
   if (m.data_len > 32u) return false;
-  if (cap < 6u + m.data_len) return false;
+  if (cap < 7u + m.data_len) return false;
   wire::put_u16(out + 0, m.re_seq);
-  wire::put_u16(out + 2, m.chunk);
-  wire::put_u16(out + 4, m.chunks);
-  if (m.data_len > 0) memcpy(out + 6, m.data, m.data_len);
-  len = 6u + m.data_len;
+  wire::put_u8(out + 2, m.flags);
+  wire::put_u16(out + 3, m.chunk);
+  wire::put_u16(out + 5, m.chunks);
+  if (m.data_len > 0) memcpy(out + 7, m.data, m.data_len);
+  len = 7u + m.data_len;
   return true;
 }
 inline bool unpack(const uint8_t* in, size_t len, CalibData& m) {
-  if (len < 6u || len > 38u) return false;
+  if (len < 7u || len > 39u) return false;
   m.re_seq = wire::get_u16(in + 0);
-  m.chunk = wire::get_u16(in + 2);
-  m.chunks = wire::get_u16(in + 4);
-  m.data_len = static_cast<uint8_t>(len - 6u);
-  if (m.data_len > 0) memcpy(m.data, in + 6, m.data_len);
+  m.flags = wire::get_u8(in + 2);
+  m.chunk = wire::get_u16(in + 3);
+  m.chunks = wire::get_u16(in + 5);
+  m.data_len = static_cast<uint8_t>(len - 7u);
+  if (m.data_len > 0) memcpy(m.data, in + 7, m.data_len);
   return true;
 }
 template <class F>
 inline void for_each_field(CalibData& m, F&& f) {
   f("re_seq", m.re_seq);
+  f("flags", m.flags);
   f("chunk", m.chunk);
   f("chunks", m.chunks);
   f("data", m.data, m.data_len);
@@ -1180,6 +1218,7 @@ inline void for_each_field(CalibData& m, F&& f) {
 template <class F>
 inline void for_each_field(const CalibData& m, F&& f) {
   f("re_seq", m.re_seq);
+  f("flags", m.flags);
   f("chunk", m.chunk);
   f("chunks", m.chunks);
   f("data", m.data, m.data_len);
@@ -1232,7 +1271,7 @@ struct Diag {
   static constexpr size_t FIXED_BYTES = 32;
   static constexpr size_t MAX_BYTES = 32;
   uint16_t re_seq = 0;
-  uint8_t flags = 0;  // bit0: clock_us is the board's own clock; bit1: encoder_diag is the encoder's diagnostics register
+  uint8_t flags = 0;  // bit0: clock_us is the board's own clock; bit1: encoder_diag is the encoder's diagnostics register; bit2: duplicate (a retried GET_DIAG answered from the cache)
   ResultStatus step_status = ResultStatus::COMPLETE;  // how the last open-loop step ended (COMPLETE: its whole duration; ABORTED: STOP or ESTOP; FAULTED: a fault cut it); valid when step_ticks > 0
   uint32_t tick_count = 0;  // control ticks since boot, read at the same moment as clock_us
   uint32_t clock_us = 0;  // the board's free-running microsecond clock (wraps), independent of the control tick's timer
@@ -1894,6 +1933,42 @@ inline void for_each_field(const CalibWrite& m, F&& f) {
   f("data", m.data, m.data_len);
 }
 
+// SIL_RESTART (0x30), sent by the host, answered by ACK; 8 payload bytes.
+// SIL only (a board answers NACK UNSUPPORTED): start again as the SIL keyed (episode, attempt),
+// keeping its config, episode ids, kept results and calibration table (SPEC 8.3). BUSY while an
+// episode runs or a soft stop blends (STOPPING, CALIBRATING).
+struct SilRestart {
+  static constexpr MsgType TYPE = MsgType::SIL_RESTART;
+  static constexpr Sender SENDER = Sender::HOST;
+  static constexpr size_t FIXED_BYTES = 8;
+  static constexpr size_t MAX_BYTES = 8;
+  uint32_t episode = 0;
+  uint32_t attempt = 0;
+};
+inline bool pack(const SilRestart& m, uint8_t* out, size_t cap, size_t& len) {
+  if (cap < 8u) return false;
+  wire::put_u32(out + 0, m.episode);
+  wire::put_u32(out + 4, m.attempt);
+  len = 8u;
+  return true;
+}
+inline bool unpack(const uint8_t* in, size_t len, SilRestart& m) {
+  if (len != 8u) return false;
+  m.episode = wire::get_u32(in + 0);
+  m.attempt = wire::get_u32(in + 4);
+  return true;
+}
+template <class F>
+inline void for_each_field(SilRestart& m, F&& f) {
+  f("episode", m.episode);
+  f("attempt", m.attempt);
+}
+template <class F>
+inline void for_each_field(const SilRestart& m, F&& f) {
+  f("episode", m.episode);
+  f("attempt", m.attempt);
+}
+
 // The schema entry of a message type, for dispatch and length checks.
 struct MessageInfo {
   MsgType type;
@@ -1903,18 +1978,18 @@ struct MessageInfo {
   const char* name;
 };
 
-inline constexpr MessageInfo MESSAGES[29] = {
+inline constexpr MessageInfo MESSAGES[30] = {
     {MsgType::HELLO, Sender::DEVICE, 40, 40, "HELLO"},
     {MsgType::ACK, Sender::DEVICE, 4, 4, "ACK"},
     {MsgType::NACK, Sender::DEVICE, 10, 10, "NACK"},
-    {MsgType::PONG, Sender::DEVICE, 10, 10, "PONG"},
-    {MsgType::CONFIG, Sender::DEVICE, 58, 58, "CONFIG"},
-    {MsgType::STATUS, Sender::DEVICE, 48, 48, "STATUS"},
+    {MsgType::PONG, Sender::DEVICE, 11, 11, "PONG"},
+    {MsgType::CONFIG, Sender::DEVICE, 59, 59, "CONFIG"},
+    {MsgType::STATUS, Sender::DEVICE, 61, 61, "STATUS"},
     {MsgType::TELEMETRY, Sender::DEVICE, 24, 24, "TELEMETRY"},
     {MsgType::EPISODE_RESULT, Sender::DEVICE, 60, 60, "EPISODE_RESULT"},
     {MsgType::FAULT, Sender::DEVICE, 13, 13, "FAULT"},
     {MsgType::LOG, Sender::DEVICE, 1, 97, "LOG"},
-    {MsgType::CALIB_DATA, Sender::DEVICE, 6, 38, "CALIB_DATA"},
+    {MsgType::CALIB_DATA, Sender::DEVICE, 7, 39, "CALIB_DATA"},
     {MsgType::CALIB_DONE, Sender::DEVICE, 7, 7, "CALIB_DONE"},
     {MsgType::DIAG, Sender::DEVICE, 32, 32, "DIAG"},
     {MsgType::GET_INFO, Sender::HOST, 0, 0, "GET_INFO"},
@@ -1933,6 +2008,7 @@ inline constexpr MessageInfo MESSAGES[29] = {
     {MsgType::CALIB_RUN, Sender::HOST, 0, 0, "CALIB_RUN"},
     {MsgType::CALIB_READ, Sender::HOST, 2, 2, "CALIB_READ"},
     {MsgType::CALIB_WRITE, Sender::HOST, 4, 36, "CALIB_WRITE"},
+    {MsgType::SIL_RESTART, Sender::HOST, 8, 8, "SIL_RESTART"},
 };
 
 // The entry of a wire type byte, or nullptr if no message has it.
@@ -1974,6 +2050,7 @@ inline const MessageInfo* find_message(uint8_t type) {
   X(OpenLoopStep, OPEN_LOOP_STEP) \
   X(CalibRun, CALIB_RUN) \
   X(CalibRead, CALIB_READ) \
-  X(CalibWrite, CALIB_WRITE)
+  X(CalibWrite, CALIB_WRITE) \
+  X(SilRestart, SIL_RESTART)
 
 #endif  // FLAPLAB_PROTOCOL_SCHEMA_H
