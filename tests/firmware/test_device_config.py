@@ -39,7 +39,7 @@ def edge_cases():
 
 def test_set_config_and_config_carry_exactly_the_declared_fields_in_order():
     assert [f.name for f in P.SetConfig.SPEC.fields] == list(CONFIG_FIELD_NAMES)
-    assert [f.name for f in P.Config.SPEC.fields] == ["re_seq", *CONFIG_FIELD_NAMES]
+    assert [f.name for f in P.Config.SPEC.fields] == ["re_seq", "flags", *CONFIG_FIELD_NAMES]
     assert [c.index for c in CONFIG_FIELDS] == list(range(len(CONFIG_FIELDS)))
 
 

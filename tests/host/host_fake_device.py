@@ -36,7 +36,9 @@ class FakeLink:
         self.rate = rate
         self.info = P.Hello(
             protocol_version=P.PROTOCOL_VERSION,
-            device_kind=P.DeviceKind.SIL,
+            # a board: the session's rules for any device (recovery, clearing faults) are
+            # under test here; a SIL's SIL_RESTART is the real SIL's (tests/sim)
+            device_kind=P.DeviceKind.BOARD,
             re_seq=0,
             fw_major=0,
             fw_minor=1,
@@ -307,7 +309,7 @@ class FakeLink:
         r = P.EpisodeResult(
             re_seq=0xFFFF,
             status=getattr(P.ResultStatus, status),
-            reserved=0,
+            flags=0,
             episode_id=eid,
             sample_count=n,
             sum_abs_u_q8=int(round(np.abs(u).sum() * 256)),

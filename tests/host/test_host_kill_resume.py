@@ -1,9 +1,10 @@
 """SIGKILL a SIL run at 10 random moments, resume it each time: the final episodes.jsonl is the
-uninterrupted run's, field for field (timing aside), for every optimiser.
+uninterrupted run's, field for field (timing and the device's own episode ids aside), for every
+optimiser.
 
 The run is an energy experiment on the in-process SIL with sensor noise (a small action space,
 so that most actions run on the SIL and its noise matters), checkpointing every 7 episodes, so
-the kills land before, at and after checkpoints and in the middle of SIL segments. Each killed
+the kills land before, at and after checkpoints and in the middle of episodes. Each killed
 process is a fork of this (already warm) test process, so ten kills cost ten forks, not ten
 interpreter starts; for random search and CMA-ES the last resume runs the real `flaplab resume`
 in a fresh interpreter with another hash seed, as a user's would.
@@ -96,10 +97,14 @@ def in_child(fn, err: Path) -> int:
 
 
 def episodes_without_timing(path: Path) -> list[dict]:
+    """The records without timing, and without the device's own episode id (a resumed run's SIL
+    is a new device: its ids start again; flaplab.runs.CIRCUMSTANCE_RESULT_KEYS)."""
     out = []
     for line in (path / "episodes.jsonl").read_text().splitlines():
         rec = json.loads(line)
         rec.pop("timing")
+        if rec.get("result"):
+            rec["result"].pop("device_episode_id")
         out.append(rec)
     return out
 

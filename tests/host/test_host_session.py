@@ -204,7 +204,7 @@ def test_the_run_loop_never_sends_an_out_of_bounds_action_and_records_both_kinds
         )
         assert (run / e["telemetry"]).is_file() and e["timing"]["device_s"] > 0
     session = json.loads((run / "versions.json").read_text())["sessions"][0]
-    assert session["rig"] == "fake://rig" and session["hello"]["device_kind"] == "SIL"
+    assert session["rig"] == "fake://rig" and session["hello"]["device_kind"] == "BOARD"
     assert links[0].closed
 
 
@@ -248,8 +248,11 @@ def test_a_sil_run_killed_mid_run_resumes_with_every_episode_exactly_once(tmp_pa
     assert all(s["hello"]["device_kind"] == "SIL" for s in sessions)
     ran = [e for e in eps if e["result"]]
     assert len(ran) > 30 and all(e["result"]["status"] == "COMPLETE" or e["fault"] for e in ran)
-    # every episode ran on a fresh SIL of its own (its first and only episode there)
-    assert all(e["result"]["device_episode_id"] == 1 for e in ran)
+    # each session's SIL (restarted for every episode, SPEC 8.3) kept its ids rising, never
+    # repeating; the resumed session's is a new SIL
+    for lo, hi in ((0, sessions[1]["first_episode"]), (sessions[1]["first_episode"], 60)):
+        ids = [e["result"]["device_episode_id"] for e in ran if lo <= e["episode"] < hi]
+        assert ids == sorted(set(ids))
 
 
 def test_over_a_link_that_drops_and_corrupts_bytes_every_episode_runs_exactly_once():

@@ -400,7 +400,9 @@ class SilPort(SerialBase):
         `sil://...&episode=E&attempt=A` URL opens -- its plant at its start, sensor noise of
         (seed, E), the link's fault draws of (seed, E, A) -- with the core's config and memory."""
         dev = self.device
-        key = dev.take_restart() if isinstance(dev, SilDevice) else None
+        if not isinstance(dev, SilDevice):
+            return
+        key = dev.take_restart()
         if key is None:
             return
         episode, attempt = key
