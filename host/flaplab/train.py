@@ -143,8 +143,9 @@ class RigEvaluator:
     experiment's on_fault; with "punish", SAME_FAULT_LIMIT episodes in a row ending in the same
     faults stop the run (a run whose every reward is a punishment is not a result).
 
-    On a SIL (HELLO device_kind SIL: in-process `sil://` or `flaplab sil` on a pty) every
-    attempt at episode e starts with SIL_RESTART(e, attempt) (SPEC 8.3): the SIL starts again at
+    Keyed (`keyed=True`, what open_evaluator makes for a run that does not ask ahead), on a SIL
+    (HELLO device_kind SIL: in-process `sil://` or `flaplab sil` on a pty) every attempt at
+    episode e starts with SIL_RESTART(e, attempt) (SPEC 8.3): the SIL starts again at
     rest, its sensor noise keyed by the run's seed and e, the link's fault draws (`sil://?drop=`,
     ...) by the attempt too. So what the SIL does in episode e is a function of (seed, e) and
     the action alone: never of how long a process has lived, of the episodes before it, of how
@@ -152,8 +153,8 @@ class RigEvaluator:
     the uninterrupted run's, a run over the pty is the run in-process, and a run over a faulty
     link gives every result of the same run over a perfect one.
 
-    A run that asks ahead (`keyed=False`: the next episode is chained behind the running one, no
-    restart between them) is cut instead, on the in-process SIL, into segments of
+    Unkeyed (a run that asks ahead: the next episode is chained behind the running one, no
+    restart between them) the run is cut instead, on the in-process SIL, into segments of
     `checkpoint_every` episodes, each on a fresh SIL opened for its first episode E
     (`sil://...&episode=E`); a resumed run opens the SIL of its segment and `fast_forward`s
     through the segment's recorded episodes first.
@@ -166,7 +167,7 @@ class RigEvaluator:
         url: str | None = None,
         clear_faults: bool = False,
         segment_start: int = 0,
-        keyed: bool = True,
+        keyed: bool = False,
     ):
         self.experiment = experiment
         self.rig = rig

@@ -169,7 +169,8 @@ class TwinRunner:
     def _evaluate(self, index: int, z: np.ndarray) -> tuple[float, dict[str, Any]]:
         exp = self._experiment()
         url = sil_url_at(twin_url(self.current_toml, seed=self.seed, noise=self.noise), index)
-        evaluator = RigEvaluator(exp, RigSession.open(url, exp))
+        # a fresh twin for this index already: no SIL_RESTART (that would key it by episode 0)
+        evaluator = RigEvaluator(exp, RigSession.open(url, exp), keyed=False)
         try:
             outcome = evaluator(np.asarray(z, dtype=np.float64))
             return float(outcome.reward), outcome.record
