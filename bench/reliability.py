@@ -19,8 +19,13 @@ once. For each run, build/reliability.json holds:
     recorded, executed    episodes recorded; of them, run on the device (not out of bounds)
     wall_s
 
+Every attempt at an episode runs on the SIL restarted for (seed, episode, attempt)
+(SIL_RESTART, SPEC 8.3), so a result the link did not change is the fault-free run's.
+
 and `pipelined_pings`: 100 PINGs written to the in-process SIL in one write, and how many PONGs
-came back (SPEC §5: every command gets exactly one reply), also for 5,000.
+came back (SPEC §5: every command gets exactly one reply), also for 5,000, with what the
+device's STATUS then counts (rx_bytes_dropped, replies_dropped: 0; rx_held_polls: reads it
+deferred while replies drained).
 """
 
 from __future__ import annotations
@@ -113,7 +118,20 @@ def pipelined_pings(n: int) -> dict:
                     tokens.add(int(msg.token))
                     dev_seqs.append(ev.frame.seq)
         gaps = sum((b - a - 1) & 0xFFFF for a, b in zip(dev_seqs, dev_seqs[1:], strict=False))
-        return {"sent": n, "answered": len(tokens), "device_seq_gaps": gaps}
+        port.write(P.encode(P.GetStatus(), n))  # what the device counted dropped or deferred
+        status = None
+        t_end = port.clock() + 0.1
+        while status is None and port.clock() < t_end:
+            for ev in dec.feed(port.read(65536)):
+                if ev.status is P.FrameStatus.FRAME_READY:
+                    msg = P.decode_message(ev.frame, sender="device")
+                    if isinstance(msg, P.Status):
+                        status = msg
+        counted = {
+            k: int(getattr(status, k)) if status is not None else None
+            for k in ("rx_bytes_dropped", "replies_dropped", "rx_held_polls")
+        }
+        return {"sent": n, "answered": len(tokens), "device_seq_gaps": gaps, **counted}
     finally:
         port.close()
 

@@ -61,8 +61,9 @@ void sil_reset(sil_device* dev, double q1_meas_rad);
 double sil_loop_rate_hz(const sil_device* dev);
 uint64_t sil_ticks(const sil_device* dev);
 
-// Host -> device bytes (as if written to the USB port). Returns bytes accepted (the rest were
-// dropped because the device's receive buffer is full, and counted in STATUS rx_bytes_dropped).
+// Host -> device bytes (as if written to the USB port). Returns bytes accepted: what the
+// device's receive buffer has room for; the caller keeps the rest and offers it again (as USB
+// holds the host back), so the SIL drops no host byte (STATUS rx_bytes_dropped stays 0).
 size_t sil_rx(sil_device* dev, const uint8_t* data, size_t n);
 
 // Device -> host bytes waiting; sil_tx copies up to cap of them out and removes them.

@@ -118,7 +118,6 @@ size_t sil_rx(sil_device* dev, const uint8_t* data, size_t n) {
   const size_t room = kRxCapacity - b.rx_pending();
   const size_t k = n < room ? n : room;
   b.rx.insert(b.rx.end(), data, data + k);
-  b.rx_dropped += static_cast<uint32_t>(n - k);
   return k;
 }
 

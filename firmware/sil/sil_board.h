@@ -135,7 +135,6 @@ class SilBoard final : public flaplab::Board {
   std::vector<uint8_t> tx;
   size_t tx_head = 0;
   SilCalibrator calib;
-  uint32_t rx_dropped = 0;  // host bytes sil_rx had no room for
   bool restart_pending = false;
   uint32_t restart_episode = 0;
   uint32_t restart_attempt = 0;

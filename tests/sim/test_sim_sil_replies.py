@@ -79,15 +79,15 @@ def test_a_retried_command_is_not_run_again():
     assert (ack.flags, dup.flags) == (0, 1)  # ACK, then "duplicate: not executed again"
 
 
-def test_status_counts_host_bytes_the_device_had_no_room_for_and_no_reply_is_dropped():
+def test_the_sil_takes_host_bytes_as_far_as_it_has_room_and_drops_none_nor_any_reply():
     from flaplab_sim.rig import RigPlant  # noqa: PLC0415
     from flaplab_sim.sil.native import SilDevice  # noqa: PLC0415
 
     with SilDevice(RigPlant()) as dev:
         dev.poll()
         pings = b"".join(P.encode(P.Ping(token=i), i) for i in range(500))  # 8 KB at once
-        taken = dev.rx(pings)  # straight into the 4 KiB buffer, no port holding the rest back
-        assert taken < len(pings)
+        taken = dev.rx(pings)  # straight into the 4 KiB buffer: it takes what fits ...
+        assert taken < len(pings)  # ... and the caller keeps the rest (the port offers it again)
         for _ in range(100):
             dev.poll()
         dev.rx(b"\x00" + P.encode(P.GetStatus(), 999))  # after the cut-off frame
@@ -95,8 +95,7 @@ def test_status_counts_host_bytes_the_device_had_no_room_for_and_no_reply_is_dro
         dec = P.FrameDecoder()
         msgs = [P.decode_message(e.frame, sender="device") for e in dec.feed(dev.tx())]
         (status,) = [m for m in msgs if isinstance(m, P.Status)]
-        assert status.rx_bytes_dropped == len(pings) - taken
-        assert status.replies_dropped == 0
+        assert status.rx_bytes_dropped == 0 and status.replies_dropped == 0
         whole = taken // len(P.encode(P.Ping(token=0), 0))  # the frames that arrived whole
         assert sum(isinstance(m, P.Pong) for m in msgs) == whole  # each one answered
 
