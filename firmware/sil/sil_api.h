@@ -85,7 +85,8 @@ void sil_last(const sil_device* dev, sil_tick_record* out);
 void sil_poll(sil_device* dev);
 
 // 1 if the device rests with nothing to do: IDLE; HOLD with nothing queued; FAULT once its soft
-// stop reached rest or from the tick a level-2 fault cut the effort. A SIL whose clock is not the wall's stands still while it rests (SPEC 8.1).
+// stop reached rest or from the tick a level-2 fault cut the effort. A SIL whose clock is not
+// the wall's stands still while it rests (SPEC 8.1).
 int sil_resting(const sil_device* dev);
 
 // SIL_RESTART (SPEC 8.3): 1 once after the core accepted one (its episode and attempt written

@@ -786,7 +786,7 @@ TEST(status_counts_the_replies_dropped_and_the_host_bytes_the_board_dropped) {
   r.board.tx_room = 0;  // a board that takes nothing: replies pile up in the core's buffer
   for (int i = 0; i < 200; ++i) r.send(pr::Ping{});
   for (int i = 0; i < 50; ++i) r.core.poll();
-  CHECK(r.core.rx_held_polls() > 0);   // reading waited for room: replies deferred ...
+  CHECK(r.core.rx_held_polls() > 0);       // reading waited for room: replies deferred ...
   CHECK_EQ(r.core.replies_dropped(), 0u);  // ... never dropped
   r.board.tx_room = static_cast<size_t>(-1);
   for (int i = 0; i < 400; ++i) r.core.poll();
