@@ -15,6 +15,7 @@ from flaplab.action import ActionSpace, AxisSpec
 from flaplab.errors import FlaplabError
 from flaplab.experiments import load_experiment
 from flaplab.optim import REGISTRY, AskQueue
+from flaplab.optim.base import MAX_AHEAD
 from flaplab.optim.bo import BOConfig
 from flaplab.optim.random_search import RandomSearchConfig
 from flaplab.train import RigEvaluator, resume_run, start_run
@@ -100,15 +101,21 @@ def test_random_search_asked_ahead_on_the_sil_records_every_episode_once_with_th
     a, b = _records(serial), _records(ahead)
     assert [r["episode"] for r in b] == list(range(20))
     assert [r["action"] for r in b] == [r["action"] for r in a]
-    # asked ahead everywhere but before a checkpoint (episodes 10 and 20) and the last one; a
-    # second one only past an out-of-bounds action, and then none in that action's turn
+    # asked ahead everywhere but before a checkpoint (episodes 10 and 20) and the last one;
+    # more than one only past out-of-bounds actions, which then ask none in their own turn
     ahead = [r["next_asked_ahead"] for r in b]
     assert ahead[9] == ahead[19] == 0
+    covered = set()  # episodes asked for by an earlier episode's run of asks past one
     for e, n in enumerate(ahead):
-        if n == 2:
-            assert b[e + 1]["out_of_bounds"] and ahead[e + 1] == 0
-        elif e not in (9, 19) and not (e and ahead[e - 1] == 2):
-            assert n == 1
+        if n:
+            # every ask but the last was out of bounds (and asks none in its own turn); the
+            # last is in bounds unless the depth limit or a checkpoint or the end stopped it
+            assert all(b[e + k]["out_of_bounds"] and ahead[e + k] == 0 for k in range(1, n))
+            last = e + n
+            assert not b[last]["out_of_bounds"] or n == MAX_AHEAD or last + 1 in (10, 20)
+            covered.update(range(e + 1, last))
+        elif e not in (9, 19) and e not in covered:
+            raise AssertionError(f"episode {e} asked nothing ahead")
     ran = [r for r in b if r["result"] is not None]
     ids = [(r["episode"] >= 10, r["result"]["device_episode_id"]) for r in ran]
     assert len(set(ids)) == len(ids), "a device episode id ran twice"
@@ -120,7 +127,7 @@ def test_random_search_asked_ahead_on_the_sil_records_every_episode_once_with_th
     "exp",
     [
         _exp("bo", BOConfig(n_init=4), episodes=12, checkpoint_every=6),
-        # ratio_2's actions are often out of bounds: asked two ahead past them
+        # ratio_2's actions are often out of bounds: asked more than one ahead past them
         RATIO.replace(
             optimiser="random",
             optimiser_config=RandomSearchConfig(),
@@ -157,5 +164,5 @@ def test_a_run_asking_ahead_killed_mid_segment_resumes_to_the_uninterrupted_run(
     want = [{k: r.get(k) for k in keep} for r in _records(whole)]
     assert got == want
     if exp.optimiser == "random":
-        assert 2 in [r["next_asked_ahead"] for r in want[:8]], "no ask two ahead to replay"
+        assert any(r["next_asked_ahead"] >= 2 for r in want[:8]), "no ask past one to replay"
     shutil.rmtree(whole)

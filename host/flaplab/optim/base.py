@@ -21,7 +21,8 @@ Contracts:
     an action outstanding and can_ask_ahead() True, ask_ahead() returns the action after the
     last one asked; tell() then reports the oldest outstanding action, and the first one asked
     ahead becomes the outstanding one. At most MAX_AHEAD actions are asked ahead of it (the
-    run loop asks a second only when the first is out of bounds and never occupies the rig).
+    run loop asks another only while the last one asked is out of bounds and never occupies
+    the rig, so a run of out-of-bounds asks does not leave the rig holding).
     CMA-ES and random search answer can_ask_ahead() True only where the next action does not
     depend on the outstanding rewards (inside a generation; not before a re-evaluation), so
     their asks are the serial ones; BO always can, treating the outstanding points as pending
@@ -43,8 +44,11 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-#: at most this many actions asked ahead of the oldest outstanding one
-MAX_AHEAD = 2
+#: at most this many actions asked ahead of the oldest outstanding one. ratio_2 under BO asks
+#: out of bounds more often than not (17 of 30 in bench/rig.py), and a run of them behind a
+#: 2-deep limit left the rig holding while the host asked; an ask costs ~0.25 s against an
+#: episode of ~3.6 s, so 8 fit in one running episode
+MAX_AHEAD = 8
 
 
 @dataclass(frozen=True)

@@ -185,7 +185,8 @@ class BayesOpt(Optimiser):
 
         sobol = SobolEngine(self.dim, scramble=True, seed=self._seed_for(0, "sobol"))
         # MAX_AHEAD points more than n_init: asks ahead with fewer than two observations (n_init
-        # 2) take them, there being no model yet (the first n_init are the same either way)
+        # 2) take them, there being no model yet (a Sobol draw's prefix does not depend on its
+        # length: the first n_init are the same whatever MAX_AHEAD is)
         self._init_u = sobol.draw(self.n_init + MAX_AHEAD, dtype=torch.float64).numpy()
         self._U = np.zeros((0, self.dim))  # observed points, unit cube
         self._Y = np.zeros(0)  # observed rewards
