@@ -367,6 +367,12 @@ def _checks(link, saved: dict) -> list[Check]:
     return out
 
 
+#: the gravity check fails when the configured gain is further than this (relative) from the
+#: estimate: the hold's effort also carries what the wing's pitch and the friction leave, so the
+#: estimate is good to a few percent (55.9 against the SIL's 52.7), not exactly
+GRAVITY_GAIN_TOLERANCE = 0.25
+
+
 def _motion_checks(link, gravity_gain_counts: float) -> list[Check]:
     out: list[Check] = []
     efforts = []
@@ -386,13 +392,17 @@ def _motion_checks(link, gravity_gain_counts: float) -> list[Check]:
             return out
         efforts.append(statistics.fmean(m.u_counts for m in tel))
     gain = (efforts[0] - efforts[1]) / (math.sin(HOLD_RAD) - math.sin(-HOLD_RAD))
+    ok = abs(gain - gravity_gain_counts) <= GRAVITY_GAIN_TOLERANCE * max(abs(gain), 1.0)
     out.append(
         Check(
             "gravity",
-            True,
+            ok,
             f"holding +/-{HOLD_RAD:g} rad takes {efforts[0]:+.1f} / {efforts[1]:+.1f} counts: "
             f"gravity gain ~{gain:.1f} counts (configured {gravity_gain_counts:.1f})",
-            f"set gravity_gain_counts={gain:.1f} in your experiment's ControllerSettings",
+            ""
+            if ok
+            else f"set gravity_gain_counts={gain:.1f} in your experiment's ControllerSettings "
+            f"(the configured gain is more than {GRAVITY_GAIN_TOLERANCE:.0%} off)",
         )
     )
     _settle_idle(link)

@@ -31,6 +31,20 @@ def test_the_doctor_passes_the_sil_in_order_and_restores_its_config():
     assert state == P.State.IDLE
 
 
+def test_the_doctor_fails_a_gravity_gain_far_from_the_one_it_measures_and_says_which():
+    with Link.open("sil://?rest=run") as link:
+        cfg = link.request(P.GetConfig())
+        values = {k: getattr(cfg, k) for k in P.SetConfig.__dataclass_fields__}
+        link.request(P.SetConfig(**{**values, "gravity_gain_counts": 0.0}))
+        checks = {c.name: c for c in diagnose(link)}
+        after = link.request(P.GetConfig())
+    gravity = checks["gravity"]
+    assert not gravity.ok
+    assert "configured 0.0" in gravity.detail
+    assert "set gravity_gain_counts=5" in gravity.advice  # ~55.9 on the SIL's rig
+    assert after.gravity_gain_counts == 0.0  # the doctor restores what it found
+
+
 @pytest.mark.parametrize(
     "diag, fine, says",
     [

@@ -13,6 +13,7 @@ from flaplab import protocol as P
 from flaplab.calibration import import_table
 from flaplab.doctor import diagnose
 from flaplab.link import Link
+from flaplab_sim import rig
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -46,6 +47,11 @@ def test_the_doctor_passes_a_calibrated_image_and_restores_its_config():
     with Link.open("sil://?board=image") as link:
         import_table(link, ideal_calibration_blob())
         fields = P.SetConfig.__dataclass_fields__
+        # a board boots with no gravity gain (the doctor would say to set one): set the rig's
+        cfg = link.request(P.GetConfig())
+        values = {k: getattr(cfg, k) for k in fields}
+        values["gravity_gain_counts"] = rig.matched_gains()["gravity_gain_counts"]
+        link.request(P.SetConfig(**values))
         before = link.request(P.GetConfig())
         checks = diagnose(link)
         after = link.request(P.GetConfig())
