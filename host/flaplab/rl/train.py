@@ -125,10 +125,21 @@ def train(config: DDPGConfig, run_dir: Path, *, progress: bool = False) -> Train
     env = FlapPendulumEnv(config.env)
     agent = make_agent(config, env)
     recorder = _Recorder(run, config, progress)
+    return _learn(agent, run, config, recorder, steps=0)
+
+
+def _learn(agent, run: RunWriter, config: DDPGConfig, recorder, steps: int) -> TrainResult:
+    """Learn from step `steps` to config.total_steps; whatever ends it, the model, the run's
+    files and its summary are written."""
     status = "interrupted"
     t0 = time.perf_counter()
     try:
-        agent.learn(total_timesteps=config.total_steps, callback=recorder, log_interval=10**9)
+        agent.learn(
+            total_timesteps=config.total_steps - steps,
+            callback=recorder,
+            log_interval=10**9,
+            reset_num_timesteps=steps == 0,
+        )
         status = "completed"
     finally:
         wall_s = time.perf_counter() - t0
@@ -215,23 +226,7 @@ def resume(run_dir: Path, *, progress: bool = False, say=print) -> TrainResult:
         # process is mid-episode, so that one reset is skipped (see _Recorder._on_training_start)
         agent.action_noise.reset = lambda: None
         recorder.held_noise = agent.action_noise
-    status = "interrupted"
-    t0 = time.perf_counter()
-    try:
-        agent.learn(
-            total_timesteps=config.total_steps - steps,
-            callback=recorder,
-            log_interval=10**9,
-            reset_num_timesteps=steps == 0,
-        )
-        status = "completed"
-    finally:
-        wall_s = time.perf_counter() - t0
-        recorder.close()
-        agent.save(run.dir / "model.zip")
-        run.close()
-        _write_summary(run, config, agent.num_timesteps, wall_s, status)
-    return TrainResult(run.dir, int(agent.num_timesteps), run.episodes_written, wall_s, status)
+    return _learn(agent, run, config, recorder, steps=steps)
 
 
 def _write_summary(
