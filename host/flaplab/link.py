@@ -74,6 +74,7 @@ import flaplab_sim  # noqa: F401  (registers the SIL's sil:// URL with pyserial;
 
 from . import protocol as P
 from .errors import FlaplabError
+from .protocol.schema import CRC_BYTES, HEADER_BYTES
 
 
 class LinkError(FlaplabError):
@@ -153,7 +154,17 @@ class LinkCounters:
 _VERSION = P.PROTOCOL_VERSION
 _UNSOLICITED = P.RE_SEQ_UNSOLICITED
 _Hello = P.Hello
+_Pong = P.Pong
+_PING_TYPE = P.Ping.TYPE
+_PING_PAYLOAD = P.Ping._struct.pack  # its one field, token
 _decode_message = P.decode_message
+#: device messages of plain scalars by wire type: (frame bytes, unpack from the frame's bytes,
+#: from_values), the fast path of _feed (flaplab.protocol.decode_message decodes the rest)
+_PLAIN_DEVICE = {
+    cls.TYPE: (HEADER_BYTES + cls._max_bytes + CRC_BYTES, cls._struct.unpack_from, cls._from_values)
+    for cls in P.MESSAGE_CLASSES
+    if cls.SENDER == "device" and cls._from_values is not None and cls._min_bytes == cls._max_bytes
+}
 
 #: keepalive PINGs per watchdog period: the watchdog fires only if this many frames in a row
 #: (KEEPALIVES_PER_WATCHDOG - 1 lost, and the next late) never reach the device.
@@ -368,11 +379,16 @@ class Link:
 
     def send_ping(self) -> None:
         """A keepalive PING now (its PONG is consumed by the link)."""
-        self._keepalive_seqs.add((self._seq) & 0xFFFF)
+        seq = self._seq
+        self._keepalive_seqs.add(seq)
         if len(self._keepalive_seqs) > 256:
             self._keepalive_seqs.clear()
         self._ka_answered = False
-        self._write(self._next_frame(P.Ping(token=self.counters.keepalives & 0xFFFFFFFF)))
+        # the frame of P.Ping(token=...) without making the message (every keepalive does this)
+        self._seq = (seq + 1) & 0xFFFF
+        self._seq_of_last = seq
+        token = self.counters.keepalives & 0xFFFFFFFF
+        self._write(P.encode_frame(_PING_TYPE, seq, _PING_PAYLOAD(token)))
         self.counters.keepalives += 1
 
     # ------------------------------------------------------------------ internals
@@ -428,19 +444,24 @@ class Link:
         self._last_tx = self.clock()
 
     def _read_once(self, wait_s: float) -> None:
-        """One blocking read of at most wait_s (capped at read_slice_s), then whatever else is
-        waiting."""
-        opt = self.options
-        wait = 0.0 if wait_s <= 0 else max(opt.min_read_s, min(wait_s, self._read_slice_s))
+        """What is waiting, or else one blocking read of at most wait_s (capped at
+        read_slice_s) and then whatever else is waiting."""
+        port = self.port
         try:
-            if wait != self._port_timeout:  # pyserial reconfigures the tty on every set
-                self.port.timeout = wait
-                self._port_timeout = wait
-            data = self.port.read(1)
-            if data:
-                n = getattr(self.port, "in_waiting", 0)
-                if n:
-                    data += self.port.read(n)
+            n = getattr(port, "in_waiting", 0)
+            if n:  # bytes are there: a read would return them at once (a reply, a PONG)
+                data = port.read(n)
+            else:
+                opt = self.options
+                wait = 0.0 if wait_s <= 0 else max(opt.min_read_s, min(wait_s, self._read_slice_s))
+                if wait != self._port_timeout:  # pyserial reconfigures the tty on every set
+                    port.timeout = wait
+                    self._port_timeout = wait
+                data = port.read(1)
+                if data:
+                    n = getattr(port, "in_waiting", 0)
+                    if n:
+                        data += port.read(n)
         except Exception as exc:  # noqa: BLE001
             raise LinkError(f"read from {self.name} failed: {exc}") from None
         if data:
@@ -458,21 +479,27 @@ class Link:
     def _feed(self, data: bytes) -> None:
         c = self.counters
         c.rx_bytes += len(data)
-        frame_ready = P.FrameStatus.FRAME_READY
-        for status, frame in self._decoder.feed(data):
-            if status is frame_ready:
-                c.rx_frames += 1
-                if self._after_error:
-                    c.resyncs += 1
-                    self._after_error = False
-                assert frame is not None  # FRAME_READY carries its frame
-                self._frame(frame)
+        plain_types = _PLAIN_DEVICE
+        for raw in self._decoder.raw_frames(data):
+            if not isinstance(raw, bytes):
+                self._after_error = True
+                if raw is P.FrameStatus.CRC_ERROR:
+                    c.crc_errors += 1
+                else:
+                    c.framing_errors += 1
                 continue
-            self._after_error = True
-            if status is P.FrameStatus.CRC_ERROR:
-                c.crc_errors += 1
+            c.rx_frames += 1
+            if self._after_error:
+                c.resyncs += 1
+                self._after_error = False
+            plain = plain_types.get(raw[1])
+            if plain is not None and raw[0] == _VERSION and len(raw) == plain[0]:
+                # a device message of plain scalars (TELEMETRY, PONG, ACK, CONFIG): decoded from
+                # the frame's bytes; decode_message's checks are the three above (a type the
+                # device sends, the version, the exact length)
+                self._message(plain[2](plain[1](raw, HEADER_BYTES)), raw[2] | raw[3] << 8, False)
             else:
-                c.framing_errors += 1
+                self._frame(P.frame_of(raw))
 
     def _frame(self, frame: P.Frame) -> None:
         c = self.counters
@@ -486,16 +513,23 @@ class Link:
         except P.MessageError:
             c.rejected += 1
             return
-        reboot = type(msg) is _Hello and msg.re_seq == _UNSOLICITED
-        if not self._accept_seq(frame.seq, reboot):
+        self._message(msg, frame.seq, type(msg) is _Hello and msg.re_seq == _UNSOLICITED)
+
+    def _message(self, msg: P.Message, seq: int, reboot: bool) -> None:
+        """A valid device message with header seq: a reply, a keepalive's PONG, or queued."""
+        c = self.counters
+        last = self._last_rx_seq
+        if not reboot and last is not None and seq == (last + 1) & 0xFFFF:  # the common case
+            self._last_rx_seq = seq
+        elif not self._accept_seq(seq, reboot):
             return
-        re_seq = getattr(msg, "re_seq", _UNSOLICITED)
+        re_seq = msg.__dict__.get("re_seq", _UNSOLICITED)
         if re_seq != _UNSOLICITED:
             if is_duplicate_reply(msg):
                 c.duplicate_replies += 1
             if self._pending == re_seq and self._reply is None:
                 self._reply = msg
-            elif re_seq in self._keepalive_seqs and isinstance(msg, P.Pong):
+            elif re_seq in self._keepalive_seqs and type(msg) is _Pong:
                 self._keepalive_seqs.discard(re_seq)
                 self._pong(msg)
             else:

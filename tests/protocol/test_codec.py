@@ -214,3 +214,29 @@ def test_enum_fields_hold_members_named_by_str_and_unnamed_values_stay_ints():
     assert str(status.state) == "RECORD" and f"{status.state:>8}" == "  RECORD"
     odd = P.Status.from_payload(P.Status(state=200).payload())
     assert odd.state == 200 and not isinstance(odd.state, P.WireEnum)
+
+
+def test_the_crc_check_over_the_whole_frame_accepts_exactly_the_frames_own_crc():
+    for n in range(0, 40):
+        data = bytes((7 * i + n) & 0xFF for i in range(n))
+        crc = P.crc32(data)
+        assert P.crc32(data + crc.to_bytes(4, "little")) == P.framing.CRC_RESIDUE
+        for bad in (crc ^ 1, crc ^ 0x80000000, (crc + 1) & 0xFFFFFFFF):
+            assert P.crc32(data + bad.to_bytes(4, "little")) != P.framing.CRC_RESIDUE
+
+
+@pytest.mark.parametrize("name", [c.NAME for c in P.MESSAGE_CLASSES if c.SENDER == "device"])
+def test_the_link_decodes_every_device_message_as_decode_message_does(name):
+    from flaplab.link import Link  # noqa: PLC0415
+
+    cls = P.MESSAGES[name]
+    msg = sample(cls, 3)
+    frame = P.encode(msg, 41)
+    link = Link(object(), "test")
+    re_seq = getattr(msg, "re_seq", P.RE_SEQ_UNSOLICITED)
+    link._pending = re_seq if re_seq != P.RE_SEQ_UNSOLICITED else None
+    link._feed(frame)
+    got = link._reply if link._pending is not None else link._queue.popleft()
+    want = P.decode_message(P.decode_frame(frame[:-1]))
+    assert type(got) is cls and got == want and got.to_dict() == want.to_dict()
+    assert link.counters.rx_frames == 1 and link._last_rx_seq == 41

@@ -65,9 +65,9 @@ def test_the_fuzz_check_catches_a_decoder_that_skips_the_crc(monkeypatch):
             return exc.status
         if len(raw) < 8:
             return P.FrameStatus.LENGTH_ERROR
-        return P.Frame(raw[0], raw[1], raw[2] | raw[3] << 8, raw[4:-4])
+        return raw
 
-    monkeypatch.setattr(P.Framer, "decode_raw", no_crc_check)
+    monkeypatch.setattr(P.Framer, "check_raw", no_crc_check)  # the one check of a frame
     assert fuzz_py.run(1, 500)["corrupt_accepted"] > 0
 
 

@@ -42,6 +42,7 @@ from .framing import (
     cobs_decode,
     cobs_encode,
     crc32,
+    frame_of,
 )
 from .framing import FrameDecoder as _FrameDecoder
 from .messages import *  # noqa: F403  (the generated constants, enums and message classes)
@@ -146,6 +147,7 @@ __all__ = [
     "decode_message",
     "encode",
     "encode_frame",
+    "frame_of",
     "is_finite_message",
     "load_schema",
     "to_f32",

@@ -67,8 +67,11 @@ class Message:
     _enums: ClassVar[dict[str, type[WireEnum]]]
     _plan: ClassVar[tuple[tuple[str, int, int, type[WireEnum] | None], ...]]
     # the field names when every field is a plain scalar (no array, bytes tail or enum): such a
-    # message decodes by one zip of its names with struct.unpack's values
+    # message decodes by handing struct.unpack's values to _from_values
     _scalar_names: ClassVar[tuple[str, ...] | None]
+    # such a message's object from its unpacked values, in field order, unchecked (they come from
+    # struct.unpack of the layout); None for the other messages
+    _from_values: ClassVar[Any]
     _min_bytes: ClassVar[int]  # the payload lengths of the layout (SPEC.length_ok)
     _max_bytes: ClassVar[int]
 
@@ -110,13 +113,11 @@ class Message:
                 f"{spec.fixed_bytes}" + (f"..{spec.max_bytes}" if spec.tail else "")
             )
         flat = cls._struct.unpack_from(payload)
+        if cls._scalar_names is not None:
+            return cls._from_values(flat)
+        spec = cls.SPEC
         obj = object.__new__(cls)
         d = obj.__dict__
-        names = cls._scalar_names
-        if names is not None:
-            d.update(zip(names, flat, strict=True))
-            return obj
-        spec = cls.SPEC
         i = 0
         for name, kind, count, enum_cls in cls._plan:
             if kind == _SCALAR:
@@ -233,7 +234,30 @@ def bind_messages(schema: Schema, module: Any) -> None:
         )
         plain = all(kind == _SCALAR and e is None for _n, kind, _c, e in cls._plan)
         cls._scalar_names = tuple(f.name for f in spec.fields) if plain else None
+        cls._from_values = _values_constructor(cls) if plain else None
         cls._min_bytes, cls._max_bytes = spec.fixed_bytes, spec.max_bytes
+
+
+def _values_constructor(cls: type[Message]) -> Any:
+    """A function (values) -> cls object for a message of plain scalars: the values stored in its
+    __dict__ in field order by one unpacking assignment, the way dataclasses makes its __init__
+    (made from source, for the ~1 us a telemetry frame would spend in a loop over the fields:
+    every received frame goes through it)."""
+    names = cls._scalar_names
+    assert names is not None and all(n.isidentifier() for n in names)  # schema field names
+    if not names:
+        return lambda values, new=object.__new__, cls=cls: new(cls)
+    targets = ", ".join(f"d[{n!r}]" for n in names)
+    src = (
+        "def from_values(values, new=object.__new__, cls=cls):\n"
+        "    obj = new(cls)\n"
+        "    d = obj.__dict__\n"
+        f"    {targets}, = values\n"
+        "    return obj\n"
+    )
+    ns: dict[str, Any] = {"cls": cls}
+    exec(src, ns)  # noqa: S102 - source made above from the schema's identifiers only
+    return ns["from_values"]
 
 
 def is_finite_message(msg: Message) -> bool:

@@ -26,6 +26,7 @@ _HEADER = struct.Struct("<BBH")
 _CRC = struct.Struct("<I")
 
 CRC32_CHECK_VALUE = 0xCBF43926  # crc32(b"123456789")
+CRC_RESIDUE = 0x2144DF1C  # crc32(data + crc32(data) as 4 little-endian bytes), for any data
 MIN_FRAME_BYTES = HEADER_BYTES + CRC_BYTES
 
 
@@ -113,21 +114,33 @@ class Framer:
 
     def decode_raw(self, encoded: bytes) -> Frame | FrameStatus:
         """The frame of one frame's encoded bytes (between delimiters), or the FrameStatus that
-        refuses them, checked in this order: overflow, COBS, length, CRC. The one decoding of a
-        frame (decode_frame and FrameDecoder use it): it runs once per received frame, so it
-        returns its verdict instead of raising."""
+        refuses them (check_raw). It runs once per received frame, so it returns its verdict
+        instead of raising."""
+        raw = self.check_raw(encoded)
+        return frame_of(raw) if isinstance(raw, bytes) else raw
+
+    def check_raw(self, encoded: bytes) -> bytes | FrameStatus:
+        """The decoded frame (header ‖ payload ‖ CRC) of one frame's encoded bytes (between
+        delimiters), or the FrameStatus that refuses them, checked in this order: overflow, COBS,
+        length, CRC. The one check of a frame (decode_frame, decode_raw and FrameDecoder use it).
+        The CRC check runs over the whole frame: the CRC-32 of data followed by its own CRC
+        (little-endian) is always CRC_RESIDUE, and of data followed by any other 4 bytes never."""
         if len(encoded) > self.max_encoded_bytes:
             return FrameStatus.OVERFLOW_ERROR
         try:
             raw = _cobs_decode(encoded)
         except _CobsDecodeError:
             return FrameStatus.COBS_ERROR
-        n = len(raw)
-        if n < MIN_FRAME_BYTES:
+        if len(raw) < MIN_FRAME_BYTES:
             return FrameStatus.LENGTH_ERROR
-        if _crc32(raw[: n - CRC_BYTES]) != int.from_bytes(raw[n - CRC_BYTES :], "little"):
+        if _crc32(raw) != CRC_RESIDUE:
             return FrameStatus.CRC_ERROR
-        return Frame(raw[0], raw[1], raw[2] | raw[3] << 8, raw[HEADER_BYTES : n - CRC_BYTES])
+        return raw
+
+
+def frame_of(raw: bytes) -> Frame:
+    """The Frame of a checked decoded frame (Framer.check_raw's bytes)."""
+    return Frame(raw[0], raw[1], raw[2] | raw[3] << 8, raw[HEADER_BYTES:-CRC_BYTES])
 
 
 _ERROR_DETAIL = {
@@ -159,37 +172,53 @@ class FrameDecoder:
         return bool(self._partial) or self._overflow
 
     def feed(self, data: bytes) -> list[FrameEvent]:
+        """The event of every frame completed by a delimiter in data, in order."""
+        return [
+            _EVENTS[got] if isinstance(got, FrameStatus) else FrameEvent(_READY, got)
+            for got in self.frames(data)
+        ]
+
+    def frames(self, data: bytes) -> list[Frame | FrameStatus]:
+        """feed() without its events: each delimited frame's Frame, or the FrameStatus that
+        refused it, in order."""
+        return [frame_of(got) if isinstance(got, bytes) else got for got in self.raw_frames(data)]
+
+    def raw_frames(self, data: bytes) -> list[bytes | FrameStatus]:
+        """frames() before the Frame is made: each delimited frame's checked decoded bytes
+        (header ‖ payload ‖ CRC, Framer.check_raw), or the FrameStatus that refused it, in order
+        (the receiver's hot path: flaplab.link decodes a message straight from these bytes)."""
         if not isinstance(data, (bytes, bytearray)):
             data = bytes(data)
         limit = self._framer.max_encoded_bytes
         chunks = data.split(b"\x00")  # one C call: every delimited chunk, then the unfinished tail
         tail = chunks.pop()
-        events: list[FrameEvent] = []
+        out: list[bytes | FrameStatus] = []
         if chunks and (self._partial or self._overflow):
             first = chunks[0]
             if self._overflow or len(self._partial) + len(first) > limit:
                 chunks[0] = b""
                 self.counters.overflows += 1
-                events.append(_OVERFLOW)
+                out.append(FrameStatus.OVERFLOW_ERROR)
             else:
                 chunks[0] = bytes(self._partial) + first
             self.reset()
-        decode = self._framer.decode_raw
-        counters = self.counters
+        check = self._framer.check_raw
+        good = 0
         for chunk in chunks:
             if chunk:
-                got = decode(chunk)
-                if isinstance(got, Frame):
-                    counters.frames += 1
-                    events.append(FrameEvent(_READY, got))
+                got = check(chunk)
+                if isinstance(got, bytes):
+                    good += 1
                 else:
-                    events.append(self._refused(got))
+                    self._refused(got)
+                out.append(got)
+        self.counters.frames += good
         if tail and not self._overflow:
             self._partial += tail
             if len(self._partial) > limit:
                 self._overflow = True
                 self._partial.clear()
-        return events
+        return out
 
     def _refused(self, status: FrameStatus) -> FrameEvent:
         """Count a refused frame; its event."""
@@ -209,4 +238,3 @@ _READY = FrameStatus.FRAME_READY
 _EVENTS: dict[FrameStatus, FrameEvent] = {
     s: FrameEvent(s) for s in FrameStatus if s is not FrameStatus.FRAME_READY
 }
-_OVERFLOW = _EVENTS[FrameStatus.OVERFLOW_ERROR]

@@ -172,8 +172,14 @@ class SilDevice:
         self.loop_rate_hz = float(self.lib.sil_loop_rate_hz(self._dev))
         self._buf = ctypes.create_string_buffer(1 << 16)
         self._run = self.lib.sil_run
+        self._run_active = self.lib.sil_run_active
         self._pending = self.lib.sil_tx_pending
         self._tx = self.lib.sil_tx
+        self._rx = self.lib.sil_rx
+        self._poll = self.lib.sil_poll
+        self._take_restart = self.lib.sil_take_restart
+        self._restart_key = (ctypes.c_uint32(), ctypes.c_uint32())
+        self._restart_refs = tuple(ctypes.byref(v) for v in self._restart_key)
         self._ticks = int(self.lib.sil_ticks(self._dev))  # mirrored: no ctypes call per query
         # Device bytes appear only in a tick, a poll, a boot or a reset: until one of those ran
         # since the last tx() emptied the device, tx() answers b"" without a native call.
@@ -221,7 +227,10 @@ class SilDevice:
         """Host -> device bytes; returns how many the device accepted."""
         if not data:
             return 0
-        return int(self.lib.sil_rx(self.handle, bytes(data), len(data)))
+        h = self._dev
+        if not h:
+            raise SimError("the SIL device is closed")
+        return self._rx(h, bytes(data), len(data))
 
     def tx_pending(self) -> int:
         if not self._tx_maybe:
@@ -269,14 +278,20 @@ class SilDevice:
         """run(), but only while the device is not resting (sil_resting): 0 if it rests now."""
         if max_ticks <= 0:
             return 0
-        ran = int(self.lib.sil_run_active(self.handle, max_ticks, tx_threshold))
+        h = self._dev
+        if not h:
+            raise SimError("the SIL device is closed")
+        ran = self._run_active(h, max_ticks, tx_threshold)
         self._ticks += ran
         self._tx_maybe = True
         return ran
 
     def poll(self) -> None:
         """The firmware's loop() work without a tick: commands answered, events queued."""
-        self.lib.sil_poll(self.handle)
+        h = self._dev
+        if not h:
+            raise SimError("the SIL device is closed")
+        self._poll(h)
         self._tx_maybe = True
 
     def resting(self) -> bool:
@@ -294,9 +309,12 @@ class SilDevice:
     def take_restart(self) -> tuple[int, int] | None:
         """(episode, attempt) of a SIL_RESTART the core accepted since the last call, once; the
         caller starts the plant of that key and calls restart_plant before the next tick."""
-        episode, attempt = ctypes.c_uint32(), ctypes.c_uint32()
-        if not self.lib.sil_take_restart(self.handle, ctypes.byref(episode), ctypes.byref(attempt)):
+        h = self._dev
+        if not h:
+            raise SimError("the SIL device is closed")
+        if not self._take_restart(h, *self._restart_refs):  # the common case: none
             return None
+        episode, attempt = self._restart_key
         return int(episode.value), int(attempt.value)
 
     def restart_plant(self, q1_meas_rad: float) -> None:

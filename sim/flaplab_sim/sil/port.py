@@ -391,17 +391,19 @@ class SilPort(SerialBase):
 
     def poll_device(self) -> None:
         """The device's loop() without a tick (a device that runs its own loop(): nothing)."""
-        if isinstance(self.device, SilDevice):
-            self.device.poll()
+        dev = self.device
+        if isinstance(dev, SilDevice):
+            dev.poll()
             self._take_restart()
 
     def _take_restart(self) -> None:
         """A SIL_RESTART the core accepted (SPEC 8.3): from here on the SIL is the one a
         `sil://...&episode=E&attempt=A` URL opens -- its plant at its start, sensor noise of
         (seed, E), the link's fault draws of (seed, E, A) -- with the core's config and memory."""
-        dev = self.device
-        if not isinstance(dev, SilDevice):
+        if not self.follows_host:  # not a SilDevice
             return
+        dev = self.device
+        assert isinstance(dev, SilDevice)
         key = dev.take_restart()
         if key is None:
             return
@@ -445,8 +447,15 @@ class SilPort(SerialBase):
     def _deliver_to_device(self, data: bytes) -> None:
         """Bytes reach the device's receive buffer as far as it has room (the rest wait, as USB
         holds them back), and its loop() runs: commands are answered at once."""
-        self._to_device += data
         dev = self.device
+        if data and not self._to_device and self.follows_host:  # the common case: none held back
+            k = dev.rx(data)
+            self.poll_device()
+            if k == len(data) or k == 0:
+                self._to_device += data[k:]
+                return
+            data = data[k:]
+        self._to_device += data
         while self._to_device:
             k = dev.rx(bytes(self._to_device))  # takes what its buffer has room for
             del self._to_device[:k]
@@ -483,12 +492,18 @@ class SilPort(SerialBase):
         freeze = (self._freeze if freeze is None else freeze) and self.follows_host
         threshold = 1 if stop_on_bytes else _BATCH_BYTES if batch else 0
         had = len(self._rx)
+        events = self._to_dev.active or self._to_host.active or self._reset_tick is not None
         while self._now < limit_tick:
             now = self._now
             target = limit_tick
-            for ev in (self._to_dev.next_release(), self._to_host.next_release(), self._reset_tick):
-                if ev is not None and now < ev < target:
-                    target = ev
+            if events:
+                for ev in (
+                    self._to_dev.next_release(),
+                    self._to_host.next_release(),
+                    self._reset_tick,
+                ):
+                    if ev is not None and now < ev < target:
+                        target = ev
             ran = self._run(target - now, threshold, freeze)
             if ran == 0 and freeze:  # resting: its loop() still runs, its clock stands still
                 self.poll_device()
@@ -499,7 +514,8 @@ class SilPort(SerialBase):
             elif ran == 0:  # the device refused to run: do not spin
                 break
             self._now = now + ran
-            self._events(self._now)
+            if events or self._to_device:
+                self._events(self._now)
             self._pull(self._now)
             if stop_on_bytes and self._rx or batch and len(self._rx) >= _BATCH_BYTES:
                 return
