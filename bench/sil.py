@@ -7,15 +7,16 @@ core at its loop rate, lockstep in C++ calling the numba plant step), driven thr
 port and flaplab.link exactly as an experiment drives a board: SET_CONFIG, LOAD_TRAJECTORY
 (two queued, so episodes chain), START, telemetry at the firmware's default decimation
 (100 Hz) read and decoded by the link into its messages, the link's keepalive PINGs (every
-watchdog_ms / 8 of the default 500 ms) and their PONGs, EPISODE_RESULT per episode, the next
+watchdog_ms / 2 of the default 500 ms: the in-process port cannot lose a frame, SPEC 6.4; over a
+board's port every watchdog_ms / 8) and their PONGs, EPISODE_RESULT per episode, the next
 LOAD_TRAJECTORY answered as each result arrives. Simulated time over wall time for the whole
 run, one process, one core. The port delivers in batches (sil://?deliver=batch, as `flaplab
 train --rig sil` opens it): a read that waits returns at its timeout (the link's next keepalive)
 with everything that arrived, so the link decodes several frames per read instead of one;
 sil_realtime_factor_cpu_first is the same run over the default port (every read returns at the
 tick of its first byte), for comparison; sil_realtime_factor_cpu_watchdog_10s the same run with
-the floor's config (watchdog_ms 10000: the link's keepalive PINGs every 1.25 s instead of every
-62.5 ms of the default 500 ms watchdog; the floor replays none).
+the floor's config (watchdog_ms 10000: the link's keepalive PINGs every 5 s instead of every
+250 ms of the default 500 ms watchdog; the floor replays none).
 
 peer_scipy_realtime_factor: the report's way in the same run: one episode of the same kind with
 scipy's ODE integrator (solve_ivp RK45, rtol 1e-6) and the continuous PIDF + gravity
@@ -425,8 +426,8 @@ def main(argv=None) -> int:
         "sil_realtime_factor_cpu": round(sil_cpu, 1),
         # the same over the port that returns every read at its first byte (deliver=first)
         "sil_realtime_factor_cpu_first": round(first["sim_s"] / first["cpu_s"], 1),
-        # the same with the floor's config, watchdog_ms 10000: keepalives every 1.25 s instead of
-        # every 62.5 ms (the floor replays no keepalive; this is what they cost the link)
+        # the same with the floor's config, watchdog_ms 10000: keepalives every 5 s instead of
+        # every 250 ms (the floor replays no keepalive; this is what they cost the link)
         "sil_realtime_factor_cpu_watchdog_10s": round(quiet["sim_s"] / quiet["cpu_s"], 1),
         # the core's tick alone + the plant step alone, each in a tight native loop, CPU time
         "sil_floor_realtime_factor": round(floor["floor_realtime_factor"], 1),

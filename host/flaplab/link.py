@@ -35,7 +35,9 @@ dropped and counted). `wait_for(*types, timeout_s, where=None)` returns (and rem
 queued message of those types that `where` accepts, reading meanwhile; `drain()` returns and
 clears the queue after reading what has arrived; `pump(duration_s)` just reads for that long.
 While waiting, the link sends a PING at least every watchdog_ms / 8 so the device's watchdog
-does not fire (SPEC §6.4) even when 7 frames in a row are lost; their PONGs are consumed. A
+does not fire (SPEC §6.4) even when 7 frames in a row are lost; their PONGs are consumed. Over a
+port that says it is `lossless` (the in-process SIL without injected faults: nothing can be
+lost there) every watchdog_ms / 2; a request's try still waits at most watchdog_ms / 8. A
 device whose clock runs faster than the link's (a SIL over a pty with --free or --speed N: the
 uptime of its PONGs grows faster than the link's clock) gets the next PING as soon as the last
 one is answered (SPEC §8.1), so it never waits long for the host.
@@ -117,7 +119,8 @@ class LinkOptions:
     # watchdog, 1 s) and get a 60-byte reply through a link losing 2 % of its bytes (a try's
     # round trip then succeeds 1 time in 4) but for 1 request in 100
     retries: int = 15
-    keepalive_s: float | None = None  # None: watchdog_ms / 8 from the device's CONFIG
+    keepalive_s: float | None = None  # None: watchdog_ms / 8 from the device's CONFIG (/ 2
+    # over a lossless port); also the longest wait of a request's try
     read_config: bool = True  # GET_CONFIG at open (for watchdog_ms)
     max_queued: int = 100_000  # unsolicited messages kept
     read_slice_s: float = 0.05  # longest single blocking read (not applied to a port with its
@@ -169,6 +172,10 @@ _PLAIN_DEVICE = {
 #: keepalive PINGs per watchdog period: the watchdog fires only if this many frames in a row
 #: (KEEPALIVES_PER_WATCHDOG - 1 lost, and the next late) never reach the device.
 KEEPALIVES_PER_WATCHDOG = 8
+#: the same over a transport that loses no frame (a port whose `lossless` is true: the in-process
+#: SIL without injected faults, SPEC 6.4): nothing is lost there, so no margin for lost frames is
+#: kept, and a PING every half watchdog period still reaches the device well within it
+KEEPALIVES_PER_WATCHDOG_LOSSLESS = 2
 _FAST_KEEPALIVE_S = 0.001  # shortest gap between PINGs to a device faster than the link's clock
 _DUPLICATE_WINDOW = 64  # device seqs this far behind the last are late copies, not a restart
 
@@ -185,6 +192,8 @@ class Link:
         self.clock: Callable[[], float] = clock if callable(clock) else time.monotonic
         self._read_slice_s = math.inf if callable(clock) else self.options.read_slice_s
         self._flush: Callable[[], None] | None = getattr(port, "flush", None)
+        # the port loses no frame (SPEC 6.4: fewer keepalives); a board's port never says so
+        self.lossless = getattr(port, "lossless", False) is True
         self._decoder = P.FrameDecoder()
         self._queue: collections.deque = collections.deque()
         self._seq = 0
@@ -293,7 +302,7 @@ class Link:
         if self._handshaken:
             # Retries double as keepalives: a try never waits longer than the keepalive period,
             # so lost frames cannot leave the device without a valid frame past its watchdog.
-            timeout = min(timeout, self.keepalive_s)
+            timeout = min(timeout, self.retry_s)
         tries = 1 + (self.options.retries if retries is None else retries)
         frame = self._next_frame(msg)
         seq = self._seq_of_last
@@ -394,12 +403,26 @@ class Link:
     # ------------------------------------------------------------------ internals
     @property
     def keepalive_s(self) -> float:
+        """The longest gap between two frames to the device while the link waits: watchdog_ms / 8
+        (/ 2 over a lossless port), or LinkOptions.keepalive_s."""
         if self.options.keepalive_s is not None:
             return self.options.keepalive_s
+        per = KEEPALIVES_PER_WATCHDOG_LOSSLESS if self.lossless else KEEPALIVES_PER_WATCHDOG
+        return self._watchdog_s() / per
+
+    @property
+    def retry_s(self) -> float:
+        """The longest wait of one try of a request after the handshake: watchdog_ms / 8 (or
+        LinkOptions.keepalive_s), so 16 tries span two watchdog periods, lossless port or not."""
+        if self.options.keepalive_s is not None:
+            return self.options.keepalive_s
+        return self._watchdog_s() / KEEPALIVES_PER_WATCHDOG
+
+    def _watchdog_s(self) -> float:
         wd = self._watchdog_ms
         if wd is None and self.config is not None:
             wd = self.config.watchdog_ms
-        return (wd or 1000) / 1000.0 / KEEPALIVES_PER_WATCHDOG
+        return (wd or 1000) / 1000.0
 
     def _keepalive_due(self) -> float:
         if self.device_faster and self._ka_answered:

@@ -133,6 +133,44 @@ def test_the_link_feeds_the_watchdog_every_keepalive_period_whatever_the_deliver
     link.close()
 
 
+@pytest.mark.parametrize(
+    ("url", "lossless"),
+    [
+        ("sil://?seed=3&deliver=batch", True),
+        ("sil://?seed=3", True),
+        ("sil://?seed=3&drop=0.0001", False),
+        ("sil://?seed=3&silent_after=100", False),
+        ("sil://?seed=3&reset_at=100", False),
+    ],
+)
+def test_only_a_port_that_cannot_lose_a_frame_gets_a_keepalive_every_half_watchdog(url, lossless):
+    from flaplab.link import Link  # noqa: PLC0415
+
+    link = Link.open(url)
+    assert link.port.lossless is lossless and link.lossless is lossless
+    assert link.keepalive_s == pytest.approx(0.5 / (2 if lossless else 8))
+    assert link.retry_s == pytest.approx(0.5 / 8)  # a request's try: the same either way
+    link.close()
+
+
+def test_over_a_lossless_port_the_watchdog_still_fires_when_the_host_stops_talking():
+    from flaplab.link import Link  # noqa: PLC0415
+
+    link = Link.open("sil://?seed=4&deliver=batch")
+    assert link.lossless
+    link.request(trajectory(1, frequency_hz=0.5, recorded_periods=8))
+    link.request(P.Start())
+    link.pump(2.0)  # the link talks: keepalives every 250 ms keep it moving
+    assert P.State(link.request(P.GetStatus()).state) in P.MOVING_STATES
+    t0 = link.port.clock()
+    link.port.advance(0.6)  # the host says nothing for longer than watchdog_ms (500)
+    fault = link.wait_for(P.Fault, timeout_s=0.1)
+    assert fault.new_faults & (1 << P.FaultBit.WATCHDOG)
+    status = link.request(P.GetStatus())
+    assert status.faults & (1 << P.FaultBit.WATCHDOG) and link.port.clock() - t0 < 0.7
+    link.close()
+
+
 def test_the_watchdog_stops_the_trajectory_when_the_host_goes_silent():
     c = open_client("sil://?seed=1&silent_after=3.0")
     c.port.advance(0)

@@ -18,6 +18,10 @@ behind it instead of a USB cable. There is no wall clock in it (protocol/SPEC.md
   The device's own clock (`port.ticks`, uptime_ms in PONG and STATUS) is then behind
   `port.clock()` by the time it rested.
 
+`port.lossless` is true when no byte can be lost or altered on the way (the firmware core's SIL
+with none of drop, corrupt, delay, silent_after, reset_at): flaplab.link then sends its keepalive
+PINGs every watchdog_ms / 2 instead of / 8 (SPEC 6.4).
+
 `port.advance(seconds)` runs the device without reading, at rest or not (its output is kept for
 the next read). Bytes the device's 4 KiB receive buffer cannot take yet wait in the port (as USB
 holds them back) and none is ever dropped.
@@ -305,6 +309,10 @@ class SilPort(SerialBase):
     """A pyserial port whose far end is the SIL device (see the module docstring)."""
 
     is_open: bool  # SerialBase's (pyserial has no type hints)
+    #: the port loses no frame either way (the firmware core's SIL, no drop, corrupt, delay,
+    #: silent_after or reset_at): flaplab.link then keeps the watchdog fed with fewer PINGs
+    #: (SPEC 6.4)
+    lossless: bool = False
 
     def open(self) -> None:
         if self._port is None:
@@ -355,6 +363,12 @@ class SilPort(SerialBase):
         self.follows_host = isinstance(self.device, SilDevice)
         self._freeze = opts.rest == "freeze" and self.follows_host
         self._batch = opts.deliver == "batch"
+        self.lossless = (
+            self.follows_host
+            and not opts.faulty
+            and opts.silent_after is None
+            and opts.reset_at is None
+        )
         self._silent_lost = 0
         self._overflow = 0
         self._resets = 0
