@@ -6,13 +6,15 @@ included, times 1 +- U(0.3, 0.5); seeds no test or tuning used),
 simulated by the SIL (sil://?rig=truth.toml) with its sensor noise on (noise=1). For each rig and
 each seed (3 x 3):
 
-  identify   `flaplab identify` (8 excitation episodes) -> rig.toml; the identified theta / k_t
+  identify   `flaplab identify` (its default stop rule: 8-16 excitation episodes, until every
+             estimate's std is within 1.5 % of it) -> rig.toml; the identified theta / k_t
              against the truth's (flaplab_sim.identify.relative_errors) and its standard
              deviation (z = |error| / std); `--validate` on 2 held-out episodes -> effort NRMSE
              (below 10 Hz, flaplab.identify). All 9 identifications run first, before any
              training (`--identify-only` stops there: `make bench-twin-identify`)
   twin       `flaplab train EXP --twin rig.toml` for the budget; its rig episodes count after the
-             identification's episodes (IDENTIFY_EPISODES, 8)
+             identification's episodes (as many as that identification ran: its json's
+             "episodes")
   bo         BO on the rig alone, the same budget
   ac         the report's actor-critic (the experiment's own optimiser), the same budget
 
@@ -34,6 +36,7 @@ has reached the goal. Rewards are the recorded episode rewards (one noisy draw e
 build/twin.json:
     {"identify": {"param_rel_err_max", "param_rel_err": {name: max}, "effort_nrmse" (median),
                   "effort_nrmse_max", "episodes", "rig_device_s", "rig_wall_s" (medians),
+                  "episodes_max", "rig_device_s_max",
                   "coverage_2sigma": {name: fraction of cases with z <= 2},
                   "param_rel_std_median": {name: median std / truth}, "identifications"},
      "energy"|"ratio_2": {"rig_episodes_to_goal": {"twin", "bo", "ac"} (medians),
@@ -96,7 +99,6 @@ REFERENCE_SEARCHES = {
     "random": (CMAESConfig(), 300),
     "polish": (CMAESConfig(x0="centre", sigma0=0.01), 30),  # the centre itself (energy: no motion)
 }
-IDENTIFY_EPISODES = 8
 
 
 def rig_seeds(n: int, first: int = FIRST_RIG_SEED) -> list[int]:
@@ -162,9 +164,7 @@ def ensure_identified(rdir: Path, truth, truth_toml: Path, seed: int, summary_on
     if summary_only:
         return None
     t0 = time.process_time()
-    res = identify(
-        twin_url(truth_toml, seed=seed, noise=1.0), toml, episodes=IDENTIFY_EPISODES, seed=seed
-    )
+    res = identify(twin_url(truth_toml, seed=seed, noise=1.0), toml, seed=seed)
     fit_cpu_s = time.process_time() - t0
     val = validate(
         twin_url(truth_toml, seed=seed + 50, noise=1.0),
@@ -181,6 +181,7 @@ def ensure_identified(rdir: Path, truth, truth_toml: Path, seed: int, summary_on
         "rig": rdir.name,
         "seed": seed,
         "episodes": res.episodes,
+        "stop": res.stop,
         "rig_device_s": res.rig_device_s,
         "rig_wall_s": res.rig_wall_s,
         "identify_cpu_s": fit_cpu_s,
@@ -312,7 +313,7 @@ def main() -> int:
             log(
                 f"{rig_name} s{args.first_seed + s}: identified, max param error "
                 f"{100 * max(info['param_rel_err'].values()):.2f} %, effort NRMSE "
-                f"{100 * info['effort_nrmse']:.2f} %"
+                f"{100 * info['effort_nrmse']:.2f} %, {info['episodes']} episodes"
             )
     write()
     if args.identify_only:
@@ -371,7 +372,8 @@ def main() -> int:
                     best[key][rig_name] = max(best[key][rig_name], max(rew))
                     runs[key].setdefault(method, {})[f"{rig_name}-s{seed}"] = {
                         "rewards": rew,
-                        "offset": IDENTIFY_EPISODES if method == "twin" else 0,
+                        # the twin's rig episodes start after its identification's
+                        "offset": idents[(s, rig_name)]["episodes"] if method == "twin" else 0,
                         "rig": rig_name,
                         "wall_s": time.time() - t0,
                         "complete": done,
@@ -397,7 +399,9 @@ def summarise(ident, runs, best, refs, n_rigs, n_seeds, theta_names) -> dict:
             "effort_nrmse": float(np.median([i["effort_nrmse"] for i in ident])),
             "effort_nrmse_max": max(i["effort_nrmse"] for i in ident),
             "effort_nrmse_raw": float(np.median([i["effort_nrmse_raw"] for i in ident])),
-            "episodes": int(np.median([i["episodes"] for i in ident])),
+            "episodes": float(np.median([i["episodes"] for i in ident])),
+            "episodes_max": max(i["episodes"] for i in ident),
+            "rig_device_s_max": max(i["rig_device_s"] for i in ident),
             "rig_device_s": float(np.median([i["rig_device_s"] for i in ident])),
             "rig_wall_s": float(np.median([i["rig_wall_s"] for i in ident])),
             "identifications": len(ident),

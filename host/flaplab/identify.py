@@ -1,16 +1,20 @@
 """flaplab.identify: a digital twin of the user's own rig from its telemetry (issue 13).
 
-    fit = identify("/dev/ttyACM0", "rig.toml", episodes=8, seed=0)     # excitation + fit
+    fit = identify("/dev/ttyACM0", "rig.toml", seed=0)                  # excitation + fit
     report = validate("/dev/ttyACM0", "rig.toml", episodes=2)            # held-out replay
 
-Excitation (ExcitationOptions): `episodes` multisines, each the best of `candidates` random ones.
-A candidate is per axis a Fourier series of the fundamental `frequency_hz` (0.5 Hz), random phases
-(seeded by (seed, episode, candidate)), scaled so that rule 12's whole-period bound is exactly
-`q1_peak_deg` / `q2_peak_deg`: q1 on `harmonics` (8) harmonics with amplitudes n^-1 (a flat-ish
-spectrum up to 4 Hz: q1' up to ~18 rad/s, for the drag q1'|q1'|, and every speed below it, for
-viscous against Coulomb friction); q2 slow and large, 2 harmonics (n^-2) up to 80 deg around a
-random offset within +-5 deg (the servo is rate-limited: slow large swings of the pitch give the
-sin^2 q2 inertia and the |cos q2| of the drag, which sets the drag apart from the viscous term).
+Excitation (ExcitationOptions): multisines, each the best of `candidates` (48) random ones, as
+many episodes as the stop rule asks (StopRule: from 8 until every identifiable estimate's standard
+deviation is within 1.5 % of it, 16 at most; or exactly `episodes`). A candidate is per axis a
+Fourier series of the fundamental `frequency_hz` (0.5 Hz), random phases (seeded by (seed,
+episode, candidate)), scaled so that rule 12's whole-period bound is exactly `q1_peak_deg` /
+`q2_peak_deg`: q1 on 8, 7 or 6 harmonics in turn (`harmonics` down to `min_harmonics`) with
+amplitudes n^-1 (a flat-ish spectrum up to 3-4 Hz: q1' up to ~18 rad/s, for the drag q1'|q1'|,
+and every speed below it, for viscous against Coulomb friction; fewer harmonics reach more speed
+within the effort cap on a heavy rig, whose swing the cap cuts); q2 slow and large, 2 harmonics
+(n^-2) up to 88 deg around a random offset within +-2 deg (the servo is rate-limited: slow large
+swings of the pitch give the sin^2 q2 inertia and the |cos q2| of the drag, which sets the drag
+apart from the viscous term).
 Choice (`ExcitationOptions.choose`, a sequential design): each candidate's q1 swing is scaled
 down until the effort it needs, planned on the rig fitted from the episodes so far (the first
 episode: on the base rig, under a lower cap), stays within `effort_cap_fraction` of the device's
@@ -20,9 +24,10 @@ rule), the one after which the largest relative variance of a theta entry (plann
 flaplab_sim.identify.planned_regressor) is smallest. They are ordinary trajectories: checked by
 flaplab.action with the device's limits, then LOAD_TRAJECTORY'd, checked again by the firmware,
 run with the device's own controller (only the telemetry rate is raised: `telemetry_decimation`
-4, 1625 Hz at the 6.5 kHz loop; the fit cuts an episode where the device dropped samples),
-recorded for `recorded_periods` (8) periods: 8 episodes are 128 s of recording, ~150 s on the
-rig. A fault stops identification (nothing is cleared behind the user's back). The recorded
+8, 812 Hz at the 6.5 kHz loop; the fit cuts an episode where the device dropped samples),
+recorded for `recorded_periods` (8) periods: each episode is 16 s of recording, ~18 s on the
+rig (8 episodes ~144 s, 16 ~288 s). A fault stops identification (nothing is cleared behind the
+user's back). The recorded
 telemetry (q1, q1 ref, q2 command, u) is kept beside rig.toml (`<rig>.episodes.npz`) and fitted
 by flaplab_sim.identify (which says which parameters the signals identify and which are fixed).
 
@@ -82,6 +87,7 @@ class ExcitationOptions:
 
     frequency_hz: float = 0.5
     harmonics: int = 8
+    min_harmonics: int = 6
     amplitude_exponent: float = 1.0
     q1_peak_deg: float = 100.0
     q2_peak_deg: float = 88.0
@@ -90,13 +96,17 @@ class ExcitationOptions:
     telemetry_decimation: int = 8
     q2_harmonics: int = 2
     q2_amplitude_exponent: float = 2.0
-    candidates: int = 16
+    candidates: int = 48
     first_effort_cap_fraction: float = 0.75
     effort_cap_fraction: float = 0.85
 
     def __post_init__(self) -> None:
         if not 1 <= self.harmonics <= P.MAX_HARMONICS:
             raise FlaplabError(f"harmonics must be 1..{P.MAX_HARMONICS}, got {self.harmonics}")
+        if not 1 <= self.min_harmonics <= self.harmonics:
+            raise FlaplabError(
+                f"min_harmonics must be 1..harmonics ({self.harmonics}), got {self.min_harmonics}"
+            )
         if not (0 < self.q1_peak_deg < Q1_LIMIT_DEG and 0 < self.q2_peak_deg < Q2_LIMIT_DEG):
             raise FlaplabError(
                 f"excitation peaks must be inside the limits (q1 < {Q1_LIMIT_DEG:g} deg, "
@@ -178,7 +188,7 @@ class ExcitationOptions:
             c[1:] *= max(room, 0.0) / swing
             return c
 
-        q1 = axis(self.q1_peak_deg, 0.0, self.harmonics, self.amplitude_exponent)
+        q1 = axis(self.q1_peak_deg, 0.0, self.q1_harmonics_of(candidate), self.amplitude_exponent)
         q2 = axis(
             self.q2_peak_deg,
             rng.uniform(-self.q2_dc_deg, self.q2_dc_deg),
@@ -186,6 +196,12 @@ class ExcitationOptions:
             self.q2_amplitude_exponent,
         )
         return Trajectory(self.frequency_hz, q1, q2)
+
+    def q1_harmonics_of(self, candidate: int) -> int:
+        """The q1 harmonics of candidate `candidate`: harmonics, harmonics - 1, ...,
+        min_harmonics in turn (fewer harmonics: less effort for the inertia at a given speed,
+        so a heavy rig reaches higher speeds within the effort cap)."""
+        return self.harmonics - int(candidate) % (self.harmonics - self.min_harmonics + 1)
 
     def effort_caps_counts(self, effort_limit_counts: float) -> tuple[float, float]:
         """The planned-effort caps (first episode, later ones) for a device's effort limit."""
@@ -366,15 +382,63 @@ def save_episodes(path: Path, episodes) -> None:
     tmp.replace(path)
 
 
+@dataclass(frozen=True)
+class StopRule:
+    """When `identify` stops adding excitation episodes (without --episodes): after
+    `min_episodes`, as soon as every identifiable estimate's standard deviation is within
+    `target_rel_std` of its value (the fit after each episode: the one the next episode is
+    planned on), and at `max_episodes` at the latest. A rig whose small terms the signals carry
+    poorly (little drag, little friction) gets more episodes; the printed standard deviations
+    say how far the last one got. An estimate of about 0 (a rig without that term) never meets
+    a relative target: such a rig runs `max_episodes`."""
+
+    min_episodes: int = 8
+    max_episodes: int = 16
+    target_rel_std: float = 0.015
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.min_episodes <= self.max_episodes:
+            raise FlaplabError(
+                f"the stop rule needs 1 <= min_episodes <= max_episodes, got "
+                f"{self.min_episodes} and {self.max_episodes}"
+            )
+        if not self.target_rel_std > 0:
+            raise FlaplabError(f"target_rel_std must be > 0, got {self.target_rel_std}")
+
+    @staticmethod
+    def worst_rel_std(fit) -> tuple[str, float]:
+        """The identifiable estimate with the largest std / |value| and that ratio (inf for an
+        estimate of 0)."""
+        worst = ("", 0.0)
+        for name, v, s in zip(sid.THETA_NAMES, fit.theta, fit.theta_std, strict=True):
+            if name in fit.fixed:
+                continue
+            rel = math.inf if v == 0 else float(s / abs(v))
+            if not rel <= worst[1]:
+                worst = (name, rel)
+        return worst
+
+    def done(self, episodes: int, fit) -> bool:
+        if episodes >= self.max_episodes:
+            return True
+        if episodes < self.min_episodes or fit is None:
+            return False
+        return self.worst_rel_std(fit)[1] <= self.target_rel_std
+
+
 @dataclass
 class Identified:
-    """What `identify` did: the fit, where it wrote, the rig episodes and rig time it cost."""
+    """What `identify` did: the fit, where it wrote, the rig episodes and rig time it cost.
+    history: after each episode, the estimate with the largest relative std and that std
+    (None where the episodes so far could not be fitted); stop: why it stopped."""
 
     fit: Any  # flaplab_sim.identify.Fit
     out: Path
     episodes: int
     rig_device_s: float
     rig_wall_s: float
+    history: list[tuple[str, float] | None] = dataclasses.field(default_factory=list)
+    stop: str = ""
 
     def summary(self) -> dict[str, Any]:
         f = self.fit
@@ -383,6 +447,10 @@ class Identified:
             "episodes": self.episodes,
             "rig_device_s": self.rig_device_s,
             "rig_wall_s": self.rig_wall_s,
+            "stop": self.stop,
+            "worst_rel_std_per_episode": [
+                None if h is None else {"name": h[0], "rel_std": h[1]} for h in self.history
+            ],
             "samples": f.samples,
             "effort_rms_counts": f.effort_rms_counts,
             "fixed": list(f.fixed),
@@ -393,18 +461,22 @@ class Identified:
 def identify(
     url: str,
     out: str | Path,
-    episodes: int = 8,
+    episodes: int | None = None,
     seed: int = 0,
     options: ExcitationOptions = ExcitationOptions(),
     base=None,
     clear_faults: bool = False,
     log=None,
+    stop: StopRule = StopRule(),
 ) -> Identified:
     """Run the excitation on the rig at `url`, fit, write rig.toml to `out` (see the module
-    docstring). `base`: the RigParams holding the fixed values (default: flaplab_sim.rig's)."""
+    docstring). `episodes`: exactly that many; None: as many as `stop` asks for. `base`: the
+    RigParams holding the fixed values (default: flaplab_sim.rig's)."""
 
-    if episodes < 1:
-        raise FlaplabError("--episodes must be >= 1")
+    if episodes is not None:
+        if episodes < 1:
+            raise FlaplabError("--episodes must be >= 1")
+        stop = StopRule(min_episodes=episodes, max_episodes=episodes)
     out = Path(out)
     if not out.parent.is_dir():
         raise FlaplabError(f"--out {out}: the directory {out.parent} does not exist")
@@ -412,13 +484,15 @@ def identify(
     exp = options.experiment()
     t0 = time.perf_counter()
     session = _open_session(url, exp, clear_faults)
-    eps = []
+    eps: list[Any] = []
     try:
         controller = controller_of(session.config)
         first_cap, cap = options.effort_caps_counts(float(session.config.effort_limit_counts))
         information = np.zeros((len(sid.THETA_NAMES), len(sid.THETA_NAMES)))
         plan_rig = base
-        for k in range(episodes):
+        history: list[tuple[str, float] | None] = []
+        while True:
+            k = len(eps)
             # each episode planned on the rig fitted from the episodes so far (the first on the
             # base rig, with the lower effort cap): the most informative candidate that rig
             # can follow within the cap
@@ -426,24 +500,47 @@ def identify(
                 seed, k, information, plan_rig, first_cap if k == 0 else cap, controller
             )
             eps.append(_run(session, exp, traj))
-            if log:
-                log(f"identify: episode {k + 1}/{episodes} recorded ({eps[-1].device_s:.1f} s)")
             try:
-                plan_rig = sid.fit(_records(eps), base).params
+                so_far = sid.fit(_records(eps), base)
+                plan_rig = so_far.params
+                history.append(StopRule.worst_rel_std(so_far))
             except ValueError:
+                so_far = None
                 plan_rig = base  # too little excitation so far to fit: plan on the base rig
+                history.append(None)
+            if log:
+                worst = (
+                    ""
+                    if history[-1] is None
+                    else (f"; largest std {100 * history[-1][1]:.2g} % ({history[-1][0]})")
+                )
+                log(
+                    f"identify: episode {k + 1} (of {stop.min_episodes}-{stop.max_episodes}) "
+                    f"recorded ({eps[-1].device_s:.1f} s){worst}"
+                )
+            if stop.done(len(eps), so_far):
+                break
     finally:
         session.close()
+    if episodes is not None:
+        reason = f"the {episodes} episodes asked for"
+    elif history[-1] is not None and history[-1][1] <= stop.target_rel_std:
+        reason = f"every std within {100 * stop.target_rel_std:g} % of its estimate"
+    else:
+        reason = f"max_episodes ({stop.max_episodes})"
     wall = time.perf_counter() - t0
     save_episodes(episodes_path(out), eps)
     try:
         fit = sid.fit(_records(eps), base)
     except ValueError as exc:
         raise FlaplabError(f"identification failed: {exc}") from None
-    result = Identified(fit, out, len(eps), float(sum(e.device_s for e in eps)), wall)
+    result = Identified(
+        fit, out, len(eps), float(sum(e.device_s for e in eps)), wall, history, reason
+    )
     info = {
         "source": url,
         "episodes": len(eps),
+        "stop": reason,
         "seed": int(seed),
         "rig_device_s": result.rig_device_s,
         "fixed": list(fit.fixed) + list(sid.FIXED_FIELDS),

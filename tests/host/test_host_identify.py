@@ -115,3 +115,19 @@ def test_identify_refuses_zero_episodes_before_touching_the_rig(capsys, tmp_path
     assert exit_.value.code == 2
     assert "must be >= 1" in capsys.readouterr().err
     assert not (tmp_path / "x.toml").exists()
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [["--episodes", "2", "--max-episodes", "3"], ["--max-episodes", "0"]],
+)
+def test_identify_refuses_a_bad_episode_limit_before_touching_the_rig(extra, capsys, tmp_path):
+    out = tmp_path / "x.toml"
+    try:
+        code = main(["identify", "sil://?seed=1", "--out", str(out), *extra])
+    except SystemExit as exit_:  # argparse's own refusal
+        code = exit_.code
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert "--max-episodes" in err or "must be >= 1" in err
+    assert not out.exists() and not (tmp_path / "x.episodes.npz").exists()

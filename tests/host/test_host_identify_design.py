@@ -11,7 +11,13 @@ import numpy as np
 import pytest
 
 from flaplab.errors import FlaplabError
-from flaplab.identify import ExcitationOptions, identify, planned_regressor_of, twin_url
+from flaplab.identify import (
+    ExcitationOptions,
+    StopRule,
+    identify,
+    planned_regressor_of,
+    twin_url,
+)
 from flaplab_sim import identify as sid
 from flaplab_sim.rig import RigParams
 from flaplab_sim.rigfile import dump_rig
@@ -108,8 +114,90 @@ def test_an_effort_cap_no_candidate_can_meet_is_one_clear_error():
 
 @pytest.mark.parametrize(
     "field, value",
-    [("q2_harmonics", 0), ("candidates", 0), ("effort_cap_fraction", 1.5)],
+    [
+        ("q2_harmonics", 0),
+        ("candidates", 0),
+        ("effort_cap_fraction", 1.5),
+        ("min_harmonics", 0),
+        ("min_harmonics", 9),
+    ],
 )
 def test_bad_excitation_options_are_refused(field, value):
     with pytest.raises(FlaplabError):
         ExcitationOptions(**{field: value})
+
+
+def _fit_with_rel_std(rel_std, fixed=()):
+    theta = sid.design_theta(RigParams())
+    return sid.Fit(
+        theta=theta,
+        theta_std=np.abs(theta) * np.asarray(rel_std, dtype=np.float64),
+        params=RigParams(),
+        residual_rms_counts=1.0,
+        effort_rms_counts=10.0,
+        samples=1000,
+        fixed=tuple(fixed),
+    )
+
+
+def test_the_stop_rule_stops_once_every_identifiable_estimate_is_precise_enough():
+    rule = StopRule(min_episodes=3, max_episodes=6, target_rel_std=0.02)
+    precise = _fit_with_rel_std([0.001, 0.002, 0.001, 0.019, 0.01, 0.01])
+    drag_loose = _fit_with_rel_std([0.001, 0.002, 0.001, 0.03, 0.01, 0.01])
+    assert StopRule.worst_rel_std(drag_loose) == pytest.approx(
+        ("drag_torque_coefficient_nm_s2", 0.03)
+    )
+    assert not rule.done(2, precise)  # never before min_episodes
+    assert rule.done(3, precise)
+    assert not rule.done(5, drag_loose)  # the drag's std is still above the target
+    assert rule.done(6, drag_loose)  # max_episodes is the end whatever the std
+    assert not rule.done(4, None)  # the episodes so far could not be fitted
+    # a fixed entry (std 0 by construction) does not count; an estimate of 0 never meets it
+    coulomb_fixed = _fit_with_rel_std(
+        [0.001, 0.002, 0.001, 0.01, 0.01, 0.0], ["q1_coulomb_friction_nm"]
+    )
+    assert rule.done(3, coulomb_fixed)
+    zero = dataclasses.replace(precise, theta=np.r_[precise.theta[:5], 0.0])
+    assert StopRule.worst_rel_std(zero)[1] == float("inf") and not rule.done(5, zero)
+
+
+@pytest.mark.parametrize(
+    "kwargs", [{"min_episodes": 0}, {"min_episodes": 9, "max_episodes": 8}, {"target_rel_std": 0}]
+)
+def test_a_bad_stop_rule_is_refused(kwargs):
+    with pytest.raises(FlaplabError):
+        StopRule(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "rule, episodes, why",
+    [
+        (StopRule(min_episodes=1, max_episodes=3, target_rel_std=10.0), 1, "every std within"),
+        (StopRule(min_episodes=1, max_episodes=2, target_rel_std=1e-9), 2, "max_episodes"),
+    ],
+)
+def test_identify_without_an_episode_count_runs_what_the_stop_rule_asks(
+    rule, episodes, why, tmp_path
+):
+    truth = sid.perturbed_rig(RIG_SEED)
+    dump_rig(truth, tmp_path / "truth.toml")
+    url = twin_url(tmp_path / "truth.toml", seed=1, noise=0.0)
+    res = identify(url, tmp_path / "rig.toml", stop=rule)
+    assert res.episodes == episodes and why in res.stop
+    assert len(res.history) == episodes and res.history[-1] is not None
+    doc = __import__("tomllib").loads((tmp_path / "rig.toml").read_text())
+    assert doc["identification"]["episodes"] == episodes
+    assert why in doc["identification"]["stop"]
+    saved = np.load(tmp_path / "rig.episodes.npz")
+    assert {k.split("/")[0] for k in saved.files} == {f"{k:04d}" for k in range(episodes)}
+
+
+def test_the_candidates_take_turns_at_fewer_q1_harmonics():
+    options = ExcitationOptions(harmonics=8, min_harmonics=6)
+    for c, used in enumerate([8, 7, 6, 8, 7, 6]):
+        q1 = np.asarray(options.trajectory(3, 1, candidate=c).q1_coeffs_rad)
+        amp = np.hypot(q1[1::2], q1[2::2])
+        assert np.all(amp[:used] > 0) and np.all(amp[used:] == 0), (c, amp)
+    # min_harmonics = harmonics: every candidate on all of them, as before
+    q1 = np.asarray(ExcitationOptions(min_harmonics=8).trajectory(3, 1, candidate=1).q1_coeffs_rad)
+    assert np.all(np.hypot(q1[1::2], q1[2::2]) > 0)

@@ -1,6 +1,6 @@
 """flaplab identify PORT|URL: fit the rig model to this rig's telemetry, or validate a fit.
 
-    flaplab identify /dev/ttyACM0 --out rig.toml [--episodes 8] [--seed 0]
+    flaplab identify /dev/ttyACM0 --out rig.toml [--episodes N | --max-episodes 16] [--seed 0]
     flaplab identify /dev/ttyACM0 --validate rig.toml [--episodes 2] [--plot validate.png] [--json]
 
 See flaplab.identify (the excitation, the twin replay) and flaplab_sim.identify (the fit: what
@@ -14,7 +14,8 @@ import json
 import sys
 from pathlib import Path
 
-from ..identify import identify, validate
+from ..errors import FlaplabError
+from ..identify import StopRule, identify, validate
 from .argtypes import positive_int, seed
 
 HELP = (
@@ -33,7 +34,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--episodes",
         type=positive_int,
         default=None,
-        help="episodes (default 8 to identify, 2 to validate)",
+        help=(
+            "episodes (identify: exactly N; default: from 8 until every estimate's std is "
+            "within 1.5 %% of it, at most --max-episodes; validate: default 2)"
+        ),
+    )
+    p.add_argument(
+        "--max-episodes",
+        type=positive_int,
+        default=None,
+        help="identify without --episodes: stop at this many at the latest (default 16)",
     )
     p.add_argument("--seed", type=seed, default=0, help="seed of the excitation's phases")
     p.add_argument("--plot", metavar="PNG", help="validation plot (default: <rig>.validate.png)")
@@ -49,20 +59,30 @@ def _say(msg: str) -> None:
 
 def run(args: argparse.Namespace) -> int:
 
+    if args.max_episodes is not None and (args.episodes is not None or args.out is None):
+        raise FlaplabError("--max-episodes is for identify without --episodes")
     if args.out is not None:
+        rule = StopRule()
+        if args.max_episodes is not None:
+            rule = StopRule(
+                min_episodes=min(rule.min_episodes, args.max_episodes),
+                max_episodes=args.max_episodes,
+                target_rel_std=rule.target_rel_std,
+            )
         result = identify(
             args.port,
             args.out,
-            episodes=8 if args.episodes is None else args.episodes,
+            episodes=args.episodes,
             seed=args.seed,
             clear_faults=args.clear_faults,
             log=_say,
+            stop=rule,
         )
         f = result.fit
         print(
             f"identified {args.port} from {result.episodes} episodes "
-            f"({result.rig_device_s:.1f} s on the rig, {result.rig_wall_s:.1f} s wall) -> "
-            f"{args.out}"
+            f"({result.rig_device_s:.1f} s on the rig, {result.rig_wall_s:.1f} s wall; "
+            f"stopped at {result.stop}) -> {args.out}"
         )
         for name, e in f.table().items():
             fixed = " (fixed)" if e["std"] == 0 else ""
