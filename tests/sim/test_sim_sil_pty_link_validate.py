@@ -3,6 +3,7 @@ in process through flaplab.link (with faults), and the firmware's validator from
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import subprocess
@@ -54,6 +55,49 @@ def test_flaplab_sil_serves_a_whole_episode_to_a_plain_pyserial_client_on_a_pty(
         assert res is not None and res.status == P.ResultStatus.COMPLETE
         assert res.sample_count == 6500 and res.fault_bits == 0
         assert sum(isinstance(m, P.Telemetry) for m in c.inbox) == res.telemetry_sent == 100
+
+
+def test_flaplab_sil_timeline_records_the_devices_states_as_an_episode_runs(tmp_path):
+    timeline = tmp_path / "timeline.jsonl"
+    env = dict(os.environ, FLAPLAB_ROOT=str(ROOT))
+    cmd = [sys.executable, "-m", "flaplab.cli", "sil", "--seed", "2", "--speed", "4"]
+    proc = subprocess.Popen(
+        [*cmd, "--timeline", str(timeline)], stdout=subprocess.PIPE, text=True, env=env
+    )
+    try:
+        with serial.Serial(proc.stdout.readline().strip(), timeout=0.1) as s:
+            c = PlainClient(s, ping_every_s=0.03)
+            c.configure(**matched_config())
+            assert isinstance(c.request(trajectory(1)), P.Ack)
+            assert isinstance(c.request(P.Start()), P.Ack)
+            res = c.wait_for(lambda m: isinstance(m, P.EpisodeResult), 5.0)
+            assert res is not None and res.status == P.ResultStatus.COMPLETE
+            c.request(P.Stop())
+            c.wait_for(lambda m: False, 0.5)  # STOPPING blends to rest (0.25 s at 4x)
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    lines = [json.loads(line) for line in timeline.read_text().splitlines()]
+    states = [P.State(line["state"]).name for line in lines]
+    # faster than real time the SIL stands still in IDLE until START: its first tick is BLEND's
+    assert states == ["BLEND", "SETTLE", "RECORD", "HOLD", "STOPPING", "IDLE"]
+    assert all(line["faults"] == 0 for line in lines)
+    # BLEND to the end of RECORD: the episode's ticks on the device's clock; the wall's in order
+    ticks = res.episode_ticks / 6500.0
+    assert lines[3]["device_s"] - lines[0]["device_s"] == pytest.approx(ticks, abs=0.01)
+    assert [line["wall"] for line in lines] == sorted(line["wall"] for line in lines)
+
+
+def test_flaplab_sil_refuses_a_timeline_it_cannot_write(tmp_path):
+    env = dict(os.environ, FLAPLAB_ROOT=str(ROOT))
+    out = subprocess.run(
+        [sys.executable, "-m", "flaplab.cli", "sil", "--timeline", str(tmp_path / "no" / "t")],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+    )
+    assert out.returncode != 0 and "--timeline" in out.stderr and not out.stdout
 
 
 def _link(url):

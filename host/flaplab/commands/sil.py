@@ -90,6 +90,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="stop after S wall seconds (default: until Ctrl-C)",
     )
     parser.add_argument(
+        "--timeline",
+        default=None,
+        metavar="FILE",
+        help="write one JSON line per change of the device's state or faults (wall clock, "
+        "device time, q1) to FILE",
+    )
+    parser.add_argument(
         "--symlink",
         default=None,
         metavar="PATH",
@@ -133,9 +140,17 @@ def run(args: argparse.Namespace) -> int:
             load_rig(args.rig)  # a clear error before any pty exists
         except RigFileError as exc:
             raise FlaplabError(str(exc)) from None
+    timeline = None
+    if args.timeline is not None:
+        try:
+            timeline = open(args.timeline, "w", encoding="utf-8")  # noqa: SIM115 (closed below)
+        except OSError as exc:
+            raise FlaplabError(f"--timeline {args.timeline}: {exc.strerror}") from None
     try:
-        server = PtyServer(url, speed=pacing)
+        server = PtyServer(url, speed=pacing, timeline=timeline)
     except (ValueError, OSError) as exc:
+        if timeline is not None:
+            timeline.close()
         raise FlaplabError(f"cannot start the SIL ({url}): {exc}") from None
     made_link = False
     try:
@@ -159,4 +174,6 @@ def run(args: argparse.Namespace) -> int:
         if made_link and os.path.islink(link):
             os.unlink(link)
         server.close()
+        if timeline is not None:
+            timeline.close()
     return 0

@@ -24,11 +24,20 @@ is written back as it appears. How simulated time follows the wall (protocol/SPE
 Bytes the device cannot take yet (its 4 KiB receive buffer is full) are not read from the pty,
 so the tool's writes block as on USB: nothing is dropped. If the tool stops reading, device
 output beyond 64 KiB is dropped (and counted), as the board drops telemetry rather than block.
+
+`timeline` (a writable text file; `flaplab sil --timeline FILE`): one JSON line per change of
+the device's state or latched faults, as the device's last tick left them, with the wall clock
+(`time.time()`, so a host's own events line up with it), the device's time and q1:
+`{"wall": ..., "device_s": ..., "state": 4, "faults": 0, "q1_rad": ...}` (state and faults as
+on the wire, protocol/SPEC.md enum state and fault_bit), from the first tick on (faster than real
+time the SIL stands still in IDLE until a command gives it something to do). A change is seen
+after the step that made it (at real time ~1 ms later on an idle machine, at most 50 ms).
 """
 
 from __future__ import annotations
 
 import errno
+import json
 import os
 import select
 import time
@@ -47,7 +56,7 @@ _MAX_FROM_HOST = 4096  # bytes read from the pty at once (no more than the devic
 
 
 class PtyServer:
-    def __init__(self, url: str = "sil://", speed: float = 1.0) -> None:
+    def __init__(self, url: str = "sil://", speed: float = 1.0, timeline=None) -> None:
         if not (speed >= 0.0):
             raise ValueError(f"speed must be >= 0 (0: free-running), got {speed!r}")
         self.speed = float(speed)
@@ -66,6 +75,28 @@ class PtyServer:
         self._stop = False
         self._host_tick = 0  # device tick of the last bytes from the host
         self._host_wall = time.monotonic()
+        self.timeline = timeline
+        self._last_state: tuple[int, int] | None = None
+
+    def _trace(self) -> None:
+        """A timeline line if the device's state or faults changed (see the module docstring)."""
+        dev = self.port.device
+        if self.timeline is None or not isinstance(dev, SilDevice):
+            return
+        rec = dev.last()
+        key = (int(rec.state), int(rec.faults))
+        if key == self._last_state:
+            return
+        self._last_state = key
+        line = {
+            "wall": time.time(),
+            "device_s": dev.time_s,
+            "state": key[0],
+            "faults": key[1],
+            "q1_rad": round(float(rec.q1_meas_rad), 5),
+        }
+        self.timeline.write(json.dumps(line) + "\n")
+        self.timeline.flush()
 
     def stop(self) -> None:
         self._stop = True
@@ -137,6 +168,7 @@ class PtyServer:
             behind = sim0 + (now - wall0) * self.speed - self.port.clock()
             if behind > 0:
                 self.port.advance(min(behind, 0.05 * self.speed))
+                self._trace()
                 self._from_host(0.0)
             else:
                 self._from_host(min(_PACED_SLICE_S, -behind / self.speed))
@@ -179,4 +211,5 @@ class PtyServer:
                 step_s = ticks / rate
                 credit_s -= step_s
             port.advance(step_s, until_rest=True)
+            self._trace()
             self._to_host()
