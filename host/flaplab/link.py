@@ -160,6 +160,7 @@ _Hello = P.Hello
 _Pong = P.Pong
 _PING_TYPE = P.Ping.TYPE
 _PING_PAYLOAD = P.Ping._struct.pack  # its one field, token
+_Fault = P.Fault
 _decode_message = P.decode_message
 #: device messages of plain scalars by wire type: (frame bytes, unpack from the frame's bytes,
 #: from_values), the fast path of _feed (flaplab.protocol.decode_message decodes the rest)
@@ -205,6 +206,9 @@ class Link:
         self._ka_answered = True  # the last keepalive PING got its PONG
         self._ka_sample: tuple[float, int] | None = None  # (link clock, uptime_ms) of a PONG
         self.device_faster = False  # the device's clock runs faster than the link's
+        #: the link's clock when the last FAULT report arrived that latched the first fault of a
+        #: clear device (new_faults == faults): when its soft stop began (None: none seen)
+        self.fault_seen_at: float | None = None
         self._last_tx = self.clock()
         self._foreign: tuple[int, int, bytes] | None = None  # (version, type, payload) seen
         self._handshaken = False
@@ -561,6 +565,8 @@ class Link:
         if reboot and self._handshaken:
             c.reboots += 1
             self._check_hello(msg)
+        if type(msg) is _Fault and int(msg.new_faults) == int(msg.faults):
+            self.fault_seen_at = self.clock()
         queue = self._queue
         if len(queue) >= self.options.max_queued:
             queue.popleft()

@@ -129,6 +129,17 @@ LOAD_ATTEMPTS = 32
 #: the faults a host's silence (lost frames) causes; everything else is the motion's or the rig's
 LINK_FAULT_BITS = 1 << int(P.FaultBit.WATCHDOG)
 
+#: how long clear_faults keeps clearing a fault that latches again (its cause persists: the wing
+#: still swinging after its current was cut) before it says the cause is still present
+CLEAR_PATIENCE_S = 20.0
+#: the wing has come to rest when q1 (GET_DIAG) spans less than STILL_SPAN_RAD over
+#: STILL_WINDOW_S
+STILL_SPAN_RAD = 0.05
+STILL_WINDOW_S = 0.5
+#: past blend_s after a fault's report: its soft stop has ended (the report comes after the
+#: fault latched, so this only covers the STATUS round trip)
+REST_MARGIN_S = 0.02
+
 
 def link_fault_only(bits: int) -> bool:
     """True if `bits` holds faults and all of them are the link's (WATCHDOG)."""
@@ -265,6 +276,7 @@ class RigSession:
         #: counts the events that empty the device's queue (STOP, a fault, recovery, a restart):
         #: an episode queued behind a running one still runs only if it has not changed since
         self.queue_epoch = 0
+        self._cleared_at = -math.inf  # the link's clock at the last CLEAR_FAULTS
         self._held: list[Any] = []  # telemetry that arrived for a later (queued) episode
 
     # ---------------------------------------------------------------- session
@@ -383,31 +395,66 @@ class RigSession:
 
     def clear_faults(self, mask: int | None) -> None:
         """Clear latched faults (deliberately: callers pass what they decided to clear; None =
-        every fault latched now) and wait until the device is at rest."""
+        every fault latched now) and wait until the device is at rest (IDLE).
+
+        A fault soft-stops to rest over blend_s from when it latched, so the first CLEAR_FAULTS
+        goes out once that is over: blend_s after the link saw the fault's report (a host busy
+        meanwhile does not wait again), or after this call when it saw none. If a fault latches
+        again (its cause persists: the wing still swings after its current was cut and
+        RUNAWAY's velocity check fires in IDLE, or a soft stop's tracking error), the host lets
+        that soft stop end and waits until q1 is still (GET_DIAG) before it clears again, for up
+        to CLEAR_PATIENCE_S; only then is the cause still present (RigError)."""
         every = mask is None
         self._moving = False
         self.queue_epoch += 1
-        # a fault soft-stops to rest over blend_s: let that finish first, so the cause is gone
-        self.link.pump(self._blend_s() + 0.25)
-        for _attempt in range(4):
-            if every or mask is None:  # what is latched now: the fault and any its soft stop added
-                mask = int(self.link.request(P.GetStatus()).faults)
-            mask = int(mask) & 0xFFFFFFFF
-            self.link.request(P.ClearFaults(mask=mask))
-            self.cleared_faults |= mask
-            # STOPPING (the fault's soft stop still blending to rest) -> IDLE; FAULT: still latched
-            status = self._wait_state(AT_REST, timeout_s=self._blend_s() + 5.0)
+        blend = self._blend_s()
+        self._wait_soft_stop(blend)
+        deadline = self.link.clock() + CLEAR_PATIENCE_S
+        while True:
+            # every: what is latched now (the fault and any its soft stop added)
+            bits = int(self.link.request(P.GetStatus()).faults) if mask is None else int(mask)
+            bits &= 0xFFFFFFFF
+            self.link.request(P.ClearFaults(mask=bits))
+            self.cleared_faults |= bits
+            self._cleared_at = self.link.clock()
+            # STOPPING (the fault's soft stop still blending to rest) -> IDLE; FAULT: latched
+            status = self._wait_state(AT_REST, timeout_s=blend + 5.0)
             if status.state is P.State.IDLE:
                 self.link.drain()  # the FAULT reports of what was just cleared are dealt with
                 return
-            if not every and not status.faults & mask:
+            if not every and not status.faults & bits:
                 break  # other faults than the ones we were told to clear
-            # the cause persisted (e.g. the tracking error during the soft stop): let it settle
-            self.link.pump(self._blend_s() + 0.5)
+            if self.link.clock() >= deadline:
+                break
+            # the cause persisted: its soft stop ends and the wing comes to rest first
+            self._wait_soft_stop(blend)
+            self._wait_still(deadline)
         raise RigError(
             f"the device on {self.name} still reports {', '.join(fault_names(status.faults))} "
-            "after CLEAR_FAULTS (the cause is still present)"
+            f"after CLEAR_FAULTS (the cause is still present after {CLEAR_PATIENCE_S:g} s)"
         )
+
+    def _wait_soft_stop(self, blend_s: float) -> None:
+        """Until blend_s (+ REST_MARGIN_S) after the link saw the report of the latched fault
+        (one reported after the last clearing), else after now: its soft stop has ended."""
+        now = self.link.clock()
+        seen = getattr(self.link, "fault_seen_at", None)
+        since = seen if seen is not None and self._cleared_at < seen <= now else now
+        wait = since + blend_s + REST_MARGIN_S - now
+        if wait > 0:
+            self.link.pump(wait)
+
+    def _wait_still(self, deadline: float) -> None:
+        """Until q1 (GET_DIAG) spans less than STILL_SPAN_RAD over STILL_WINDOW_S (the wing no
+        longer swings), or the deadline."""
+        samples: list[tuple[float, float]] = []
+        while (now := self.link.clock()) < deadline:
+            q1 = float(self.link.request(P.GetDiag()).q1_rad)
+            samples = [(t, q) for t, q in samples if now - t <= STILL_WINDOW_S] + [(now, q1)]
+            qs = [q for _, q in samples]
+            if now - samples[0][0] >= STILL_WINDOW_S * 0.9 and max(qs) - min(qs) < STILL_SPAN_RAD:
+                return
+            self.link.pump(STILL_WINDOW_S / 10)
 
     def clear_faults_of_episode(self) -> None:
         """clear_faults(None) after an episode the motion faulted, retrying what the link

@@ -11,7 +11,11 @@ Injections: drop_result_of (ids whose unsolicited result is lost), fault_in (id 
 episode ends FAULTED), lose_reply_of_load (ids whose LOAD is executed but whose ACK the link
 "gives up" on: LinkTimeout after execution), nack_load (id -> NackCode name),
 watchdog_in_hold_after (ids after whose result the device, holding, latches WATCHDOG: a host
-busy too long between episodes), dead (every request times out: a link too bad to use).
+busy too long between episodes), dead (every request times out: a link too bad to use),
+swing_until (the wing swings until this time after its current was cut: GET_DIAG's q1 moves,
+and a CLEAR_FAULTS before then latches RUNAWAY again, as RUNAWAY's velocity check does in IDLE).
+fault_seen_at is the clock at the last fault report of a clear device, as flaplab.link keeps it;
+clear_times the clock at each CLEAR_FAULTS.
 """
 
 from __future__ import annotations
@@ -89,6 +93,9 @@ class FakeLink:
         self.lose_reply_of_load: set[int] = set()
         self.nack_load: dict[int, str] = {}
         self.watchdog_in_hold_after: set[int] = set()
+        self.swing_until: float | None = None
+        self.fault_seen_at: float | None = None
+        self.clear_times: list[float] = []
         self.dead = False
         self.counters = LinkCounters()
         self.closed = False
@@ -180,10 +187,38 @@ class FakeLink:
         return self._ack(msg)
 
     def _clear_faults(self, msg):
+        self.clear_times.append(self.t)
         self.faults &= ~msg.mask
         if not self.faults and self.state == "FAULT":
             self.state = "IDLE"
+            if self.swing_until is not None and self.t < self.swing_until:
+                self._latch(1 << P.FaultBit.RUNAWAY)  # the swing, with the current back
         return self._ack(msg)
+
+    def _latch(self, bits: int) -> None:
+        if not self.faults:
+            self.fault_seen_at = self.t
+        self.faults |= bits
+        self.out.append(
+            P.Fault(new_faults=bits, faults=self.faults, state=P.State.FAULT, detail_value=1.0)
+        )
+        self.state = "FAULT"
+
+    def _get_diag(self, msg):
+        swinging = self.swing_until is not None and self.t < self.swing_until
+        return P.Diag(
+            re_seq=0,
+            flags=0,
+            step_status=P.ResultStatus.COMPLETE,
+            tick_count=int(self.t * self.rate),
+            clock_us=int(self.t * 1e6),
+            encoder_diag=0,
+            reserved=0,
+            q1_rad=F32(0.8 * math.sin(2 * math.pi * self.t)) if swinging else 0.0,
+            step_ticks=0,
+            step_q1_start_rad=0.0,
+            step_q1_end_rad=0.0,
+        )
 
     def _stop(self, msg):
         self.queue.clear()
@@ -259,15 +294,7 @@ class FakeLink:
             self.t = end
             self.running = None
             if eid in self.fault_in:
-                self.faults |= 1 << self.fault_in[eid]
-                self.out.append(
-                    P.Fault(
-                        new_faults=1 << self.fault_in[eid],
-                        faults=self.faults,
-                        state=P.State.FAULT,
-                        detail_value=1.0,
-                    )
-                )
+                self._latch(1 << self.fault_in[eid])
                 self._post_result(eid, "FAULTED", traj)
                 self.queue.clear()
                 self.state = "FAULT"

@@ -116,6 +116,51 @@ def test_a_fault_ends_the_episode_with_its_name_and_the_next_start_is_refused():
     assert rig.run_episode(COS).status == "COMPLETE"
 
 
+def test_faults_are_cleared_once_the_soft_stop_is_over_counted_from_the_faults_report():
+    link, rig = attach()
+    link.fault_in[1] = 3  # TRACKING_LIMIT: the device soft-stops over blend_s (0.25 s here)
+    with pytest.raises(EpisodeFaulted):
+        rig.run_episode(COS)
+    t_fault = link.fault_seen_at
+    rig.clear_faults(None)  # at once: the soft stop is waited out first
+    assert link.clear_times[-1] >= t_fault + 0.25 and link.state == "IDLE"
+    link.fault_in[2] = 3
+    with pytest.raises(EpisodeFaulted):
+        rig.run_episode(COS)
+    t_fault = link.fault_seen_at
+    link.pump(2.0)  # a host busy meanwhile (an ask): the soft stop ended long ago
+    t_called = link.t
+    rig.clear_faults(None)
+    assert t_fault + 2.0 <= link.clear_times[-1] < t_called + 0.01 and link.state == "IDLE"
+    assert rig.run_episode(COS).status == "COMPLETE"
+
+
+def test_a_fault_the_swinging_wing_latches_again_is_cleared_once_q1_is_still():
+    link, rig = attach()
+    link.fault_in[1] = 3
+    with pytest.raises(EpisodeFaulted):
+        rig.run_episode(COS)
+    link.swing_until = link.t + 3.0  # the current was cut: the wing swings for 3 s
+    rig.clear_faults(None)
+    assert link.state == "IDLE" and link.faults == 0
+    assert len(link.clear_times) >= 2 and link.clear_times[-1] >= link.swing_until
+    assert "GET_DIAG" in link.commands
+    assert rig.run_episode(COS).status == "COMPLETE"
+
+
+def test_a_fault_whose_cause_stays_stops_the_run_with_its_name():
+    link, rig = attach()
+    link.fault_in[1] = 3
+    with pytest.raises(EpisodeFaulted):
+        rig.run_episode(COS)
+    link.swing_until = math.inf  # it never comes to rest
+    with pytest.raises(RigError, match="still reports RUNAWAY after CLEAR_FAULTS"):
+        rig.clear_faults(None)
+    with pytest.raises(RigError, match="RUNAWAY"):
+        rig.run_episode(COS)  # nothing starts while it is latched
+    assert link.executed == [1]
+
+
 def test_faults_latched_before_the_session_are_cleared_only_when_told():
     with pytest.raises(RigError, match="TRACKING_LIMIT.*--clear-faults"):
         attach(FakeLink(faults=1 << 3, state="FAULT"))
