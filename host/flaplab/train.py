@@ -898,6 +898,14 @@ def replay_episode(
         asked.tell(z_rec, float(rec["reward"]))
 
 
+def _warm_up(optimiser: Optimiser) -> None:
+    """Optimiser.warm_up on its thread: a failure here is the ask's to report, where it runs."""
+    try:
+        optimiser.warm_up()
+    except Exception:  # noqa: BLE001, S110 - the ask that needs it raises it in its place
+        pass
+
+
 def _stderr(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
@@ -922,6 +930,7 @@ def _loop(
     replays the same calls. `asked`: the replay's queue (what it left outstanding)."""
     asked = asked if asked is not None else AskQueue(optimiser)
     ask_ahead = ask_ahead and isinstance(evaluator, RigEvaluator)
+    warming = not ask_ahead  # the optimiser's warm-up started (only a run that asks ahead)
     rewards = run.rewards()
     best = float(np.max(rewards)) if len(rewards) else -math.inf
     bar = tqdm(
@@ -957,6 +966,14 @@ def _loop(
                         break
                     n_ahead += 1
                     behind = evaluator.chain(z_next, behind=behind)
+                if not warming and (begun.submitted or behind.submitted):
+                    # what the first model-based ask would load (BO: botorch), loaded while the
+                    # rig runs its first motion (not before it: the first asks and loads would
+                    # share the CPU with it)
+                    warming = True
+                    threading.Thread(
+                        target=_warm_up, args=(optimiser,), name="flaplab-warm-up", daemon=True
+                    ).start()
                 outcome = evaluator.finish(begun)
             else:
                 outcome = evaluator(z)

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from flaplab.action import ActionSpace, AxisSpec
 from flaplab.errors import FlaplabError
@@ -81,6 +82,17 @@ def test_bo_asked_ahead_proposes_new_points_inside_the_box_beside_the_pending_on
     a = np.array(asked)
     assert np.all(np.abs(a) <= 1.0)
     assert len({tuple(r) for r in a}) == len(a), "an ask ahead repeated the pending point"
+
+
+def test_bo_warmed_up_asks_exactly_what_it_asks_cold():
+    cold = _drive(REGISTRY["bo"][1](BOConfig(n_init=3), 4, seed=1, budget=7), _bowl, 7, depth=1)
+    warm = REGISTRY["bo"][1](BOConfig(n_init=3), 4, seed=1, budget=7)
+    rng = torch.random.get_rng_state()
+    np_rng = np.random.get_state()[1].copy()
+    warm.warm_up()  # what the run loop runs on a thread at the start of a run asking ahead
+    assert torch.equal(torch.random.get_rng_state(), rng)
+    assert np.array_equal(np.random.get_state()[1], np_rng)
+    assert np.array_equal(np.array(_drive(warm, _bowl, 7, depth=1)), np.array(cold))
 
 
 def test_an_optimiser_that_cannot_ask_ahead_is_refused_before_anything_is_made(tmp_path):

@@ -82,6 +82,13 @@ class Optimiser(abc.ABC):
         """Whether ask_ahead() may be called now (see the contract above)."""
         return False
 
+    def warm_up(self) -> None:
+        """Load now what a later ask needs the first time it runs (heavy imports), changing no
+        state and drawing no random number, so that cost is not paid by the ask itself. The run
+        loop of a run that asks ahead calls it on a thread at the start, while the rig runs its
+        first episodes; it may run at the same time as an ask. Default: nothing to load."""
+        return None
+
     def ask_ahead(self) -> np.ndarray:
         """The action after the outstanding one, before its reward is known."""
         raise NotImplementedError(f"{type(self).__name__} does not ask ahead")

@@ -367,6 +367,23 @@ class BayesOpt(Optimiser):
         self._ahead.append(np.clip(u, 0.0, 1.0))
         return np.clip(2.0 * self._ahead[-1] - 1.0, -1.0, 1.0)
 
+    def warm_up(self) -> None:
+        """The model's and the acquisition's imports (botorch, gpytorch, scipy.stats: seconds on
+        a loaded machine), which the first model-based ask would otherwise pay after the Sobol
+        start, while a real-time rig may wait for it."""
+        import botorch.acquisition.logei  # noqa: F401, PLC0415 (heavy; loaded only when used)
+        import botorch.fit  # noqa: F401, PLC0415 (heavy; loaded only when used)
+        import botorch.models  # noqa: F401, PLC0415 (heavy; loaded only when used)
+        import botorch.models.transforms.outcome  # noqa: F401, PLC0415 (heavy; loaded only when used)
+        import botorch.models.utils.gpytorch_modules  # noqa: F401, PLC0415 (heavy; loaded only when used)
+        import botorch.optim  # noqa: F401, PLC0415 (heavy; loaded only when used)
+        import botorch.sampling  # noqa: F401, PLC0415 (heavy; loaded only when used)
+        import gpytorch.constraints  # noqa: F401, PLC0415 (heavy; loaded only when used)
+        import gpytorch.likelihoods  # noqa: F401, PLC0415 (heavy; loaded only when used)
+        import gpytorch.mlls  # noqa: F401, PLC0415 (heavy; loaded only when used)
+        import gpytorch.priors  # noqa: F401, PLC0415 (heavy; loaded only when used)
+        import scipy.stats  # noqa: F401, PLC0415 (heavy; loaded only when used)
+
     def _prepare_model_step(self, n: int) -> dict[str, Any]:
         """The state changes of a model-based ask: fit, trust-region update, new centre."""
         fitted = self._fit()
