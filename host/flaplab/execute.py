@@ -97,8 +97,11 @@ def run_tasks(
     progress: bool = True,
     desc: str = "trials",
     say: Callable[[str], None] | None = None,
+    on_done: Callable[[int, Any], None] | None = None,
 ) -> list[Any]:
-    """Run every task; their results in task order. Failures: see the module docstring."""
+    """Run every task; their results in task order. Failures: see the module docstring.
+    on_done(i, result): called in this process as each task finishes (in the order they finish),
+    e.g. to write a summary after every trial; not for a failed task."""
     say = say or (lambda m: print(m, file=sys.stderr, flush=True))
     names = [t.name for t in tasks]
     if len(set(names)) != len(names):
@@ -113,10 +116,13 @@ def run_tasks(
                     results[i] = call_task(t.fn, t.args)
                 except FlaplabError as exc:
                     failures.append(Failure(t.name, str(exc)))
+                else:
+                    if on_done is not None:
+                        on_done(i, results[i])
                 bar.update(1)
                 bar.set_postfix(last=t.name, refresh=False)
         else:
-            _run_on_ray(tasks, backend, results, failures, bar)
+            _run_on_ray(tasks, backend, results, failures, bar, on_done)
     finally:
         bar.close()
     if failures:
@@ -128,7 +134,7 @@ def run_tasks(
     return results
 
 
-def _run_on_ray(tasks, backend: Backend, results, failures, bar) -> None:
+def _run_on_ray(tasks, backend: Backend, results, failures, bar, on_done=None) -> None:
     import ray  # noqa: PLC0415 (about a second, and only a Ray sweep needs it)
 
     started_here = not ray.is_initialized()
@@ -156,6 +162,8 @@ def _run_on_ray(tasks, backend: Backend, results, failures, bar) -> None:
                 i = pending.pop(ref)
                 try:
                     results[i] = ray.get(ref)
+                    if on_done is not None:
+                        on_done(i, results[i])
                 except ray.exceptions.RayTaskError as exc:
                     cause = exc.cause if isinstance(exc.cause, BaseException) else exc
                     message = (

@@ -368,10 +368,15 @@ class RunDir:
 
     # ---- episodes
     def append_episode(
-        self, record: dict[str, Any], telemetry: dict[str, np.ndarray] | None = None
+        self,
+        record: dict[str, Any],
+        telemetry: dict[str, np.ndarray] | None = None,
+        sync: bool = True,
     ) -> None:
         """Record one episode: its telemetry file first, then its line (the commit point),
-        flushed and fsync'ed before returning."""
+        flushed and fsync'ed before returning. sync=False: flushed only (a process that dies
+        keeps it; the next sync() makes it durable), for episodes that are cheap to run again
+        (the twin's: flaplab.twin)."""
         e = len(self.episodes)
         if record.get("episode") != e:
             raise FlaplabError(f"episode record {record.get('episode')!r} appended as episode {e}")
@@ -392,7 +397,8 @@ class RunDir:
             self._fh = open(self.path / EPISODES, "ab")
         self._fh.write(line.encode())
         self._fh.flush()
-        os.fsync(self._fh.fileno())
+        if sync:
+            os.fsync(self._fh.fileno())
         self.episodes.append(json.loads(line))
 
     def telemetry(self, episode: int) -> dict[str, np.ndarray] | None:
@@ -447,8 +453,14 @@ class RunDir:
         v.setdefault("sessions", []).append({**session, "libraries": library_versions()})
         atomic_write_json(p, v)
 
+    def sync(self) -> None:
+        """Make every episode appended so far durable (fsync; see append_episode's sync)."""
+        if self._fh is not None:
+            os.fsync(self._fh.fileno())
+
     def close(self) -> None:
         if self._fh is not None:
+            os.fsync(self._fh.fileno())
             self._fh.close()
             self._fh = None
 

@@ -845,9 +845,11 @@ class RigSession:
         self._moving = False
         self.queue_epoch += 1
 
-    def close(self) -> None:
+    def close(self, stop: bool = True) -> None:
+        """Stop to rest (when moving) and close the link. stop=False: close the link only, for
+        a SIL that is thrown away after this (a twin episode's fresh twin: flaplab.twin)."""
         try:
-            if self._moving:
+            if self._moving and stop:
                 self.stop()
         except Exception:  # noqa: BLE001 - closing must not mask the error that got us here
             pass

@@ -17,6 +17,7 @@ import pytest
 
 from flaplab import cli
 from flaplab.errors import FlaplabError
+from flaplab.execute import Backend, Task, run_tasks
 from flaplab.experiments import load_experiment
 from flaplab.runs import RunDir
 from flaplab.sweep import SweepSpec, parse_override, parse_seeds, resolve_field, trials
@@ -172,3 +173,22 @@ def test_a_sweep_directory_holding_another_run_is_refused(tmp_path):
     before = _digest(out / "square_fixed" / "random-s0")
     assert cli.main([*base, "--episodes", "6", "--no-progress"]) == 2
     assert _digest(out / "square_fixed" / "random-s0") == before
+
+
+def _square(x: int) -> int:
+    if x < 0:
+        raise FlaplabError(f"negative {x}")
+    return x * x
+
+
+def test_run_tasks_reports_each_finished_task_as_it_finishes_and_not_a_failed_one():
+    seen: list[tuple[int, int]] = []
+    tasks = [Task(f"t{x}", _square, (x,)) for x in (2, -1, 3)]
+    with pytest.raises(FlaplabError, match="1 of 3 trials failed"):
+        run_tasks(
+            tasks,
+            Backend("serial"),
+            progress=False,
+            on_done=lambda i, r: seen.append((i, r)),
+        )
+    assert seen == [(0, 4), (2, 9)]
