@@ -13,14 +13,26 @@ its identification episodes. Each twin episode runs on a fresh twin keyed by its
 
 The model (a GP on the rig-minus-twin residual, "transfer" in the multi-fidelity sense):
 
-    R_rig(z) = R_twin(z) + r(z),   r ~ GP (BoTorch SingleTaskGP, Matérn-5/2 ARD, learnt noise)
+    R_rig(z) = R_twin(z) + r(z),   r ~ GP (BoTorch SingleTaskGP: its default RBF ARD kernel with
+                                   the dimension-scaled lengthscale prior, learnt noise)
 
 fitted to the residuals of the rig episodes so far (with fewer than 3, r is a constant: their mean).
+Its hyperparameters are fitted by L-BFGS (at most `gp_fit_maxiter` iterations) warm-started
+from the previous rig episode's fit; every `gp_fresh_fit_every`-th fit also starts from the
+prior's mode and the better marginal likelihood wins. Torch runs on one thread for it (the
+matrices are tiny; threads only add synchronisation on a loaded machine). The warm start is in
+the optimiser's state, so a resumed run fits as the uninterrupted one did.
+
 The corrected objective R_twin(z) + mu_r(z) is searched on the twin by CMA-ES (pycma): a first
-search of at most `twin_init_episodes` from the centre of the box (restarting from the best point
-with half the step whenever cma stops; ending early after `twin_patience` episodes without a
-better value), then `twin_round_episodes` per round from the best corrected
-point. The rig episode goes to one of the `candidates` best twin points by corrected mean that
+search of at most `twin_init_episodes` from the centre of the box, then `twin_round_episodes`
+per round from the best corrected point. The first search restarts from the best point with
+half the step whenever cma's own criteria stop it, and with the full step at a stall
+(`twin_patience` episodes without a better value): the ratio's reward has plateaus a narrowing
+search stays on (on one rig the search used to end on one at 13.3 where the rig's best is 24.3);
+it ends at a stall after which `twin_stall_restarts` restart(s) in a row found nothing better
+(the energy's optimum, no motion at the centre: about 800 twin episodes), or at
+`twin_init_episodes` (the ratio: a search from the centre climbs for thousands of episodes).
+The rig episode goes to one of the `candidates` best twin points by corrected mean that
 the rig has not run yet: the one of highest expected improvement over the best rig reward so far
 under the residual GP (the first rig episode: the twin's best). A point the rig already ran is
 never sent again (the rig's reward noise is small: a repeat teaches almost nothing; the previous
@@ -42,8 +54,14 @@ Refit (`refit_every` N > 0): after every N rig episodes the twin is refitted fro
 rig episodes' telemetry together with the identification episodes beside rig.toml
 (flaplab_sim.identify.fit), written as <run>/twin/rig-<n>.toml, and later twin episodes run on it;
 the twin's values at the rig points are then re-evaluated (the residuals must refer to the new
-twin) and the twin search restarts from them. With refits the rig's telemetry is recorded at the
-identification rate (telemetry_decimation 13).
+twin) and a whole new search runs on the new twin (as the first search, from the best rig point
+by corrected mean), since the old twin's search points say nothing of the new one's optimum.
+With refits the rig's telemetry is recorded at the identification rate (telemetry_decimation 13).
+
+Storage: a twin episode's line is flushed when it is recorded and fsync'ed before the next rig
+episode (one fsync per twin episode was a tenth of its cost); one lost to a crash of the machine
+is simply run again on resume. A twin episode's fresh twin is closed without the soft stop to
+rest (it is thrown away).
 
 Resume: the twin episodes recorded in <run>/twin/ are served back in order (their actions must
 match, as for rig episodes), so a resumed run asks exactly the rig actions of the uninterrupted
@@ -87,8 +105,11 @@ class TwinConfig(OptimiserConfig):
     """Settings of the twin-assisted optimiser (see the module docstring)."""
 
     name: ClassVar[str] = "twin"
-    twin_init_episodes: int = 2000
+    twin_init_episodes: int = 6600
+    twin_starts: int = 3
+    twin_start_episodes: int = 1200
     twin_patience: int = 400
+    twin_stall_restarts: int = 1
     twin_round_episodes: int = 24
     max_rounds: int = 1
     sigma_init: float = 0.15
@@ -98,13 +119,29 @@ class TwinConfig(OptimiserConfig):
     refit_every: int = 0
     twin_noise: float = 1.0
     candidates: int = 32
+    gp_fit_maxiter: int = 60
+    gp_fresh_fit_every: int = 5
 
     def __post_init__(self) -> None:
-        for name in ("twin_init_episodes", "twin_round_episodes", "max_rounds", "candidates"):
+        for name in (
+            "twin_init_episodes",
+            "twin_starts",
+            "twin_start_episodes",
+            "twin_round_episodes",
+            "max_rounds",
+            "candidates",
+            "gp_fit_maxiter",
+        ):
             if getattr(self, name) < 1:
                 raise FlaplabError(f"{name} must be >= 1, got {getattr(self, name)!r}")
         if self.twin_patience < 0:
             raise FlaplabError(f"twin_patience must be >= 0, got {self.twin_patience!r}")
+        if self.twin_stall_restarts < 0:
+            raise FlaplabError(
+                f"twin_stall_restarts must be >= 0, got {self.twin_stall_restarts!r}"
+            )
+        if self.gp_fresh_fit_every < 0:
+            raise FlaplabError(f"gp_fresh_fit_every must be >= 0, got {self.gp_fresh_fit_every!r}")
         if self.refit_every < 0:
             raise FlaplabError(f"refit_every must be >= 0, got {self.refit_every!r}")
         if not (0 < self.sigma_init <= 1 and 0 < self.sigma_round <= 1):
@@ -179,7 +216,8 @@ class TwinRunner:
             reward = exp.punishment.reward(0.0)
             return reward, {"action": [float(v) for v in z], "twin_error": str(exc)}
         finally:
-            evaluator.close()
+            # this twin is thrown away: no soft stop to rest (a fifth of a twin episode)
+            evaluator.rig.close(stop=False)
 
     def reopen(self, toml: Path) -> None:
         """Later twin episodes run on the twin of `toml` (a refit)."""
@@ -206,8 +244,15 @@ class TwinRunner:
             "purpose": purpose,
             "twin": str(self.current_toml),
         }
-        self.run.append_episode(record)
+        # flushed, not fsync'ed one by one (5 ms each, a tenth of a twin episode): sync() makes
+        # them durable before every rig episode; one lost to a crash of the machine is run again
+        # on resume (it depends only on its action and index)
+        self.run.append_episode(record, sync=False)
         return reward
+
+    def sync(self) -> None:
+        """Make the twin episodes recorded so far durable (before each rig episode)."""
+        self.run.sync()
 
     def close(self) -> None:
         """Nothing stays open between twin episodes (each has its own twin)."""
@@ -232,6 +277,8 @@ class TwinAssisted(Optimiser):
         self._Tr = np.zeros(0)  # the twin's reward at each rig point (current twin)
         self._outstanding: tuple[np.ndarray, float] | None = None
         self._refits = 0
+        self._hyper: dict[str, np.ndarray] | None = None  # the residual GP's last fit
+        self._fresh_search = False  # a refitted twin not searched yet
         self.decisions: list[dict[str, Any]] = []
 
     # ---- wiring (flaplab.train) -----------------------------------------------------------------
@@ -250,7 +297,7 @@ class TwinAssisted(Optimiser):
 
     # ---- the residual model -----------------------------------------------------------------
     def _residual_model(self):
-        """(predict(Z) -> (mean, std)) of r = R_rig - R_twin."""
+        """(predict(Z) -> (mean, std)) of r = R_rig - R_twin (see the module docstring: the fit)."""
         r = self._Yr - self._Tr
         n = len(r)
         if n == 0:
@@ -265,20 +312,50 @@ class TwinAssisted(Optimiser):
         from botorch.models.transforms.outcome import Standardize  # noqa: PLC0415
         from gpytorch.mlls import ExactMarginalLogLikelihood  # noqa: PLC0415
 
+        from .optim.bo import _one_torch_thread  # noqa: PLC0415 (imports torch)
+
+        cfg = self.config
         X = torch.tensor((self._Zr + 1.0) / 2.0, dtype=torch.float64)
         Y = torch.tensor(r, dtype=torch.float64).unsqueeze(-1)
-        with torch.random.fork_rng(devices=[]), warnings.catch_warnings():
+        # warm start from the last fit's hyperparameters; every gp_fresh_fit_every-th fit also
+        # from the prior's mode (the better marginal likelihood wins), so a poor local optimum of
+        # the hyperparameters does not persist
+        starts: list[dict[str, np.ndarray] | None] = [self._hyper]
+        if self._hyper is None or (cfg.gp_fresh_fit_every and n % cfg.gp_fresh_fit_every == 0):
+            starts = [None] + ([self._hyper] if self._hyper is not None else [])
+        best, best_value = None, -math.inf
+        with _one_torch_thread(), torch.random.fork_rng(devices=[]), warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            torch.manual_seed(self.seed * 7919 + n)
-            model = SingleTaskGP(X, Y, outcome_transform=Standardize(m=1))
-            try:
-                fit_gpytorch_mll(ExactMarginalLogLikelihood(model.likelihood, model))
-            except Exception:  # noqa: BLE001 - an unfitted GP keeps its prior hyperparameters
-                pass
-        model.eval()
+            for k, init in enumerate(starts):
+                torch.manual_seed(self.seed * 7919 + n * 2 + k)
+                model = SingleTaskGP(X, Y, outcome_transform=Standardize(m=1))
+                if init is not None:
+                    with torch.no_grad():
+                        for name, p in model.named_parameters():
+                            p.copy_(torch.as_tensor(init[name], dtype=p.dtype).reshape(p.shape))
+                mll = ExactMarginalLogLikelihood(model.likelihood, model)
+                try:
+                    fit_gpytorch_mll(
+                        mll,
+                        optimizer_kwargs={"options": {"maxiter": cfg.gp_fit_maxiter}},
+                        max_attempts=1,
+                    )
+                except Exception:  # noqa: BLE001 - a failed fit keeps its initial values
+                    pass
+                model.train()
+                value = 0.0
+                if len(starts) > 1:
+                    with torch.no_grad():
+                        value = float(mll(model(*model.train_inputs), model.train_targets).sum())
+                if best is None or (math.isfinite(value) and value > best_value):
+                    best, best_value = model, value
+            assert best is not None  # starts is never empty
+            model = best
+            model.eval()
+            self._hyper = {name: p.detach().numpy().copy() for name, p in model.named_parameters()}
 
         def predict(Z: np.ndarray):
-            with torch.no_grad():
+            with _one_torch_thread(), torch.no_grad():
                 post = model.posterior(torch.tensor((Z + 1.0) / 2.0, dtype=torch.float64))
                 mean = post.mean.squeeze(-1).numpy()
                 std = post.variance.clamp_min(0).sqrt().squeeze(-1).numpy()
@@ -287,51 +364,52 @@ class TwinAssisted(Optimiser):
         return predict
 
     # ---- the twin search ------------------------------------------------------------------------
-    def _search(self, predict, episodes: int, sigma: float, round_: int, patience: int = 0) -> None:
-        """`episodes` twin episodes of CMA-ES on the corrected objective, from the best corrected
-        point so far (the first search: from the centre, which it evaluates too). When cma's own
-        termination criteria fire, it restarts from the best corrected point with half the step
-        (so a long first search keeps refining instead of asking a collapsed distribution).
-        patience > 0: it also ends once `patience` episodes in a row brought no better corrected
-        value than the best so far by 0.1 % of its magnitude (the energy's no-motion optimum is
-        the centre itself: searching 2,000 episodes around it teaches nothing)."""
+    def _best_point(self, predict) -> tuple[np.ndarray, float]:
+        """The twin point of the best corrected value, and that value."""
+        values = self._Yt + predict(self._Zt)[0]
+        k = int(np.argmax(values))
+        return self._Zt[k], float(values[k])
 
-        def best_point() -> np.ndarray:
-            mean, _ = predict(self._Zt)
-            return self._Zt[int(np.argmax(self._Yt + mean))]
+    def _search(self, predict, episodes: int, sigma: float, round_: int) -> None:
+        """A round: `episodes` twin episodes of CMA-ES on the corrected objective from the best
+        corrected point so far (restarting with half the step when cma's own criteria stop it)."""
+        x0, v0 = self._best_point(predict)
+        _CMASearch(self, predict, x0, v0, sigma, (round_, 0)).run(episodes)
 
-        x0 = best_point() if len(self._Yt) else np.zeros(self.dim)
-        done = 0
+    def _first_search(self, predict, key: int) -> None:
+        """The first search on a twin (module docstring): `twin_starts` independent CMA-ES
+        searches from the centre (or, on a refitted twin, from the best point), each for
+        `twin_start_episodes` or until its first stall; then the best of them goes on until the
+        stall rule ends it or the first search has run `twin_init_episodes` twin episodes."""
+        cfg = self.config
+        used = 0
         if len(self._Yt) == 0:  # the first search looks at its starting point too
-            self._twin(np.clip(np.asarray(x0, dtype=np.float64), -1.0, 1.0), "search")
-            done = 1
-        restart = 0
-        top, since = float(np.max(self._Yt + predict(self._Zt)[0])), 0
-        while done < episodes and not (patience and since >= patience):
-            seed = np.random.SeedSequence([self.seed, round_, restart]).generate_state(1)[0]
-            opts = {
-                "bounds": [-1.0, 1.0],
-                "seed": int(seed % 2**31) + 1,
-                "verbose": -9,
-                "popsize": max(6, 4 + int(3 * math.log(self.dim))),
-            }
-            es = cma.CMAEvolutionStrategy(np.clip(x0, -1, 1), sigma / 2**restart, opts)
-            while done < episodes and not es.stop() and not (patience and since >= patience):
-                X = es.ask()
-                X = [np.clip(np.asarray(x, dtype=np.float64), -1.0, 1.0) for x in X]
-                X = X[: episodes - done]
-                ys = np.array([self._twin(x, "search") for x in X])
-                done += len(X)
-                corr, _ = predict(np.array(X))
-                gen_best = float(np.max(ys + corr))
-                if not math.isfinite(top) or gen_best > top + 1e-3 * abs(top):
-                    top, since = gen_best, 0
-                else:
-                    since += len(X)
-                if len(X) == es.popsize:
-                    es.tell(X, list(-(ys + corr)))
-            restart = min(restart + 1, 6)
-            x0 = best_point()
+            self._twin(np.zeros(self.dim), "search")
+            used = 1
+        x0, v0 = self._best_point(predict)
+        starts = []
+        for k in range(cfg.twin_starts):
+            # each start measures its progress against its own best (a later start is not
+            # stalled by an earlier one's better value)
+            search = _CMASearch(
+                self,
+                predict,
+                x0,
+                v0,
+                cfg.sigma_init,
+                (key, k),
+                cfg.twin_patience,
+                cfg.twin_stall_restarts,
+            )
+            used += search.run(
+                min(cfg.twin_start_episodes, cfg.twin_init_episodes - used), pause_at_stall=True
+            )
+            starts.append(search)
+            if used >= cfg.twin_init_episodes:
+                break
+        best = max(starts, key=lambda s: s.top)
+        if used < cfg.twin_init_episodes:
+            best.run(cfg.twin_init_episodes - used)
 
     def ask(self) -> np.ndarray:
         if self._outstanding is not None:
@@ -344,14 +422,10 @@ class TwinAssisted(Optimiser):
             ):
                 self._do_refit(n_rig)
         predict = self._residual_model()
-        if len(self._Yt) == 0:
-            self._search(
-                predict,
-                self.config.twin_init_episodes,
-                self.config.sigma_init,
-                0,
-                self.config.twin_patience,
-            )
+        if len(self._Yt) == 0 or self._fresh_search:
+            # the first search (from the centre), or a refitted twin's (from the best rig point)
+            self._first_search(predict, 0 if len(self._Yt) == 0 else 10**6 + self._refits)
+            self._fresh_search = False
         decision: dict[str, Any] = {}
         k = -1
         for round_ in range(self.config.max_rounds):
@@ -370,6 +444,8 @@ class TwinAssisted(Optimiser):
             ):
                 break
         self.decisions.append(decision)
+        if self.runner is not None:
+            self.runner.sync()
         z = self._Zt[k].copy()
         self._outstanding = (z, float(self._Yt[k]))
         return z
@@ -427,6 +503,7 @@ class TwinAssisted(Optimiser):
         self._Zt = np.zeros((0, self.dim))
         self._Yt = np.zeros(0)
         self._Tr = np.array([self._twin(z, "refit") for z in self._Zr])
+        self._fresh_search = True  # a new twin: a whole search on it, not a round
 
     def tell(self, z: np.ndarray, reward: float) -> None:
         if self._outstanding is None:
@@ -456,6 +533,8 @@ class TwinAssisted(Optimiser):
             "Yr": self._Yr.copy(),
             "Tr": self._Tr.copy(),
             "refits": self._refits,
+            "fresh_search": self._fresh_search,
+            "hyper": None if self._hyper is None else {k: v.copy() for k, v in self._hyper.items()},
             "outstanding": None
             if self._outstanding is None
             else (self._outstanding[0].copy(), self._outstanding[1]),
@@ -471,8 +550,81 @@ class TwinAssisted(Optimiser):
         self._Yr = np.asarray(state["Yr"], dtype=np.float64).copy()
         self._Tr = np.asarray(state["Tr"], dtype=np.float64).copy()
         self._refits = int(state["refits"])
+        self._fresh_search = bool(state.get("fresh_search", False))
+        hyper = state.get("hyper")
+        self._hyper = None if hyper is None else {k: np.asarray(v).copy() for k, v in hyper.items()}
         out = state["outstanding"]
         self._outstanding = None if out is None else (np.asarray(out[0]).copy(), float(out[1]))
+
+
+class _CMASearch:
+    """One CMA-ES search of the corrected objective on the twin, run in pieces (run(n)).
+
+    From x0 with step sigma; when cma's own termination criteria fire it restarts from its best
+    point with half the step (so a long search keeps refining instead of asking a collapsed
+    distribution). patience > 0: a stall is `patience` episodes in a row that brought no better
+    corrected value than its best by 0.1 % of its magnitude; a stall restarts it from its best
+    point with the full step (a plateau is left by a wider search, not by a narrower one), and it
+    ends at a stall after which `stall_restarts` restarts in a row found nothing better. Seeds:
+    (the optimiser's seed, key, restart), so a search is a function of its key and its values."""
+
+    def __init__(self, owner, predict, x0, v0, sigma, key, patience=0, stall_restarts=0):
+        """x0: a twin point, v0 its corrected value (the search's best to begin with)."""
+        self.owner, self.predict, self.sigma, self.key = owner, predict, sigma, key
+        self.patience, self.stall_restarts = patience, stall_restarts
+        self.best_x = np.clip(np.asarray(x0, dtype=np.float64), -1.0, 1.0)
+        self.top = float(v0)
+        self.since, self.top_at_stall, self.fruitless = 0, -math.inf, 0
+        self.restart, self.halvings = 0, 0
+        self.es = None
+        self.ended = False
+
+    def _stalled(self) -> bool:
+        return bool(self.patience) and self.since >= self.patience
+
+    def run(self, n: int, pause_at_stall: bool = False) -> int:
+        """Up to n twin episodes (the last generation cut to fit); returns how many it ran.
+        pause_at_stall: return at a stall, before deciding on it (run again to go on)."""
+        done = 0
+        while done < n and not self.ended:
+            if self._stalled():
+                if pause_at_stall:
+                    break
+                self.fruitless = self.fruitless + 1 if self.top <= self.top_at_stall else 1
+                if self.fruitless > self.stall_restarts:
+                    self.ended = True
+                    break
+                self.top_at_stall, self.since, self.halvings = self.top, 0, 0
+                self.es, self.restart = None, self.restart + 1
+            if self.es is not None and self.es.stop():  # cma's own criteria: a narrower step
+                self.halvings = min(self.halvings + 1, 6)
+                self.es, self.restart = None, self.restart + 1
+            if self.es is None:
+                seed = np.random.SeedSequence(
+                    [self.owner.seed, *self.key, self.restart]
+                ).generate_state(1)[0]
+                opts = {
+                    "bounds": [-1.0, 1.0],
+                    "seed": int(seed % 2**31) + 1,
+                    "verbose": -9,
+                    "popsize": max(6, 4 + int(3 * math.log(self.owner.dim))),
+                }
+                self.es = cma.CMAEvolutionStrategy(self.best_x, self.sigma / 2**self.halvings, opts)
+            X = [np.clip(np.asarray(x, dtype=np.float64), -1.0, 1.0) for x in self.es.ask()]
+            X = X[: n - done]
+            ys = np.array([self.owner._twin(x, "search") for x in X])
+            done += len(X)
+            values = ys + self.predict(np.array(X))[0]
+            g = int(np.argmax(values))
+            if not math.isfinite(self.top) or values[g] > self.top + 1e-3 * abs(self.top):
+                self.top, self.best_x, self.since = float(values[g]), X[g], 0
+            else:
+                self.since += len(X)
+            if len(X) == self.es.popsize:
+                self.es.tell(X, list(-values))
+            else:  # a cut generation cannot be told: the next piece starts a new distribution
+                self.es, self.restart = None, self.restart + 1
+        return done
 
 
 # ------------------------------------------------------------------------------------------------

@@ -135,6 +135,9 @@ def test_refit_every_refits_the_twin_from_the_recorded_rig_episodes(small_twin, 
     refits = [t for t in twin if t["purpose"] == "refit"]
     assert len(refits) == 2  # the twin's value at each rig point so far, on the refitted twin
     assert all(t["twin"].endswith("rig-2.toml") for t in refits)
+    # a new twin gets a whole search (twin_init_episodes, 8), not only a round (4)
+    after = [t for t in twin if t["twin"].endswith("rig-2.toml") and t["purpose"] == "search"]
+    assert len(after) >= 8 + 4
     config = json.loads((run / "config.json").read_text())["experiment"]
     assert config["optimiser_config"]["refit_every"] == 2
     assert config["controller"]["telemetry_decimation"] == 13

@@ -28,6 +28,9 @@ class ToyTwin:
         self.calls.append((index, np.array(z), purpose))
         return twin_reward(np.asarray(z))
 
+    def sync(self) -> None:
+        """TwinRunner makes its records durable here; nothing to do for a toy."""
+
 
 def run(rig, episodes: int, seed: int = 0, **config):
     cfg = TwinConfig(
@@ -96,7 +99,8 @@ def test_the_first_twin_search_ends_once_it_stops_improving():
             super().__call__(index, z, purpose)
             return float(-np.sum(np.asarray(z) ** 2))
 
-    for patience, most in [(60, 200), (0, 2000)]:
+    # patience 60: 3 starts to their first stall, then the best one's restart: about 4 x 60
+    for patience, most in [(60, 300), (0, 2000)]:
         cfg = TwinConfig(twin_init_episodes=2000, twin_patience=patience, max_rounds=1)
         opt = TwinAssisted(cfg, dim=DIM, seed=1, budget=1)
         twin = CentreTwin()
@@ -104,6 +108,67 @@ def test_the_first_twin_search_ends_once_it_stops_improving():
         z = opt.ask()
         assert np.array_equal(z, np.zeros(DIM))
         assert len(twin.calls) <= most and (patience or len(twin.calls) == 2000)
+
+
+def test_a_stall_restarts_the_first_search_once_and_a_fruitless_restart_ends_it():
+    """twin_stall_restarts: a stall (patience episodes without a better value) restarts the
+    search with the full step; the search ends at a stall no restart got past."""
+
+    class CentreTwin(ToyTwin):
+        def __call__(self, index, z, purpose):
+            super().__call__(index, z, purpose)
+            return float(-np.sum(np.asarray(z) ** 2))
+
+    counts = {}
+    for restarts in (0, 1, 2):
+        cfg = TwinConfig(
+            twin_init_episodes=2000, twin_patience=60, twin_stall_restarts=restarts, max_rounds=1
+        )
+        opt = TwinAssisted(cfg, dim=DIM, seed=1, budget=1)
+        twin = CentreTwin()
+        opt.attach(twin)
+        assert np.array_equal(opt.ask(), np.zeros(DIM))  # the centre: nothing beats it
+        counts[restarts] = len(twin.calls)
+    # every restart on top is one more patience window (and at most a generation more)
+    for restarts in (1, 2):
+        assert 60 <= counts[restarts] - counts[restarts - 1] <= 60 + 12
+
+
+def test_a_restored_optimiser_asks_what_the_original_asks():
+    """Its state carries the residual GP's warm start, so a run resumed from a checkpoint (no
+    replay before it) goes on exactly as the uninterrupted run."""
+
+    class Indexed(ToyTwin):  # a restored optimiser continues the twin's numbering
+        def __init__(self, first: int = 0):
+            super().__init__()
+            self.first = first
+
+        def __call__(self, index, z, purpose):
+            assert index == self.first + len(self.calls)
+            self.calls.append((index, np.array(z), purpose))
+            return twin_reward(np.asarray(z))
+
+    def rig(z):
+        return twin_reward(z) - 2.0 * z[0]
+
+    cfg = TwinConfig(twin_init_episodes=150, twin_round_episodes=12, max_rounds=1)
+    whole = TwinAssisted(cfg, dim=DIM, seed=2, budget=6)
+    whole.attach(Indexed())
+    asked = []
+    for e in range(6):
+        z = whole.ask()
+        whole.tell(z, rig(z))
+        asked.append(z)
+        if e == 3:
+            state = whole.state_dict()
+    assert state["hyper"] is not None  # the GP was fitted (from the third rig episode on)
+    restored = TwinAssisted(cfg, dim=DIM, seed=2, budget=6)
+    restored.load_state_dict(state)
+    restored.attach(Indexed(first=state["twin_calls"]))
+    for e in range(4, 6):
+        z = restored.ask()
+        assert np.array_equal(z, asked[e])
+        restored.tell(z, rig(z))
 
 
 @pytest.mark.parametrize(
@@ -114,6 +179,9 @@ def test_the_first_twin_search_ends_once_it_stops_improving():
         ("twin_patience", -1),
         ("twin_noise", -1.0),
         ("refit_every", -1),
+        ("twin_stall_restarts", -1),
+        ("gp_fit_maxiter", 0),
+        ("gp_fresh_fit_every", -1),
     ],
 )
 def test_a_bad_twin_setting_is_one_clear_error(field, value):
