@@ -26,12 +26,25 @@ experiment's "reference_episodes" and one from a random point with restarts; run
 reused from --out) or of any episode any method ran on it, whichever is higher (twin.json gives
 both: "reference_best" and "best_known"). The reward's noise is small against the 5 % and 10 %
 of the goals (a ratio of ~12 repeats within ~0.1 %), so a best single draw is a fair best. A
-method's
-figure: the rig episodes (identification included for the twin) until the first episode whose
-reward reaches the goal; the median over rigs x seeds (null when fewer than half reach it within
-the budget). A run not finished (still running in another process, or the bench was stopped) is
-summarised as far as it got ("complete": false in per_run): it counts in the median only once it
-has reached the goal. Rewards are the recorded episode rewards (one noisy draw each, as on a rig).
+method's figure: the rig episodes (identification included for the twin) until the first episode
+whose reward reaches the goal; the median over rigs x seeds (null when fewer than half reach it
+within the budget). A run not finished (still running in another process, or the bench was
+stopped) is summarised as far as it got ("complete": false in per_run): it counts in the median
+only once it has reached the goal. Rewards are the recorded episode rewards (one noisy draw each,
+as on a rig).
+
+The refit figure (`--refit`, `make bench-twin-refit`): on each rig, first seed, ratio_2, the twin
+run from a deliberately poor first twin -- the placeholder rig, no identification at all (0
+identification episodes) -- without refits ("twin-poor") and with `--refit-every REFIT_EVERY`
+("twin-poor-refit10": the twin refitted from the rig episodes' own telemetry). In twin.json under
+ratio_2.refit (apart from the 3 x 3 medians).
+
+Processes: `--jobs N` (make: JOBS, 2) runs N runs at a time, each in its own process
+(flaplab.execute on Ray; every run is deterministic for its seed, so the figures do not depend on
+N): the identifications first, then every reference search and every (rig, seed, experiment,
+method) run, the longest first. A run's wall and CPU time (its process's) are in per_run
+("wall_s", "cpu_s", "twin_episodes"; from <run>/bench-unit.json, summed over the sessions that ran
+it).
 
 build/twin.json:
     {"identify": {"param_rel_err_max", "param_rel_err": {name: max}, "effort_nrmse" (median),
@@ -40,16 +53,18 @@ build/twin.json:
                   "coverage_2sigma": {name: fraction of cases with z <= 2},
                   "param_rel_std_median": {name: median std / truth}, "identifications"},
      "energy"|"ratio_2": {"rig_episodes_to_goal": {"twin", "bo", "ac"} (medians),
-                          "per_run": {...}, "best_known": {rig: r}, "goal": ..., "budget": ...},
-     "rigs", "seeds", "updated", "wall_s"}
+                          "per_run": {...}, "best_known": {rig: r}, "goal": ..., "budget": ...,
+                          ["refit": {"rig_episodes_to_goal": {"twin-poor", "twin-poor-refit10"},
+                                     "per_run": ...}]},
+     "rigs", "seeds", "jobs", "updated", "wall_s"}
 
-Written after every finished unit, so an interrupted bench leaves what it measured; running it
+Written after every finished run, so an interrupted bench leaves what it measured; running it
 again reuses every finished run in --out.
 
-    python bench/twin.py [--out DIR] [--result FILE] [--rigs 3] [--seeds 3] [--quick]
+    python bench/twin.py [--out DIR] [--result FILE] [--rigs 3] [--seeds 3] [--quick] [--jobs N]
                          [--only-seed K] [--only-rig K] [--only-experiment energy|ratio_2]
                          [--only-method twin,bo,ac]  (a part of it: another process)
-                         [--summary-only]
+                         [--summary-only] [--refit]
                          [--identify-only] [--first-rig-seed 9101] [--first-seed 100]
 (e.g. rigs and seeds the excitation was not tuned on: --identify-only --first-rig-seed 9200
 --rigs 6 --seeds 2 --first-seed 200)
@@ -62,16 +77,19 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from flaplab.errors import FlaplabError
+from flaplab.execute import Backend, Task, run_tasks
 from flaplab.experiments import load_experiment
 from flaplab.identify import identify, twin_url, validate
 from flaplab.optim.cmaes import CMAESConfig
 from flaplab.train import resume_run, start_run
 from flaplab_sim.identify import THETA_NAMES, perturbed_rig, relative_errors, theta_counts_of
+from flaplab_sim.rig import RigParams
 from flaplab_sim.rigfile import dump_rig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -99,6 +117,14 @@ REFERENCE_SEARCHES = {
     "random": (CMAESConfig(), 300),
     "polish": (CMAESConfig(x0="centre", sigma0=0.01), 30),  # the centre itself (energy: no motion)
 }
+#: The refit figure (--refit): a deliberately poor first twin -- the placeholder rig, no
+#: identification -- trained with and without --refit-every REFIT_EVERY (first seed of each rig).
+POOR_TWIN = "placeholder.toml"
+REFIT_EVERY = 10
+REFIT_EXPERIMENTS = ("ratio_2",)
+#: Rough cost of a run per episode (only to start the longest first: --jobs).
+COST = {"energy": 1.0, "ratio_2": 1.5}
+METHOD_COST = {"twin": 60.0, "bo": 5.0, "ac": 1.0}
 
 
 def rig_seeds(n: int, first: int = FIRST_RIG_SEED) -> list[int]:
@@ -128,9 +154,13 @@ def complete(run: Path) -> bool:
         return False
 
 
+def finished(run: Path, budget: int) -> bool:
+    return complete(run) and len(rewards_of(run)) >= budget
+
+
 def ensure_run(run: Path, make, budget: int) -> list[float]:
     """The rewards of a finished run: reused, resumed or started."""
-    if complete(run) and len(rewards_of(run)) >= budget:
+    if finished(run, budget):
         return rewards_of(run)
     if (run / "config.json").is_file():
         resume_run(run, episodes=budget, progress=False, log=log)
@@ -154,11 +184,15 @@ def median_or_null(values: list[int | None]) -> float | None:
     return None if math.isinf(m) else m
 
 
+def identified_toml(rdir: Path, seed: int) -> Path:
+    return Path(rdir) / f"identified-s{seed}.toml"
+
+
 def ensure_identified(rdir: Path, truth, truth_toml: Path, seed: int, summary_only: bool):
     """One identification of a rig (reused from rdir when done): `flaplab identify` on its SIL
     with sensor noise, `--validate` on 2 held-out episodes; errors, std and z per theta entry."""
-    toml = rdir / f"identified-s{seed}.toml"
-    ifile = rdir / f"identified-s{seed}.json"
+    toml = identified_toml(rdir, seed)
+    ifile = toml.with_suffix(".json")
     if ifile.is_file():
         return json.loads(ifile.read_text())
     if summary_only:
@@ -198,32 +232,100 @@ def ensure_identified(rdir: Path, truth, truth_toml: Path, seed: int, summary_on
     return info
 
 
-def reference_best(rdir: Path, key: str, exp, episodes: int) -> float:
-    """The best reward of the reference searches on one rig (REFERENCE_SEARCHES), run once and
-    reused from their run directories (a finished one is never run again). A reference search
-    the SIL stops early (a fault it cannot clear) still counts with the episodes it recorded."""
-    top = -math.inf
-    for name, (config, cap) in REFERENCE_SEARCHES.items():
-        n = episodes if cap is None else min(cap, episodes)
-        run = rdir / f"{key}-ref-{name}"
-        ref_exp = exp.with_optimiser("cmaes", config)
-        try:
-            r = ensure_run(
+def reference_unit(rdir: str, key: str, truth_toml: str, name: str, episodes: int) -> list[float]:
+    """One reference search on one rig (REFERENCE_SEARCHES), run once and reused from its run
+    directory (a finished one is never run again). One the SIL stops early (a fault it cannot
+    clear) still counts with the episodes it recorded."""
+    config, cap = REFERENCE_SEARCHES[name]
+    n = episodes if cap is None else min(cap, episodes)
+    run = Path(rdir) / f"{key}-ref-{name}"
+    exp = experiment_on(key, truth_toml).with_optimiser("cmaes", config)
+    try:
+        r = timed(
+            run,
+            lambda: ensure_run(
                 run,
-                lambda p, e=ref_exp, n=n: start_run(
-                    e, rig="sil", episodes=n, seed=1, run_dir=p, progress=False
-                ),
+                lambda p: start_run(exp, rig="sil", episodes=n, seed=1, run_dir=p, progress=False),
                 n,
+            ),
+        )
+    except FlaplabError as exc:
+        r = rewards_of(run)
+        log(f"{Path(rdir).name} {key}: reference {name} stopped at {len(r)} episodes ({exc})")
+    if r:
+        log(f"{Path(rdir).name} {key}: reference {name} best {max(r):.4g} over {len(r)} episodes")
+    return r
+
+
+def experiment_on(key: str, truth_toml: str | Path):
+    """The experiment `key` on the SIL of one rig (its sensor noise on)."""
+    return load_experiment(EXPERIMENTS[key]["file"]).replace(
+        sil_options=f"noise=1&rig={truth_toml}"
+    )
+
+
+def method_unit(
+    run: str,
+    key: str,
+    truth_toml: str,
+    method: str,
+    seed: int,
+    budget: int,
+    twin_toml: str | None = None,
+    refit_every: int | None = None,
+) -> list[float]:
+    """One training run (reused, resumed or started): the rewards of its rig episodes."""
+    exp = experiment_on(key, truth_toml)
+    if method == "bo":
+        exp = exp.with_optimiser("bo")
+
+    def make(p: Path) -> Path:
+        return start_run(
+            exp,
+            rig="sil",
+            episodes=budget,
+            seed=seed,
+            run_dir=p,
+            progress=False,
+            twin=twin_toml,
+            refit_every=refit_every,
+        )
+
+    return timed(Path(run), lambda: ensure_run(Path(run), make, budget))
+
+
+UNIT_TIMES = "bench-unit.json"
+
+
+def timed(run: Path, fn: Callable[[], list[float]]) -> list[float]:
+    """fn() (a run reused, resumed or started), its wall and CPU time added to run/UNIT_TIMES
+    (this process's CPU: a run is one process; summed over the sessions that ran it)."""
+    before = json.loads((run / UNIT_TIMES).read_text()) if (run / UNIT_TIMES).is_file() else {}
+    w0, c0 = time.time(), time.process_time()
+    out = fn()
+    if run.is_dir():
+        (run / UNIT_TIMES).write_text(
+            json.dumps(
+                {
+                    "wall_s": before.get("wall_s", 0.0) + time.time() - w0,
+                    "cpu_s": before.get("cpu_s", 0.0) + time.process_time() - c0,
+                }
             )
-        except FlaplabError as exc:
-            r = rewards_of(run)
-            log(f"{rdir.name} {key}: reference {name} stopped at {len(r)} episodes ({exc})")
-        if r:
-            top = max(top, max(r))
-            log(f"{rdir.name} {key}: reference {name} best {max(r):.4g} over {len(r)} episodes")
-    if not math.isfinite(top):
-        raise SystemExit(f"{rdir.name} {key}: no reference episode recorded")
-    return top
+        )
+    return out
+
+
+def unit_info(run: Path) -> dict:
+    """What bench-twin knows of a run's cost: wall / CPU seconds, twin episodes."""
+    info = json.loads((run / UNIT_TIMES).read_text()) if (run / UNIT_TIMES).is_file() else {}
+    twin = run / "twin" / "episodes" / "episodes.jsonl"
+    if twin.is_file():
+        info["twin_episodes"] = sum(1 for line in twin.read_text().splitlines() if line.strip())
+    return info
+
+
+def identify_unit(rdir: str, truth_toml: str, rig_seed: int, seed: int) -> dict:
+    return ensure_identified(Path(rdir), perturbed_rig(rig_seed), Path(truth_toml), seed, False)
 
 
 def main() -> int:
@@ -264,7 +366,18 @@ def main() -> int:
         action="store_true",
         help="start nothing: summarise the units already finished in --out",
     )
+    ap.add_argument(
+        "--jobs", type=int, default=1, help="runs at a time, each in its own process (Ray)"
+    )
+    ap.add_argument(
+        "--refit",
+        action="store_true",
+        help=f"also the refit figure: a poor first twin (the placeholder rig, no identification) "
+        f"with and without --refit-every {REFIT_EVERY}, first seed, {', '.join(REFIT_EXPERIMENTS)}",
+    )
     args = ap.parse_args()
+    if args.jobs < 1:
+        ap.error("--jobs must be >= 1")
     only_methods = set((args.only_method or "twin,bo,ac").split(","))
     if not only_methods <= {"twin", "bo", "ac"}:
         ap.error(f"--only-method: twin, bo or ac, got {args.only_method!r}")
@@ -275,11 +388,13 @@ def main() -> int:
     t_start = time.time()
     ident: list[dict] = []
     runs: dict[str, dict[str, dict]] = {k: {} for k in EXPERIMENTS}
-    best: dict[str, dict[str, float]] = {k: {} for k in EXPERIMENTS}
-    refs: dict[str, dict[str, float]] = {k: {} for k in EXPERIMENTS}
+    # the best reward of each reference search on each rig: refs_runs[key][rig][search]
+    refs_runs: dict[str, dict[str, dict[str, float]]] = {k: {} for k in EXPERIMENTS}
 
     def write() -> None:
-        result = summarise(ident, runs, best, refs, n_rigs, n_seeds, THETA_NAMES)
+        refs = {k: {g: max(v.values()) for g, v in r.items() if v} for k, r in refs_runs.items()}
+        result = summarise(ident, runs, refs, n_rigs, n_seeds, THETA_NAMES)
+        result["jobs"] = args.jobs
         result["wall_s"] = time.time() - t_start
         result["out_dir"] = str(out)
         Path(args.result).parent.mkdir(parents=True, exist_ok=True)
@@ -292,100 +407,167 @@ def main() -> int:
         rig_name = f"rig{rig_seed}"
         rdir = out / rig_name
         rdir.mkdir(exist_ok=True)
-        truth = perturbed_rig(rig_seed)
         truth_toml = rdir / "truth.toml"
-        dump_rig(truth, truth_toml)
-        rigs[rig_name] = (rdir, truth, truth_toml)
+        dump_rig(perturbed_rig(rig_seed), truth_toml)
+        rigs[rig_name] = (rdir, rig_seed, truth_toml)
+    backend = Backend("serial") if args.jobs <= 1 else Backend("ray", num_cpus=args.jobs)
+
+    def run(tasks: list[Task], on_done, desc: str) -> None:
+        try:
+            run_tasks(tasks, backend, progress=False, desc=desc, say=log, on_done=on_done)
+        except FlaplabError as exc:
+            log(f"{desc}: {exc}")
+
     # identification first, every rig x seed (a few seconds each): a bench stopped during the
     # long training runs still has all of them (it used to identify a rig just before training
     # on it, so a session that ended in the training left 2 of 9 unidentified)
     seeds = range(n_seeds) if args.only_seed is None else [args.only_seed]
     idents: dict[tuple[int, str], dict] = {}
+    id_tasks: list[Task] = []
+    id_keys: list[tuple[int, str]] = []
     for s in seeds:
-        for rig_name, (rdir, truth, truth_toml) in rigs.items():
-            info = ensure_identified(
-                rdir, truth, truth_toml, args.first_seed + s, args.summary_only
-            )
-            if info is None:
+        for rig_name, (rdir, rig_seed, truth_toml) in rigs.items():
+            seed = args.first_seed + s
+            if args.summary_only or identified_toml(rdir, seed).with_suffix(".json").is_file():
+                info = ensure_identified(rdir, None, truth_toml, seed, True)
+                if info is not None:
+                    idents[(s, rig_name)] = info
                 continue
-            idents[(s, rig_name)] = info
-            ident.append(info)
-            log(
-                f"{rig_name} s{args.first_seed + s}: identified, max param error "
-                f"{100 * max(info['param_rel_err'].values()):.2f} %, effort NRMSE "
-                f"{100 * info['effort_nrmse']:.2f} %, {info['episodes']} episodes"
+            id_keys.append((s, rig_name))
+            id_tasks.append(
+                Task(
+                    f"identify-{rig_name}-s{seed}",
+                    identify_unit,
+                    (str(rdir), str(truth_toml), rig_seed, seed),
+                )
             )
+
+    def identified(i: int, info: dict) -> None:
+        idents[id_keys[i]] = info
+
+    run(id_tasks, identified, "identify")
+    for (s, rig_name), info in sorted(idents.items()):
+        ident.append(info)
+        log(
+            f"{rig_name} s{args.first_seed + s}: identified ({info['episodes']} episodes), max "
+            f"param error {100 * max(info['param_rel_err'].values()):.2f} %, effort NRMSE "
+            f"{100 * info['effort_nrmse']:.2f} %"
+        )
     write()
     if args.identify_only:
         print(Path(args.result).read_text())
         return 0
-    # the best known reward on each rig: the reference searches on its SIL (run once, reused)
-    for rig_name, (rdir, _truth, truth_toml) in rigs.items():
+
+    # every run is one task: the reference searches of each rig (the best known reward on it,
+    # run once and reused) and each (rig, seed, experiment, method), the longest first
+    tasks: list[tuple[float, Task, Callable[[list[float]], None]]] = []
+    for rig_name, (rdir, _rig_seed, truth_toml) in rigs.items():
         for key, spec in EXPERIMENTS.items():
-            base = load_experiment(spec["file"])
-            exp = base.replace(sil_options=f"noise=1&rig={truth_toml}")
+            if args.only_experiment not in (None, key):
+                continue
             n_ref = 60 if args.quick else spec["reference_episodes"]
-            refs[key][rig_name] = reference_best(rdir, key, exp, n_ref)
-            best[key][rig_name] = refs[key][rig_name]
-    # seeds outside, rigs inside: an interrupted bench has every rig at its first seeds
+            for name, (_config, cap) in REFERENCE_SEARCHES.items():
+                n = n_ref if cap is None else min(cap, n_ref)
+                refs_runs[key].setdefault(rig_name, {})
+
+                def ref_done(rew, key=key, rig_name=rig_name, name=name) -> None:
+                    if rew:
+                        refs_runs[key][rig_name][name] = max(rew)
+
+                if args.summary_only or finished(rdir / f"{key}-ref-{name}", n):
+                    ref_done(rewards_of(rdir / f"{key}-ref-{name}"))
+                    continue
+                task = Task(
+                    f"{rig_name}-{key}-ref-{name}",
+                    reference_unit,
+                    (str(rdir), key, str(truth_toml), name, n),
+                )
+                tasks.append((n * COST[key], task, ref_done))
     for s in seeds:
-        for rig_name, (rdir, _truth, truth_toml) in rigs.items():
-            seed = args.first_seed + s
-            toml = rdir / f"identified-s{seed}.toml"
+        seed = args.first_seed + s
+        for rig_name, (rdir, _rig_seed, truth_toml) in rigs.items():
             if (s, rig_name) not in idents:
                 continue
             for key, spec in EXPERIMENTS.items():
                 if args.only_experiment not in (None, key):
                     continue
                 budget = 10 if args.quick else spec["budget"]
-                base = load_experiment(spec["file"])
-                exp = base.replace(sil_options=f"noise=1&rig={truth_toml}")
-                bo_exp = exp.with_optimiser("bo")
-                methods = {
-                    "twin": lambda p, e=exp, b=budget, t=toml, sd=seed: start_run(
-                        e, rig="sil", episodes=b, seed=sd, run_dir=p, progress=False, twin=t
-                    ),
-                    "bo": lambda p, e=bo_exp, b=budget, sd=seed: start_run(
-                        e, rig="sil", episodes=b, seed=sd, run_dir=p, progress=False
-                    ),
-                    "ac": lambda p, e=exp, b=budget, sd=seed: start_run(
-                        e, rig="sil", episodes=b, seed=sd, run_dir=p, progress=False
-                    ),
-                }
-                for method, make in methods.items():
-                    run = rdir / f"{key}-{method}-s{seed}"
-                    t0 = time.time()
-                    done = complete(run)
-                    if (args.summary_only or method not in only_methods) and not done:
+                variants = [
+                    ("twin", "twin", idents[(s, rig_name)], None),
+                    ("bo", "bo", None, None),
+                    ("ac", "ac", None, None),
+                ]
+                if args.refit and key in REFIT_EXPERIMENTS and s == 0:
+                    dump_rig(RigParams(), rdir / POOR_TWIN, comment="the placeholder rig")
+                    none = {"episodes": 0}  # no identification
+                    variants += [
+                        ("twin-poor", "twin", none, None),
+                        (f"twin-poor-refit{REFIT_EVERY}", "twin", none, REFIT_EVERY),
+                    ]
+                for label, method, info, refit_every in variants:
+                    run_dir = rdir / f"{key}-{label}-s{seed}"
+                    offset = int(info["episodes"]) if info is not None else 0
+
+                    def done(
+                        rew,
+                        key=key,
+                        label=label,
+                        rig_name=rig_name,
+                        seed=seed,
+                        offset=offset,
+                        run_dir=run_dir,
+                    ) -> None:
+                        if not rew:
+                            return
+                        runs[key].setdefault(label, {})[f"{rig_name}-s{seed}"] = {
+                            "rewards": rew,
+                            "offset": offset,
+                            "rig": rig_name,
+                            "complete": complete(run_dir),
+                            **unit_info(run_dir),
+                        }
+                        log(f"{rig_name} s{seed} {key} {label}: best {max(rew):.4g}")
+
+                    base = "twin" if label.startswith("twin") else label
+                    if args.summary_only or base not in only_methods or finished(run_dir, budget):
                         # a run still going (another process) or stopped: summarised as far as
                         # it got, marked incomplete (it counts only if it reached the goal)
-                        rew = rewards_of(run)
-                        if not rew:
-                            continue
-                    else:
-                        try:
-                            rew = ensure_run(run, make, budget)
-                            done = True
-                        except FlaplabError as exc:
-                            log(f"{rig_name} s{seed} {key} {method}: FAILED ({exc}); skipped")
-                            continue
-                    best[key][rig_name] = max(best[key][rig_name], max(rew))
-                    runs[key].setdefault(method, {})[f"{rig_name}-s{seed}"] = {
-                        "rewards": rew,
-                        # the twin's rig episodes start after its identification's
-                        "offset": idents[(s, rig_name)]["episodes"] if method == "twin" else 0,
-                        "rig": rig_name,
-                        "wall_s": time.time() - t0,
-                        "complete": done,
-                    }
-                    log(f"{rig_name} s{seed} {key} {method}: best {max(rew):.4g}")
-                write()
+                        done(rewards_of(run_dir))
+                        continue
+                    twin_toml = None
+                    if info is not None:
+                        twin_toml = str(
+                            rdir / POOR_TWIN if "poor" in label else identified_toml(rdir, seed)
+                        )
+                    task = Task(
+                        f"{rig_name}-s{seed}-{key}-{label}",
+                        method_unit,
+                        (
+                            str(run_dir),
+                            key,
+                            str(truth_toml),
+                            method,
+                            seed,
+                            budget,
+                            twin_toml,
+                            refit_every,
+                        ),
+                    )
+                    tasks.append((budget * COST[key] * METHOD_COST[method], task, done))
+    write()
+    tasks.sort(key=lambda t: -t[0])  # the longest first: two processes end close together
+    log(f"{len(tasks)} runs to do, {args.jobs} at a time")
+    run(
+        [t for _, t, _ in tasks],
+        lambda i, rew: (tasks[i][2](rew), write()),
+        "bench-twin",
+    )
     write()
     print(Path(args.result).read_text())
     return 0
 
 
-def summarise(ident, runs, best, refs, n_rigs, n_seeds, theta_names) -> dict:
+def summarise(ident, runs, refs, n_rigs, n_seeds, theta_names) -> dict:
     result: dict = {"rigs": n_rigs, "seeds": n_seeds, "updated": time.strftime("%Y-%m-%dT%H:%M:%S")}
     if ident:
         per = {n: max(i["param_rel_err"][n] for i in ident) for n in theta_names}
@@ -416,10 +598,15 @@ def summarise(ident, runs, best, refs, n_rigs, n_seeds, theta_names) -> dict:
                 n: float(np.median([i["param_rel_std"][n] for i in with_std])) for n in theta_names
             }
     for key, spec in EXPERIMENTS.items():
+        # best known on a rig: its reference searches' best or any run's on it, if higher
+        best = dict(refs[key])
+        for rs in runs[key].values():
+            for r in rs.values():
+                best[r["rig"]] = max(best.get(r["rig"], -math.inf), max(r["rewards"]))
         entry: dict = {
             "budget": spec["budget"],
             "within": spec["within"],
-            "best_known": best[key],
+            "best_known": best,
             "reference_best": refs[key],
             "reference_episodes": spec["reference_episodes"],
         }
@@ -428,7 +615,7 @@ def summarise(ident, runs, best, refs, n_rigs, n_seeds, theta_names) -> dict:
         for method, rs in runs[key].items():
             counts = []
             for name, r in rs.items():
-                b = best[key][r["rig"]]
+                b = best[r["rig"]]
                 goal = b - spec["within"] * abs(b)
                 n = episodes_to_goal(r["rewards"], goal, r["offset"])
                 done = r.get("complete", True)
@@ -439,12 +626,21 @@ def summarise(ident, runs, best, refs, n_rigs, n_seeds, theta_names) -> dict:
                     "best": max(r["rewards"]),
                     "goal": goal,
                     "episodes": len(r["rewards"]),
+                    "identification_episodes": r["offset"],
                     "complete": done,
-                    "wall_s": r["wall_s"],
+                    **{k: r[k] for k in ("wall_s", "cpu_s", "twin_episodes") if k in r},
                 }
             to_goal[method] = median_or_null(counts)
-        entry["rig_episodes_to_goal"] = to_goal
-        entry["per_run"] = per_run
+        # the refit figure's variants apart from the 3 x 3 medians (fewer runs)
+        entry["rig_episodes_to_goal"] = {m: v for m, v in to_goal.items() if "poor" not in m}
+        entry["per_run"] = {m: v for m, v in per_run.items() if "poor" not in m}
+        if any("poor" in m for m in to_goal):
+            entry["refit"] = {
+                "first_twin": "the placeholder rig (no identification)",
+                "refit_every": REFIT_EVERY,
+                "rig_episodes_to_goal": {m: v for m, v in to_goal.items() if "poor" in m},
+                "per_run": {m: v for m, v in per_run.items() if "poor" in m},
+            }
         result[key] = entry
     return result
 

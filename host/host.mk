@@ -31,9 +31,17 @@ bench-optim: setup
 
 # [twin] make bench-twin: identification and twin-assisted training on 3 perturbed rigs x 3 seeds
 # (energy and ratio_2; twin vs BO alone vs the report's actor-critic) -> build/twin.json (long:
-# niced, continues where it stopped; runs in build/bench-twin/). Not part of make test.
+# JOBS runs at a time, niced, continues where it stopped; runs in build/bench-twin/). Not part of
+# make test.
 bench-twin: setup sil-lib
-	nice -n 10 $(PY) bench/twin.py --out $(BUILD)/bench-twin --result $(BUILD)/twin.json
+	nice -n 10 $(PY) bench/twin.py --jobs $(JOBS) --out $(BUILD)/bench-twin --result $(BUILD)/twin.json
+
+# [twin] make bench-twin-refit: --refit-every from a poor first twin (the placeholder rig) against
+# no refit, ratio_2, 3 rigs x 1 seed -> build/twin-refit.json (same run directory as bench-twin:
+# the references and the first seed's twin runs are shared)
+bench-twin-refit: setup sil-lib
+	nice -n 10 $(PY) bench/twin.py --jobs $(JOBS) --refit --seeds 1 --only-experiment ratio_2 \
+	  --only-method twin --out $(BUILD)/bench-twin --result $(BUILD)/twin-refit.json
 
 # [twin] make bench-twin-identify: only the identification half of bench-twin (9 identifications
 # and validations, a few minutes) -> build/twin-identify.json (same run directory: reused by
