@@ -191,8 +191,8 @@ def identified_toml(rdir: Path, seed: int) -> Path:
 def ensure_identified(rdir: Path, truth, truth_toml: Path, seed: int, summary_only: bool):
     """One identification of a rig (reused from rdir when done): `flaplab identify` on its SIL
     with sensor noise, `--validate` on 2 held-out episodes; errors, std and z per theta entry."""
-    toml = identified_toml(rdir, seed)
-    ifile = toml.with_suffix(".json")
+    toml = rdir / f"identified-s{seed}.toml"
+    ifile = rdir / f"identified-s{seed}.json"
     if ifile.is_file():
         return json.loads(ifile.read_text())
     if summary_only:

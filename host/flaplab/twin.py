@@ -25,13 +25,17 @@ the optimiser's state, so a resumed run fits as the uninterrupted one did.
 
 The corrected objective R_twin(z) + mu_r(z) is searched on the twin by CMA-ES (pycma): a first
 search of at most `twin_init_episodes` from the centre of the box, then `twin_round_episodes`
-per round from the best corrected point. The first search restarts from the best point with
-half the step whenever cma's own criteria stop it, and with the full step at a stall
-(`twin_patience` episodes without a better value): the ratio's reward has plateaus a narrowing
-search stays on (on one rig the search used to end on one at 13.3 where the rig's best is 24.3);
-it ends at a stall after which `twin_stall_restarts` restart(s) in a row found nothing better
-(the energy's optimum, no motion at the centre: about 800 twin episodes), or at
-`twin_init_episodes` (the ratio: a search from the centre climbs for thousands of episodes).
+per round from the best corrected point. The first search is `twin_starts` independent CMA-ES
+searches from the centre (seeded apart), each for `twin_start_episodes` or to its first stall
+(`twin_patience` episodes without a better value); the best of them goes on. A search restarts
+from its best point with half the step whenever cma's own criteria stop it, and with the full
+step at a stall; it ends at a stall after which `twin_stall_restarts` restart(s) in a row found
+nothing better, or when the first search has run `twin_init_episodes`. Why: the ratio's reward
+has basins a local search does not leave -- one start from the centre ended on rig 9101 at 12.0
+where the best known is 24.8 (the old reference, a random-start CMA-ES, found 12.5 there), and
+with one start and no restart the search on rig 9104 ended on a plateau at 13.3 (best 24.3);
+the energy's optimum, no motion at the centre, costs the three starts' 400 episodes each and
+one restart (about 1,600 twin episodes).
 The rig episode goes to one of the `candidates` best twin points by corrected mean that
 the rig has not run yet: the one of highest expected improvement over the best rig reward so far
 under the residual GP (the first rig episode: the twin's best). A point the rig already ran is
