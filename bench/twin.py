@@ -41,10 +41,11 @@ ratio_2.refit (apart from the 3 x 3 medians).
 
 Processes: `--jobs N` (make: JOBS, 2) runs N runs at a time, each in its own process
 (flaplab.execute on Ray; every run is deterministic for its seed, so the figures do not depend on
-N): the identifications first, then every reference search and every (rig, seed, experiment,
-method) run, the longest first. A run's wall and CPU time (its process's) are in per_run
-("wall_s", "cpu_s", "twin_episodes"; from <run>/bench-unit.json, summed over the sessions that ran
-it).
+N): the identifications first, then the reference searches, then every (rig, experiment,
+method) run seed by seed, the longest first within each (an interrupted bench has the first
+seeds of everything); the refit figure's runs last. A run's wall and CPU time (its process's)
+are in per_run ("wall_s", "cpu_s", "twin_episodes"; from <run>/bench-unit.json, summed over the
+sessions that ran it).
 
 build/twin.json:
     {"identify": {"param_rel_err_max", "param_rel_err": {name: max}, "effort_nrmse" (median),
@@ -347,7 +348,8 @@ def main() -> int:
     ap.add_argument(
         "--only-method",
         default=None,
-        help="comma-separated subset of twin,bo,ac to run (the others are only summarised)",
+        help="comma-separated subset of twin,bo,ac,refit to run (the others are only "
+        "summarised; refit: the --refit figure's runs; without twin nothing is identified)",
     )
     ap.add_argument(
         "--first-rig-seed",
@@ -378,9 +380,9 @@ def main() -> int:
     args = ap.parse_args()
     if args.jobs < 1:
         ap.error("--jobs must be >= 1")
-    only_methods = set((args.only_method or "twin,bo,ac").split(","))
-    if not only_methods <= {"twin", "bo", "ac"}:
-        ap.error(f"--only-method: twin, bo or ac, got {args.only_method!r}")
+    only_methods = set((args.only_method or "twin,bo,ac,refit").split(","))
+    if not only_methods <= {"twin", "bo", "ac", "refit"}:
+        ap.error(f"--only-method: twin, bo, ac or refit, got {args.only_method!r}")
 
     out = Path(args.out + ("-quick" if args.quick else ""))
     out.mkdir(parents=True, exist_ok=True)
@@ -428,7 +430,11 @@ def main() -> int:
     for s in seeds:
         for rig_name, (rdir, rig_seed, truth_toml) in rigs.items():
             seed = args.first_seed + s
-            if args.summary_only or identified_toml(rdir, seed).with_suffix(".json").is_file():
+            if (
+                args.summary_only
+                or ("twin" not in only_methods and not args.identify_only)
+                or identified_toml(rdir, seed).with_suffix(".json").is_file()
+            ):
                 info = ensure_identified(rdir, None, truth_toml, seed, True)
                 if info is not None:
                     idents[(s, rig_name)] = info
@@ -460,7 +466,7 @@ def main() -> int:
 
     # every run is one task: the reference searches of each rig (the best known reward on it,
     # run once and reused) and each (rig, seed, experiment, method), the longest first
-    tasks: list[tuple[float, Task, Callable[[list[float]], None]]] = []
+    tasks: list[tuple[tuple[int, float], Task, Callable[[list[float]], None]]] = []
     for rig_name, (rdir, _rig_seed, truth_toml) in rigs.items():
         for key, spec in EXPERIMENTS.items():
             if args.only_experiment not in (None, key):
@@ -482,21 +488,17 @@ def main() -> int:
                     reference_unit,
                     (str(rdir), key, str(truth_toml), name, n),
                 )
-                tasks.append((n * COST[key], task, ref_done))
+                tasks.append(((-1, n * COST[key]), task, ref_done))
     for s in seeds:
         seed = args.first_seed + s
         for rig_name, (rdir, _rig_seed, truth_toml) in rigs.items():
-            if (s, rig_name) not in idents:
-                continue
             for key, spec in EXPERIMENTS.items():
                 if args.only_experiment not in (None, key):
                     continue
                 budget = 10 if args.quick else spec["budget"]
-                variants = [
-                    ("twin", "twin", idents[(s, rig_name)], None),
-                    ("bo", "bo", None, None),
-                    ("ac", "ac", None, None),
-                ]
+                variants = [("bo", "bo", None, None), ("ac", "ac", None, None)]
+                if (s, rig_name) in idents:  # identified (or being summarised as identified)
+                    variants.insert(0, ("twin", "twin", idents[(s, rig_name)], None))
                 if args.refit and key in REFIT_EXPERIMENTS and s == 0:
                     dump_rig(RigParams(), rdir / POOR_TWIN, comment="the placeholder rig")
                     none = {"episodes": 0}  # no identification
@@ -528,7 +530,7 @@ def main() -> int:
                         }
                         log(f"{rig_name} s{seed} {key} {label}: best {max(rew):.4g}")
 
-                    base = "twin" if label.startswith("twin") else label
+                    base = "refit" if "poor" in label else label
                     if args.summary_only or base not in only_methods or finished(run_dir, budget):
                         # a run still going (another process) or stopped: summarised as far as
                         # it got, marked incomplete (it counts only if it reached the goal)
@@ -553,9 +555,12 @@ def main() -> int:
                             refit_every,
                         ),
                     )
-                    tasks.append((budget * COST[key] * METHOD_COST[method], task, done))
+                    group = s if "poor" not in label else n_seeds  # the refit figure last
+                    tasks.append(((group, budget * COST[key] * METHOD_COST[method]), task, done))
     write()
-    tasks.sort(key=lambda t: -t[0])  # the longest first: two processes end close together
+    # the references first (every goal needs them), then seed by seed (an interrupted bench has
+    # every rig, experiment and method at its first seeds), the longest first within each
+    tasks.sort(key=lambda t: (t[0][0], -t[0][1]))
     log(f"{len(tasks)} runs to do, {args.jobs} at a time")
     run(
         [t for _, t, _ in tasks],

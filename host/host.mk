@@ -38,10 +38,10 @@ bench-twin: setup sil-lib
 
 # [twin] make bench-twin-refit: --refit-every from a poor first twin (the placeholder rig) against
 # no refit, ratio_2, 3 rigs x 1 seed -> build/twin-refit.json (same run directory as bench-twin:
-# the references and the first seed's twin runs are shared)
+# the references are shared; it needs no identification)
 bench-twin-refit: setup sil-lib
 	nice -n 10 $(PY) bench/twin.py --jobs $(JOBS) --refit --seeds 1 --only-experiment ratio_2 \
-	  --only-method twin --out $(BUILD)/bench-twin --result $(BUILD)/twin-refit.json
+	  --only-method refit --out $(BUILD)/bench-twin --result $(BUILD)/twin-refit.json
 
 # [twin] make bench-twin-identify: only the identification half of bench-twin (9 identifications
 # and validations, a few minutes) -> build/twin-identify.json (same run directory: reused by
