@@ -58,8 +58,9 @@ Refit (`refit_every` N > 0): after every N rig episodes the twin is refitted fro
 rig episodes' telemetry together with the identification episodes beside rig.toml
 (flaplab_sim.identify.fit), written as <run>/twin/rig-<n>.toml, and later twin episodes run on it;
 the twin's values at the rig points are then re-evaluated (the residuals must refer to the new
-twin) and a whole new search runs on the new twin (as the first search, from the best rig point
-by corrected mean), since the old twin's search points say nothing of the new one's optimum.
+twin) and a whole new search runs on the new twin (as the first search, but one start, from the
+best rig point by corrected mean), since the old twin's search points say nothing of the new
+one's optimum.
 With refits the rig's telemetry is recorded at the identification rate (telemetry_decimation 13).
 
 Storage: a twin episode's line is flushed when it is recorded and fsync'ed before the next rig
@@ -382,17 +383,18 @@ class TwinAssisted(Optimiser):
 
     def _first_search(self, predict, key: int) -> None:
         """The first search on a twin (module docstring): `twin_starts` independent CMA-ES
-        searches from the centre (or, on a refitted twin, from the best point), each for
+        searches from the centre (on a refitted twin: one, from the best point), each for
         `twin_start_episodes` or until its first stall; then the best of them goes on until the
         stall rule ends it or the first search has run `twin_init_episodes` twin episodes."""
         cfg = self.config
         used = 0
+        n_starts = 1  # a refitted twin: one search from the rig's best point (in its basin)
         if len(self._Yt) == 0:  # the first search looks at its starting point too
             self._twin(np.zeros(self.dim), "search")
-            used = 1
+            used, n_starts = 1, cfg.twin_starts
         x0, v0 = self._best_point(predict)
         starts = []
-        for k in range(cfg.twin_starts):
+        for k in range(n_starts):
             # each start measures its progress against its own best (a later start is not
             # stalled by an earlier one's better value)
             search = _CMASearch(
