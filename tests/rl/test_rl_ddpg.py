@@ -190,6 +190,7 @@ def test_the_fast_update_learns_exactly_what_sb3s_own_ddpg_update_learns():
     ours, ref = agent(config), agent(config)
     ref.train = types.MethodType(TD3.train, ref)  # SB3's update, as it ships
     ref.policy.set_training_mode = types.MethodType(TD3Policy.set_training_mode, ref.policy)
+    ref.policy.predict = types.MethodType(TD3Policy.predict, ref.policy)
     got = []
     for model in (ours, ref):
         np.random.seed(9)  # the OU noise draws from numpy's global stream

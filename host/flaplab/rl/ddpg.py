@@ -45,8 +45,11 @@ from typing import Any
 
 import numpy as np
 import torch as th
+from gymnasium import spaces
 from stable_baselines3 import DDPG
 from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
+from stable_baselines3.common.preprocessing import is_image_space
+from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.common.utils import FloatSchedule, update_learning_rate
 from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
@@ -151,6 +154,45 @@ class DDPGPolicy(TD3Policy):
             m.__dict__["training"] = mode  # what nn.Module.train(mode) sets on each module
         self.training = mode
 
+    def flat(self) -> bool:
+        """Whether SB3's actor is exactly ``actor.mu(obs)`` and its critic
+        ``critic.q_networks[0](th.cat([obs, action], 1))`` on a batch of observations: a flat
+        float Box observation (no image scaling: SB3's preprocessing is ``obs.float()``) through
+        SB3's FlattenExtractor (a view of a batch), one critic, on the CPU."""
+        flat = self.__dict__.get("_flat")
+        if flat is None:  # once per policy (also for one pickled before this existed)
+            space = self.observation_space
+            nets = (self.actor, self.actor_target, self.critic, self.critic_target)
+            flat = (
+                isinstance(space, spaces.Box)
+                and len(space.shape) == 1
+                and space.dtype == np.float32
+                and not is_image_space(space)
+                and all(type(n.features_extractor) is FlattenExtractor for n in nets)
+                and self.critic.n_critics == 1
+                and self.critic_target.n_critics == 1
+                and self.device.type == "cpu"
+            )
+            self.__dict__["_flat"] = flat
+        return flat
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=False):
+        """TD3Policy.predict; for a batch of float32 observations (what the VecEnv gives a
+        policy that is `flat`) the same actions without SB3's general conversions: the actor's
+        layers on the batch, then SB3's unscale_action."""
+        if (
+            type(observation) is np.ndarray
+            and observation.dtype == np.float32
+            and observation.ndim == 2
+            and observation.shape[1:] == self.observation_space.shape
+            and self.flat()
+        ):
+            self.set_training_mode(False)
+            with th.no_grad():
+                actions = self.actor.mu(th.from_numpy(observation)).numpy()
+            return self.unscale_action(actions), state
+        return super().predict(observation, state, episode_start, deterministic)
+
 
 class SplitRateDDPG(DDPG):
     """SB3 DDPG with its own learning rate for the actor.
@@ -188,10 +230,24 @@ class SplitRateDDPG(DDPG):
         return [*super()._excluded_save_params(), "actor_lr_schedule"]
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
-        """SB3's TD3.train for DDPG, step for step (see the module docstring, "Speed")."""
-        self.policy.set_training_mode(True)
+        """SB3's TD3.train for DDPG, step for step (see the module docstring, "Speed"); SB3's own
+        when the policy is not the flat one `DDPGPolicy.flat` describes, or the algorithm is not
+        DDPG's (target smoothing, a delayed policy)."""
+        policy = self.policy
+        if not (
+            isinstance(policy, DDPGPolicy)
+            and policy.flat()
+            and self.policy_delay == 1
+            and self.target_policy_noise == 0
+            and self.target_noise_clip == 0
+        ):
+            super().train(gradient_steps, batch_size)
+            return
+        policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         actor, critic = self.actor, self.critic
+        mu, mu_target = actor.mu, self.actor_target.mu
+        qf, qf_target = critic.q_networks[0], self.critic_target.q_networks[0]
         critic_params: list[th.Tensor] = list(critic.parameters())
         pairs: tuple[tuple[list[th.Tensor], list[th.Tensor]], ...] = (
             (critic_params, [*self.critic_target.parameters()]),
@@ -204,46 +260,41 @@ class SplitRateDDPG(DDPG):
             self._n_updates += 1
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
             discounts = data.discounts if data.discounts is not None else self.gamma
+            obs, next_obs = data.observations, data.next_observations
             with th.no_grad():
-                # TD3's target smoothing at DDPG's zero noise: drawn (the torch stream advances
-                # as in SB3) and clipped to 0
-                noise = data.actions.clone().data.normal_(0, self.target_policy_noise)
-                noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
-                next_actions = (self.actor_target(data.next_observations) + noise).clamp(-1, 1)
-                next_q = th.cat(self.critic_target(data.next_observations, next_actions), dim=1)
-                next_q, _ = th.min(next_q, dim=1, keepdim=True)
+                # TD3's target smoothing noise is 0 in DDPG: SB3 draws N(0, 0), clips it to
+                # [-0, 0] and adds it, which leaves the target action as it is; not drawn here
+                # (torch's stream serves nothing else once the networks are initialised)
+                next_actions = mu_target(next_obs).clamp(-1, 1)
+                # one critic: SB3's min over th.cat of one Q is that Q
+                next_q = qf_target(th.cat([next_obs, next_actions], dim=1))
                 target_q = data.rewards + (1 - data.dones) * discounts * next_q
-            current_q = critic(data.observations, data.actions)
-            critic_loss = sum(F.mse_loss(q, target_q) for q in current_q)
-            assert isinstance(critic_loss, th.Tensor)
+            critic_loss = F.mse_loss(qf(th.cat([obs, data.actions], dim=1)), target_q)
             critic_losses.append(critic_loss.item())
             critic.optimizer.zero_grad()
             critic_loss.backward()
             critic.optimizer.step()
-            if self._n_updates % self.policy_delay == 0:
-                # the actor's loss through a critic whose weights need no gradient: only the
-                # gradient with respect to the action flows back (SB3 computes the critic's
-                # too; its optimiser clears them before its next step)
+            # the actor's loss through a critic whose weights need no gradient: only the
+            # gradient with respect to the action flows back (SB3 computes the critic's too;
+            # its optimiser clears them before its next step)
+            for p in critic_params:
+                p.requires_grad_(False)
+            try:
+                actor_loss = -qf(th.cat([obs, mu(obs)], dim=1)).mean()
+                actor_losses.append(actor_loss.item())
+                actor.optimizer.zero_grad()
+                actor_loss.backward()
+            finally:
                 for p in critic_params:
-                    p.requires_grad_(False)
-                try:
-                    actor_loss = -critic.q1_forward(
-                        data.observations, actor(data.observations)
-                    ).mean()
-                    actor_losses.append(actor_loss.item())
-                    actor.optimizer.zero_grad()
-                    actor_loss.backward()
-                finally:
-                    for p in critic_params:
-                        p.requires_grad_(True)
-                actor.optimizer.step()
-                with th.no_grad():
-                    for (params, targets), tau in zip(
-                        pairs, (self.tau, self.tau, 1.0, 1.0), strict=True
-                    ):
-                        if params:  # polyak_update's mul_(1 - tau) then add(alpha=tau)
-                            th._foreach_mul_(targets, 1 - tau)
-                            th._foreach_add_(targets, params, alpha=tau)
+                    p.requires_grad_(True)
+            actor.optimizer.step()
+            with th.no_grad():
+                for (params, targets), tau in zip(
+                    pairs, (self.tau, self.tau, 1.0, 1.0), strict=True
+                ):
+                    if params:  # polyak_update's mul_(1 - tau) then add(alpha=tau)
+                        th._foreach_mul_(targets, 1 - tau)
+                        th._foreach_add_(targets, params, alpha=tau)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         if len(actor_losses) > 0:
             self.logger.record("train/actor_loss", np.mean(actor_losses))
