@@ -40,7 +40,7 @@ import torch as th
 from torch import nn
 
 from benchjson import merge_json
-from flaplab.rl.ddpg import DDPGConfig, make_agent
+from flaplab.rl.ddpg import ADAM_KWARGS, DDPGConfig, make_agent
 from flaplab.rl.env import FlapPendulumEnv
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -124,8 +124,8 @@ def bench_networks(steps: int, seed: int) -> tuple[float, dict[str, float]]:
     )
     actor_t.load_state_dict(actor.state_dict())
     critic_t.load_state_dict(critic.state_dict())
-    opt_a = th.optim.Adam(actor.parameters(), lr=config.actor_learning_rate)
-    opt_c = th.optim.Adam(critic.parameters(), lr=config.critic_learning_rate)
+    opt_a = th.optim.Adam(actor.parameters(), lr=config.actor_learning_rate, **ADAM_KWARGS)
+    opt_c = th.optim.Adam(critic.parameters(), lr=config.critic_learning_rate, **ADAM_KWARGS)
     critic_params = list(critic.parameters())
     pairs = [
         (list(actor.parameters()), list(actor_t.parameters())),

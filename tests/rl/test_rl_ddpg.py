@@ -191,6 +191,9 @@ def test_the_fast_update_learns_exactly_what_sb3s_own_ddpg_update_learns():
     ref.train = types.MethodType(TD3.train, ref)  # SB3's update, as it ships
     ref.policy.set_training_mode = types.MethodType(TD3Policy.set_training_mode, ref.policy)
     ref.policy.predict = types.MethodType(TD3Policy.predict, ref.policy)
+    for opt in (ref.actor.optimizer, ref.critic.optimizer):  # SB3's default: the for-loop Adam
+        opt.param_groups[0]["foreach"] = None
+    assert all(o.param_groups[0]["foreach"] for o in (ours.actor.optimizer, ours.critic.optimizer))
     got = []
     for model in (ours, ref):
         np.random.seed(9)  # the OU noise draws from numpy's global stream

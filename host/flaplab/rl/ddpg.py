@@ -127,6 +127,14 @@ class DDPGConfig:
             object.__setattr__(self, "run_name", f"ddpg-{self.env.punishment}-seed{self.seed}")
 
 
+#: the agent's Adam, and the one bench/ddpg.py's limit steps: torch's multi-tensor ("foreach")
+#: implementation. On the CPU its _foreach ops run the same per-tensor kernels as the default
+#: for-loop Adam in the same order, so every step is the same bit for bit
+#: (tests/rl/test_rl_ddpg.py), with one Python call per operation for all of a network's tensors
+#: instead of one per tensor. (fused=True is ~3x faster but rounds its step differently, by an
+#: ulp, and that is not float noise here: a seed's run learns differently within ~2,000 steps.)
+ADAM_KWARGS: dict[str, Any] = {"foreach": True}
+
 #: layers whose forward does not depend on train/eval mode (SB3's MLP actor and critic)
 _MODE_FREE = (nn.Linear, nn.ReLU, nn.Tanh, nn.Flatten, nn.Identity, nn.Sequential, nn.ModuleList)
 
@@ -330,7 +338,8 @@ def make_agent(config: DDPGConfig, env, verbose: int = 0) -> SplitRateDDPG:
         gradient_steps=1,
         action_noise=ou_noise(config),
         policy_kwargs={
-            "net_arch": {"pi": list(config.actor_layers), "qf": list(config.critic_layers)}
+            "net_arch": {"pi": list(config.actor_layers), "qf": list(config.critic_layers)},
+            "optimizer_kwargs": dict(ADAM_KWARGS),
         },
         seed=config.seed,
         device="cpu",
