@@ -47,10 +47,13 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3 import DDPG
+from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
 from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.torch_layers import FlattenExtractor
+from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.utils import FloatSchedule, update_learning_rate
+from stable_baselines3.common.vec_env import VecNormalize
 from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
 from torch.nn import functional as F
@@ -202,6 +205,36 @@ class DDPGPolicy(TD3Policy):
         return super().predict(observation, state, episode_start, deterministic)
 
 
+class LeanReplayBuffer(ReplayBuffer):
+    """SB3's ReplayBuffer whose minibatch, from one environment on the CPU without VecNormalize,
+    is taken with one np.take per array (SB3 indexes with the transition and the environment
+    index arrays) and handed over as the new arrays themselves (th.from_numpy; SB3 copies each
+    again with th.tensor). The same transitions, values and generator draws as SB3's."""
+
+    def _get_samples(
+        self, batch_inds: np.ndarray, env: VecNormalize | None = None
+    ) -> ReplayBufferSamples:
+        if self.n_envs != 1 or self.optimize_memory_usage or env is not None:
+            return super()._get_samples(batch_inds, env)
+        if self.device.type != "cpu":
+            return super()._get_samples(batch_inds, env)
+        # SB3 draws the environment of each sample; of one environment too (kept: numpy's
+        # global stream is the run's)
+        np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
+
+        def take(a: np.ndarray) -> np.ndarray:
+            return np.take(a[:, 0], batch_inds, axis=0)
+
+        t = th.from_numpy
+        return ReplayBufferSamples(
+            t(take(self.observations)),
+            t(take(self.actions)),
+            t(take(self.next_observations)),
+            t((take(self.dones) * (1 - take(self.timeouts))).reshape(-1, 1)),
+            t(take(self.rewards).reshape(-1, 1)),
+        )
+
+
 class SplitRateDDPG(DDPG):
     """SB3 DDPG with its own learning rate for the actor.
 
@@ -337,6 +370,7 @@ def make_agent(config: DDPGConfig, env, verbose: int = 0) -> SplitRateDDPG:
         train_freq=1,
         gradient_steps=1,
         action_noise=ou_noise(config),
+        replay_buffer_class=LeanReplayBuffer,
         policy_kwargs={
             "net_arch": {"pi": list(config.actor_layers), "qf": list(config.critic_layers)},
             "optimizer_kwargs": dict(ADAM_KWARGS),
