@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 from stable_baselines3.common.callbacks import BaseCallback
 
-from flaplab.rl.ddpg import DDPGConfig, SplitRateDDPG, make_agent, ou_noise
+from flaplab.rl.ddpg import (
+    DDPGConfig,
+    LeanDummyVecEnv,
+    SplitRateDDPG,
+    make_agent,
+    ou_noise,
+)
 from flaplab.rl.env import FlapPendulumConfig, FlapPendulumEnv
 
 
@@ -179,26 +185,34 @@ def _state(model) -> list:
     return out
 
 
-def test_the_fast_update_learns_exactly_what_sb3s_own_ddpg_update_learns():
+def test_the_fast_update_learns_exactly_what_sb3s_own_ddpg_learns():
     import types  # noqa: PLC0415
 
     import torch as th  # noqa: PLC0415
+    from stable_baselines3.common.buffers import ReplayBuffer  # noqa: PLC0415
+    from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: PLC0415
     from stable_baselines3.td3 import TD3  # noqa: PLC0415
     from stable_baselines3.td3.policies import TD3Policy  # noqa: PLC0415
 
-    config = dataclasses.replace(DDPGConfig(seed=5), learning_starts=64)
+    # short episodes: the comparison runs through episode ends (terminal observations, resets)
+    short = FlapPendulumConfig(episode_min_s=0.2, episode_max_s=0.6)
+    config = dataclasses.replace(DDPGConfig(seed=5, env=short), learning_starts=64)
     ours, ref = agent(config), agent(config)
     ref.train = types.MethodType(TD3.train, ref)  # SB3's update, as it ships
     ref.policy.set_training_mode = types.MethodType(TD3Policy.set_training_mode, ref.policy)
     ref.policy.predict = types.MethodType(TD3Policy.predict, ref.policy)
+    ref.replay_buffer._get_samples = types.MethodType(ReplayBuffer._get_samples, ref.replay_buffer)
+    ref.env.step_wait = types.MethodType(DummyVecEnv.step_wait, ref.env)
     for opt in (ref.actor.optimizer, ref.critic.optimizer):  # SB3's default: the for-loop Adam
         opt.param_groups[0]["foreach"] = None
     assert all(o.param_groups[0]["foreach"] for o in (ours.actor.optimizer, ours.critic.optimizer))
+    assert ours.lean_update() and isinstance(ours.env, LeanDummyVecEnv)
     got = []
     for model in (ours, ref):
         np.random.seed(9)  # the OU noise draws from numpy's global stream
         model.learn(64 + 25)  # 25 updates
         assert model._n_updates == 25
+        assert len(model.ep_info_buffer) >= 3
         got.append(_state(model))
     a, b = got
     assert len(a) == len(b) and all(th.equal(x, y) for x, y in zip(a, b, strict=True))

@@ -48,12 +48,15 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3 import DDPG
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.env_util import is_wrapped
+from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
 from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.utils import FloatSchedule, update_learning_rate
-from stable_baselines3.common.vec_env import VecNormalize
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
 from torch.nn import functional as F
@@ -235,6 +238,30 @@ class LeanReplayBuffer(ReplayBuffer):
         )
 
 
+class LeanDummyVecEnv(DummyVecEnv):
+    """SB3's DummyVecEnv whose step, for one environment with an array observation, returns a
+    copy of the observation (SB3 deep-copies the dict that holds it) and the step's own info
+    dict (SB3 deep-copies it; the env makes a new one every step, which nothing else keeps).
+    The same observations, rewards, dones, infos and resets as SB3's."""
+
+    def step_wait(self) -> VecEnvStepReturn:
+        if self.num_envs != 1 or self.keys != [None]:
+            return super().step_wait()
+        env = self.envs[0]
+        obs, reward, terminated, truncated, info = env.step(self.actions[0])
+        done = terminated or truncated
+        info["TimeLimit.truncated"] = truncated and not terminated
+        if done:
+            info["terminal_observation"] = obs
+            obs, self.reset_infos[0] = env.reset()
+        self.buf_rews[0] = reward
+        self.buf_dones[0] = done
+        self.buf_infos[0] = info
+        buf = self.buf_obs[None]
+        buf[0] = obs
+        return buf.copy(), self.buf_rews.copy(), self.buf_dones.copy(), [info]
+
+
 class SplitRateDDPG(DDPG):
     """SB3 DDPG with its own learning rate for the actor.
 
@@ -270,20 +297,25 @@ class SplitRateDDPG(DDPG):
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "actor_lr_schedule"]
 
-    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
-        """SB3's TD3.train for DDPG, step for step (see the module docstring, "Speed"); SB3's own
-        when the policy is not the flat one `DDPGPolicy.flat` describes, or the algorithm is not
-        DDPG's (target smoothing, a delayed policy)."""
+    def lean_update(self) -> bool:
+        """Whether `train` is the lean one: the policy is the flat one `DDPGPolicy.flat`
+        describes and the algorithm is DDPG's (no delayed policy; no target smoothing: DDPG's
+        noise of 0.1 is clipped to 0)."""
         policy = self.policy
-        if not (
+        return (
             isinstance(policy, DDPGPolicy)
             and policy.flat()
             and self.policy_delay == 1
-            and self.target_policy_noise == 0
-            and self.target_noise_clip == 0
-        ):
+            and (self.target_policy_noise == 0 or self.target_noise_clip == 0)
+        )
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        """SB3's TD3.train for DDPG, step for step (see the module docstring, "Speed"); SB3's own
+        unless `lean_update`."""
+        if not self.lean_update():
             super().train(gradient_steps, batch_size)
             return
+        policy = self.policy
         policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         actor, critic = self.actor, self.critic
@@ -357,6 +389,9 @@ def ou_noise(config: DDPGConfig) -> OrnsteinUhlenbeckActionNoise:
 def make_agent(config: DDPGConfig, env, verbose: int = 0) -> SplitRateDDPG:
     """The DDPG agent of `config` on `env` (a FlapPendulumEnv, or a VecEnv of one), seeded."""
     th.set_num_threads(config.torch_threads)
+    if not isinstance(env, VecEnv):  # what SB3 does with a gym env, on LeanDummyVecEnv
+        monitored = env if is_wrapped(env, Monitor) else Monitor(env)
+        env = LeanDummyVecEnv([lambda: monitored])
     return SplitRateDDPG(
         DDPGPolicy,
         env,
