@@ -12,18 +12,18 @@ punishment; train_freq 1, gradient_steps 1: one update per environment step) lea
 
 Where a learning step's time goes (ddpg_bench_detail.step_parts_us, measured inside the same
 runs by timing the agent's own calls): env (the VecEnv step: FlapPendulumEnv, Monitor,
-DummyVecEnv), act (policy.predict: the actor's forward for the action and SB3's conversions),
+LeanDummyVecEnv), act (policy.predict: the actor's forward for the action and its conversions),
 sample (the replay buffer's minibatch of 64), update (the rest of train(): target, critic and
 actor passes, both Adam steps, the soft target updates, the learning-rate bookkeeping), other
 (what is left: SB3's per-step work in collect_rollouts, the OU noise, storing the transition,
 callbacks and logging).
 
 ddpg_limit_steps_per_s = 1e6 / networks_us, the rate if nothing but the networks' own work of a
-DDPG step cost anything: in plain torch with SB3's shapes and the agent's Adam, the actor's
-forward for the action (batch 1), the target actor and target critic forward on a batch of 64,
-the critic's forward, backward and Adam step, the actor's loss through the critic (only the
-gradient with respect to the action flows back through it), backward and Adam step, and the two
-soft target updates (tau 0.001). Its parts are in ddpg_bench_detail.networks_parts_us.
+DDPG step cost anything: in plain torch with SB3's shapes and the agent's Adam (ADAM_KWARGS),
+the actor's forward for the action (batch 1), the target actor and target critic forward on a
+batch of 64, the critic's forward, backward and Adam step, the actor's loss through the critic
+(only the gradient with respect to the action flows back through it), backward and Adam step,
+and the two soft target updates (tau 0.001). Its parts are in ddpg_bench_detail.networks_parts_us.
 Only this script's keys in bench.json are updated.
 """
 

@@ -27,14 +27,21 @@ and small uniform final-layer initialisation; table 4.1 does not list those, and
 SB3 acts uniformly at random for ``learning_starts`` steps before its first update; we set that
 to one minibatch (64), the shortest warm-up that fills a batch (the DDPG paper names none).
 
-Speed (bench/ddpg.py): `SplitRateDDPG.train` is SB3's TD3/DDPG update (policy_delay 1, no target
-smoothing) with the same arithmetic on the same tensors in the same order, without two pieces of
-work whose results SB3 throws away: the critic's weight gradients of the actor's loss (the
-critic's optimiser clears them before it next steps) are not computed, and the soft target
-updates are one foreach multiply-add per network instead of a pair of ops per tensor (the same
-kernels per element). `DDPGPolicy` switches train/eval mode by setting the flags (its networks
-hold no layer whose behaviour depends on the mode). The learnt parameters are the same, bit for
-bit, as SB3's own update gives for a seed (tests/rl/test_rl_ddpg.py).
+Speed (bench/ddpg.py): `SplitRateDDPG.train` is SB3's TD3/DDPG update (policy_delay 1, the
+target noise clipped to 0) with the same arithmetic on the same tensors in the same order, without
+the work whose results SB3 throws away or that leaves a value as it is: the critic's weight
+gradients of the actor's loss (the critic's optimiser clears them before it next steps), the
+target noise (drawn, clipped to 0 and added), the min over one critic's Q, SB3's preprocessing
+of a float Box observation (``obs.float()``, a flatten: the same tensor) around the actor's and
+critic's layers; the soft target updates are one foreach multiply-add per network instead of a
+pair of ops per tensor (the same kernels per element). Adam is torch's foreach implementation
+(`ADAM_KWARGS`: the for-loop one's kernels, in the same order). `DDPGPolicy.predict` runs the
+actor's layers on the VecEnv's float32 batch and SB3's unscale_action; `LeanReplayBuffer` and
+`LeanDummyVecEnv` are SB3's without copies of fresh arrays and dicts. `DDPGPolicy` switches
+train/eval mode by setting the flags (its networks hold no layer whose behaviour depends on the
+mode). A seed's run is the same, bit for bit, as SB3's own DDPG gives (tests/rl/test_rl_ddpg.py
+compares weights, targets and Adam's moments against SB3's update, predict, buffer, VecEnv and
+for-loop Adam).
 """
 
 from __future__ import annotations
@@ -257,7 +264,7 @@ class LeanDummyVecEnv(DummyVecEnv):
         self.buf_rews[0] = reward
         self.buf_dones[0] = done
         self.buf_infos[0] = info
-        buf = self.buf_obs[None]
+        buf = self.buf_obs[None]  # type: ignore[index]  # SB3 keys an array observation by None
         buf[0] = obs
         return buf.copy(), self.buf_rews.copy(), self.buf_dones.copy(), [info]
 
