@@ -44,7 +44,7 @@ bench-twin-refit: setup sil-lib
 	  --only-method refit --out $(BUILD)/bench-twin --result $(BUILD)/twin-refit.json
 
 # [twin] make bench-twin-identify: only the identification half of bench-twin (9 identifications
-# and validations, a few minutes) -> build/twin-identify.json (same run directory: reused by
+# of 8-16 episodes and their validations, ~10 min) -> build/twin-identify.json (same run directory: reused by
 # bench-twin)
 bench-twin-identify: setup sil-lib
 	nice -n 10 $(PY) bench/twin.py --identify-only --out $(BUILD)/bench-twin \

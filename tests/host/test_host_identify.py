@@ -131,3 +131,18 @@ def test_identify_refuses_a_bad_episode_limit_before_touching_the_rig(extra, cap
     err = capsys.readouterr().err.strip()
     assert "--max-episodes" in err or "must be >= 1" in err
     assert not out.exists() and not (tmp_path / "x.episodes.npz").exists()
+
+
+def test_identify_says_when_it_stopped_at_max_episodes_short_of_the_target(capsys, tmp_path):
+    truth = perturbed_rig(11)
+    dump_rig(truth, tmp_path / "truth.toml")
+    rig = twin_url(tmp_path / "truth.toml", seed=5, noise=1.0)
+    out = tmp_path / "rig.toml"
+    assert main(["identify", rig, "--out", str(out), "--max-episodes", "1", "--json"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert "stopped at max_episodes (1)" in lines[0]
+    assert any("above the 1.5 % the stop rule aims at" in line for line in lines)
+    summary = json.loads(lines[-1])
+    assert summary["episodes"] == 1 and summary["stop"] == "max_episodes (1)"
+    assert len(summary["worst_rel_std_per_episode"]) == 1
+    assert __import__("tomllib").loads(out.read_text())["identification"]["episodes"] == 1

@@ -90,6 +90,13 @@ def run(args: argparse.Namespace) -> int:
                 f"  {name:32s} {e['value']:.5g} +- {e['std']:.2g}   "
                 f"[{e['value_counts']:.5g} +- {e['std_counts']:.2g} counts]{fixed}"
             )
+        name, rel = StopRule.worst_rel_std(f)
+        if args.episodes is None and rel > rule.target_rel_std:
+            print(
+                f"  {name}'s std is {100 * rel:.2g} % of it after {result.episodes} episodes, "
+                f"above the {100 * rule.target_rel_std:g} % the stop rule aims at: more "
+                "episodes (--episodes N) would narrow it"
+            )
         if args.json:
             print(json.dumps(result.summary()))
         return 0
