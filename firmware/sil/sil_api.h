@@ -94,6 +94,9 @@ int sil_resting(const sil_device* dev);
 // hands its first measurement to sil_restart_plant before the next tick. sil_run returns after
 // the tick whose poll accepted one.
 int sil_take_restart(sil_device* dev, uint32_t* episode, uint32_t* attempt);
+// The address of the byte sil_take_restart tests (nonzero while a SIL_RESTART waits to be taken),
+// valid as long as the device: a host that reads it calls sil_take_restart only when one waits.
+const uint8_t* sil_restart_flag(const sil_device* dev);
 void sil_restart_plant(sil_device* dev, double q1_meas_rad);
 
 // The watchdog_ms of the device's current config.

@@ -173,6 +173,11 @@ int sil_take_restart(sil_device* dev, uint32_t* episode, uint32_t* attempt) {
   return 1;
 }
 
+const uint8_t* sil_restart_flag(const sil_device* dev) {
+  static_assert(sizeof(bool) == 1, "the flag is read as one byte");
+  return reinterpret_cast<const uint8_t*>(&dev->board.restart_pending);
+}
+
 void sil_restart_plant(sil_device* dev, double q1_meas_rad) {
   dev->board.q1_meas_rad = q1_meas_rad;
   fill_record(dev, q1_meas_rad, &dev->last);

@@ -163,9 +163,15 @@ _PING_PAYLOAD = P.Ping._struct.pack  # its one field, token
 _Fault = P.Fault
 _decode_message = P.decode_message
 #: device messages of plain scalars by wire type: (frame bytes, unpack from the frame's bytes,
-#: from_values), the fast path of _feed (flaplab.protocol.decode_message decodes the rest)
+#: from_values, never a reply), the fast path of _feed (flaplab.protocol.decode_message decodes
+#: the rest)
 _PLAIN_DEVICE = {
-    cls.TYPE: (HEADER_BYTES + cls._max_bytes + CRC_BYTES, cls._struct.unpack_from, cls._from_values)
+    cls.TYPE: (
+        HEADER_BYTES + cls._max_bytes + CRC_BYTES,
+        cls._struct.unpack_from,
+        cls._from_values,
+        "re_seq" not in cls._scalar_names,  # always unsolicited: queued
+    )
     for cls in P.MESSAGE_CLASSES
     if cls.SENDER == "device" and cls._from_values is not None and cls._min_bytes == cls._max_bytes
 }
@@ -373,14 +379,20 @@ class Link:
                 names = ", ".join(t.NAME for t in types) or "any message"
                 self.counters.timeouts += 1
                 raise LinkTimeout(f"no {names} from {self.name} within {timeout_s:g} s")
-            self._keepalive()
+            if self._keepalive() and self._read_available():
+                # the PONG was there at once (an in-process port): the wait goes on from here,
+                # after a look at anything else that came with it
+                if len(queue) != seen or self.counters.unsolicited_overflow != dropped:
+                    continue
+                now = self.clock()
             self._read_once(min(deadline, self._keepalive_due()) - now)
 
     def pump(self, duration_s: float) -> None:
         """Read (with keepalive) for duration_s on the link's clock."""
         deadline = self.clock() + duration_s
         while (now := self.clock()) < deadline:
-            self._keepalive()
+            if self._keepalive() and self._read_available():  # its PONG, there at once
+                now = self.clock()
             self._read_once(min(deadline, self._keepalive_due()) - now)
 
     def drain(self) -> list[P.Message]:
@@ -449,9 +461,12 @@ class Link:
         else:
             self._ka_sample = (now, int(msg.uptime_ms))
 
-    def _keepalive(self) -> None:
+    def _keepalive(self) -> bool:
+        """A PING if one is due; whether it was sent."""
         if self._handshaken and self.clock() >= self._keepalive_due():
             self.send_ping()
+            return True
+        return False
 
     def _next_frame(self, msg: P.Message) -> bytes:
         seq = self._seq
@@ -473,28 +488,27 @@ class Link:
     def _read_once(self, wait_s: float) -> None:
         """What is waiting, or else one blocking read of at most wait_s (capped at
         read_slice_s) and then whatever else is waiting."""
+        if self._read_available():  # bytes are there: a read returns them at once (a reply)
+            return
         port = self.port
+        opt = self.options
+        wait = 0.0 if wait_s <= 0 else max(opt.min_read_s, min(wait_s, self._read_slice_s))
         try:
-            n = getattr(port, "in_waiting", 0)
-            if n:  # bytes are there: a read would return them at once (a reply, a PONG)
-                data = port.read(n)
-            else:
-                opt = self.options
-                wait = 0.0 if wait_s <= 0 else max(opt.min_read_s, min(wait_s, self._read_slice_s))
-                if wait != self._port_timeout:  # pyserial reconfigures the tty on every set
-                    port.timeout = wait
-                    self._port_timeout = wait
-                data = port.read(1)
-                if data:
-                    n = getattr(port, "in_waiting", 0)
-                    if n:
-                        data += port.read(n)
+            if wait != self._port_timeout:  # pyserial reconfigures the tty on every set
+                port.timeout = wait
+                self._port_timeout = wait
+            data = port.read(1)
+            if data:
+                n = getattr(port, "in_waiting", 0)
+                if n:
+                    data += port.read(n)
         except Exception as exc:  # noqa: BLE001
             raise LinkError(f"read from {self.name} failed: {exc}") from None
         if data:
             self._feed(data)
 
-    def _read_available(self) -> None:
+    def _read_available(self) -> bool:
+        """Read (without waiting) what has arrived; whether there was anything."""
         try:
             n = getattr(self.port, "in_waiting", 0)
             data = self.port.read(n) if n else b""
@@ -502,11 +516,15 @@ class Link:
             raise LinkError(f"read from {self.name} failed: {exc}") from None
         if data:
             self._feed(data)
+            return True
+        return False
 
     def _feed(self, data: bytes) -> None:
         c = self.counters
         c.rx_bytes += len(data)
         plain_types = _PLAIN_DEVICE
+        queue = self._queue
+        room = self.options.max_queued
         for raw in self._decoder.raw_frames(data):
             if not isinstance(raw, bytes):
                 self._after_error = True
@@ -524,7 +542,20 @@ class Link:
                 # a device message of plain scalars (TELEMETRY, PONG, ACK, CONFIG): decoded from
                 # the frame's bytes; decode_message's checks are the three above (a type the
                 # device sends, the version, the exact length)
-                self._message(plain[2](plain[1](raw, HEADER_BYTES)), raw[2] | raw[3] << 8, False)
+                msg = plain[2](plain[1](raw, HEADER_BYTES))
+                seq = raw[2] | raw[3] << 8
+                last = self._last_rx_seq
+                if (
+                    plain[3]
+                    and last is not None
+                    and seq == (last + 1) & 0xFFFF
+                    and len(queue) < room
+                ):
+                    # unsolicited (TELEMETRY) with the next seq: queued, as _message would
+                    self._last_rx_seq = seq
+                    queue.append(msg)
+                else:
+                    self._message(msg, seq, False)
             else:
                 self._frame(P.frame_of(raw))
 

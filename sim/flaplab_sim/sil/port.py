@@ -465,8 +465,10 @@ class SilPort(SerialBase):
         if data and not self._to_device and self.follows_host:  # the common case: none held back
             k = dev.rx(data)
             self.poll_device()
-            if k == len(data) or k == 0:
-                self._to_device += data[k:]
+            if k == len(data):
+                return
+            if k == 0:
+                self._to_device += data
                 return
             data = data[k:]
         self._to_device += data
@@ -549,6 +551,11 @@ class SilPort(SerialBase):
             return b""
         timeout = self._timeout
         self._pull(self._now)
+        rx = self._rx
+        if len(rx) >= size:  # there already: no wait (pyserial's semantics)
+            out = bytes(rx[:size])
+            del rx[:size]
+            return out
         if timeout:  # the end of this read's wait, on the port's clock
             limit = self._now + max(1, int(math.ceil(timeout * self.rate_hz)))
             if self._batch and len(self._rx) < size:
