@@ -170,7 +170,7 @@ _PLAIN_DEVICE = {
         HEADER_BYTES + cls._max_bytes + CRC_BYTES,
         cls._struct.unpack_from,
         cls._from_values,
-        "re_seq" not in cls._scalar_names,  # always unsolicited: queued
+        "re_seq" not in (cls._scalar_names or ()),  # always unsolicited: queued
     )
     for cls in P.MESSAGE_CLASSES
     if cls.SENDER == "device" and cls._from_values is not None and cls._min_bytes == cls._max_bytes

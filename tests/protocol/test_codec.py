@@ -240,3 +240,23 @@ def test_the_link_decodes_every_device_message_as_decode_message_does(name):
     want = P.decode_message(P.decode_frame(frame[:-1]))
     assert type(got) is cls and got == want and got.to_dict() == want.to_dict()
     assert link.counters.rx_frames == 1 and link._last_rx_seq == 41
+
+
+def test_a_batch_of_frames_decodes_as_the_same_frames_fed_one_by_one():
+    good = [P.encode(sample(P.Telemetry, k), k) for k in range(6)]
+    bad_crc = bytearray(good[3])
+    bad_crc[5] ^= 0x40
+    cases = [
+        b"".join(good),  # all good: decoded in one pass
+        b"".join(good[:3]) + bytes(bad_crc) + b"".join(good[4:]),  # one refused among them
+        b"".join(good[:2]) + b"\x00" + b"".join(good[2:]),  # an empty frame between
+        b"".join(good[:2]) + b"\x03\x01\x00" + b"".join(good[2:]),  # a COBS error
+        b"\x02\x01\x00" + b"".join(good),  # too short
+        bytes(300) + b"\x01" * 400 + b"\x00" + b"".join(good),  # an overflow
+        b"".join(good)[:-7],  # an unfinished frame at the end
+    ]
+    for data in cases:
+        batch, single = P.FrameDecoder(), P.FrameDecoder()
+        one_by_one = [ev for b in data for ev in single.feed(bytes([b]))]
+        assert batch.feed(data) == one_by_one
+        assert batch.counters == single.counters

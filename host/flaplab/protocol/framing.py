@@ -202,6 +202,21 @@ class FrameDecoder:
             else:
                 chunks[0] = bytes(self._partial) + first
             self.reset()
+        if chunks and not out and b"" not in chunks and max(map(len, chunks)) <= limit:
+            # the common case, every frame good: check_raw's checks, each run over all frames at
+            # once by a C loop; on any refusal the frames are checked one by one below instead
+            try:
+                raws = list(map(_cobs_decode, chunks))
+            except _CobsDecodeError:
+                raws = []
+            if (
+                raws
+                and min(map(len, raws)) >= MIN_FRAME_BYTES
+                and list(map(_crc32, raws)).count(CRC_RESIDUE) == len(raws)
+            ):
+                self.counters.frames += len(raws)
+                out.extend(raws)
+                chunks = []
         check = self._framer.check_raw
         good = 0
         for chunk in chunks:
