@@ -114,15 +114,20 @@ def bench_sil(
     nxt = 2
     telemetry = 0
     results = []
+    held: dict[int, P.Message] = {}  # results that came in the same read as an earlier one
     for k in range(episodes):
-        res = link.wait_for(
+        res = held.pop(k + 1, None) or link.wait_for(
             P.EpisodeResult, timeout_s=30.0, where=lambda m, e=k + 1: m.episode_id == e
         )
         results.append(res)
         if nxt < episodes:
             link.request(trajs[nxt])
             nxt += 1
-        telemetry += sum(isinstance(m, P.Telemetry) for m in link.drain())
+        for m in link.drain():
+            if isinstance(m, P.Telemetry):
+                telemetry += 1
+            elif isinstance(m, P.EpisodeResult):
+                held[m.episode_id] = m
     sim_s = port.clock() - sim0
     wall_s = time.perf_counter() - wall0
     cpu_s = time.process_time() - cpu0
