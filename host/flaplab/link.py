@@ -445,10 +445,10 @@ class Link:
             return self._last_tx + _FAST_KEEPALIVE_S
         return self._last_tx + self.keepalive_s
 
-    def _pong(self, msg: P.Pong) -> None:
+    def _pong(self, msg: P.Pong, duplicate: bool) -> None:
         """A keepalive's PONG: does the device's clock run faster than ours (SPEC §8.1)?"""
         self._ka_answered = True
-        if is_duplicate_reply(msg):  # its uptime is of the first try's time
+        if duplicate:  # a re-sent PONG: its uptime is of the first try's time
             return
         now = self.clock()
         if self._ka_sample is not None:
@@ -583,13 +583,14 @@ class Link:
             return
         re_seq = msg.__dict__.get("re_seq", _UNSOLICITED)
         if re_seq != _UNSOLICITED:
-            if is_duplicate_reply(msg):
+            duplicate = is_duplicate_reply(msg)
+            if duplicate:
                 c.duplicate_replies += 1
             if self._pending == re_seq and self._reply is None:
                 self._reply = msg
             elif re_seq in self._keepalive_seqs and type(msg) is _Pong:
                 self._keepalive_seqs.discard(re_seq)
-                self._pong(msg)
+                self._pong(msg, duplicate)
             else:
                 c.stale_replies += 1
             return

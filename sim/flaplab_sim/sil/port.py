@@ -481,13 +481,14 @@ class SilPort(SerialBase):
 
     def _pull(self, now: int) -> None:
         data = self.device.tx()
-        if data:
-            if self._to_host.active:
-                self._to_host.push(data, now)
-            else:
+        channel = self._to_host
+        if not channel.active:  # the common case: the bytes are there at once
+            if data:
                 self._rx += data
-        if self._to_host.active:
-            self._rx += self._to_host.pop_ready(now)
+            return
+        if data:
+            channel.push(data, now)
+        self._rx += channel.pop_ready(now)
 
     def _run(self, n: int, threshold: int, freeze: bool) -> int:
         """Tick the device up to n ticks (while it does not rest, if freeze): ticks run."""
