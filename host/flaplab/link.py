@@ -379,21 +379,23 @@ class Link:
                 names = ", ".join(t.NAME for t in types) or "any message"
                 self.counters.timeouts += 1
                 raise LinkTimeout(f"no {names} from {self.name} within {timeout_s:g} s")
-            if self._keepalive() and self._read_available():
+            pinged = self._keepalive()
+            if pinged and self._read_available():
                 # the PONG was there at once (an in-process port): the wait goes on from here,
                 # after a look at anything else that came with it
                 if len(queue) != seen or self.counters.unsolicited_overflow != dropped:
                     continue
                 now = self.clock()
-            self._read_once(min(deadline, self._keepalive_due()) - now)
+            self._read_once(min(deadline, self._keepalive_due()) - now, waiting_read=pinged)
 
     def pump(self, duration_s: float) -> None:
         """Read (with keepalive) for duration_s on the link's clock."""
         deadline = self.clock() + duration_s
         while (now := self.clock()) < deadline:
-            if self._keepalive() and self._read_available():  # its PONG, there at once
+            pinged = self._keepalive()
+            if pinged and self._read_available():  # its PONG, there at once
                 now = self.clock()
-            self._read_once(min(deadline, self._keepalive_due()) - now)
+            self._read_once(min(deadline, self._keepalive_due()) - now, waiting_read=pinged)
 
     def drain(self) -> list[P.Message]:
         """Read what has arrived, then return and clear the queued unsolicited messages."""
@@ -485,10 +487,11 @@ class Link:
             self.counters.tx_frames += 1
         self._last_tx = self.clock()
 
-    def _read_once(self, wait_s: float) -> None:
+    def _read_once(self, wait_s: float, waiting_read: bool = False) -> None:
         """What is waiting, or else one blocking read of at most wait_s (capped at
-        read_slice_s) and then whatever else is waiting."""
-        if self._read_available():  # bytes are there: a read returns them at once (a reply)
+        read_slice_s) and then whatever else is waiting. waiting_read: what was waiting has just
+        been read (a read returns at once anyway if more came since)."""
+        if not waiting_read and self._read_available():  # a reply there: returned at once
             return
         port = self.port
         opt = self.options

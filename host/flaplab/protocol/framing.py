@@ -202,7 +202,7 @@ class FrameDecoder:
             else:
                 chunks[0] = bytes(self._partial) + first
             self.reset()
-        if chunks and not out and b"" not in chunks and max(map(len, chunks)) <= limit:
+        if len(chunks) > 1 and not out and b"" not in chunks and max(map(len, chunks)) <= limit:
             # the common case, every frame good: check_raw's checks, each run over all frames at
             # once by a C loop; on any refusal the frames are checked one by one below instead
             try:
