@@ -174,17 +174,12 @@ class FrameDecoder:
     def feed(self, data: bytes) -> list[FrameEvent]:
         """The event of every frame completed by a delimiter in data, in order."""
         return [
-            _EVENTS[got] if isinstance(got, FrameStatus) else FrameEvent(_READY, got)
-            for got in self.frames(data)
+            _EVENTS[got] if isinstance(got, FrameStatus) else FrameEvent(_READY, frame_of(got))
+            for got in self.raw_frames(data)
         ]
 
-    def frames(self, data: bytes) -> list[Frame | FrameStatus]:
-        """feed() without its events: each delimited frame's Frame, or the FrameStatus that
-        refused it, in order."""
-        return [frame_of(got) if isinstance(got, bytes) else got for got in self.raw_frames(data)]
-
     def raw_frames(self, data: bytes) -> list[bytes | FrameStatus]:
-        """frames() before the Frame is made: each delimited frame's checked decoded bytes
+        """feed() before the Frame is made: each delimited frame's checked decoded bytes
         (header ‖ payload ‖ CRC, Framer.check_raw), or the FrameStatus that refused it, in order
         (the receiver's hot path: flaplab.link decodes a message straight from these bytes)."""
         if not isinstance(data, (bytes, bytearray)):
@@ -235,8 +230,8 @@ class FrameDecoder:
                 self._partial.clear()
         return out
 
-    def _refused(self, status: FrameStatus) -> FrameEvent:
-        """Count a refused frame; its event."""
+    def _refused(self, status: FrameStatus) -> None:
+        """Count a refused frame."""
         c = self.counters
         if status is FrameStatus.COBS_ERROR:
             c.cobs_errors += 1
@@ -246,7 +241,6 @@ class FrameDecoder:
             c.crc_errors += 1
         else:
             c.overflows += 1
-        return _EVENTS[status]
 
 
 _READY = FrameStatus.FRAME_READY
