@@ -66,6 +66,7 @@ differs from the serial one by design.
 from __future__ import annotations
 
 import contextlib
+import importlib
 import math
 import warnings
 from collections.abc import Iterator
@@ -77,6 +78,23 @@ import torch
 
 from ..errors import FlaplabError
 from .base import MAX_AHEAD, Optimiser, OptimiserConfig
+
+#: the modules the model-based ask imports where it runs (_fit, the acquisition): warm_up
+#: imports them ahead
+_MODEL_MODULES = (
+    "botorch.acquisition.logei",
+    "botorch.fit",
+    "botorch.models",
+    "botorch.models.transforms.outcome",
+    "botorch.models.utils.gpytorch_modules",
+    "botorch.optim",
+    "botorch.sampling",
+    "gpytorch.constraints",
+    "gpytorch.likelihoods",
+    "gpytorch.mlls",
+    "gpytorch.priors",
+    "scipy.stats",
+)
 
 _WARPS = ("none", "power", "copula")
 
@@ -371,18 +389,8 @@ class BayesOpt(Optimiser):
         """The model's and the acquisition's imports (botorch, gpytorch, scipy.stats: seconds on
         a loaded machine), which the first model-based ask would otherwise pay after the Sobol
         start, while a real-time rig may wait for it."""
-        import botorch.acquisition.logei  # noqa: F401, PLC0415 (heavy; loaded only when used)
-        import botorch.fit  # noqa: F401, PLC0415 (heavy; loaded only when used)
-        import botorch.models  # noqa: F401, PLC0415 (heavy; loaded only when used)
-        import botorch.models.transforms.outcome  # noqa: F401, PLC0415 (heavy; loaded only when used)
-        import botorch.models.utils.gpytorch_modules  # noqa: F401, PLC0415 (heavy; loaded only when used)
-        import botorch.optim  # noqa: F401, PLC0415 (heavy; loaded only when used)
-        import botorch.sampling  # noqa: F401, PLC0415 (heavy; loaded only when used)
-        import gpytorch.constraints  # noqa: F401, PLC0415 (heavy; loaded only when used)
-        import gpytorch.likelihoods  # noqa: F401, PLC0415 (heavy; loaded only when used)
-        import gpytorch.mlls  # noqa: F401, PLC0415 (heavy; loaded only when used)
-        import gpytorch.priors  # noqa: F401, PLC0415 (heavy; loaded only when used)
-        import scipy.stats  # noqa: F401, PLC0415 (heavy; loaded only when used)
+        for name in _MODEL_MODULES:
+            importlib.import_module(name)
 
     def _prepare_model_step(self, n: int) -> dict[str, Any]:
         """The state changes of a model-based ask: fit, trust-region update, new centre."""
