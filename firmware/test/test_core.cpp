@@ -569,6 +569,43 @@ TEST(a_motor_pushing_the_wrong_way_in_an_episode_is_cut_in_the_soft_stop_that_fo
   CHECK_EQ(r.board.u_q8, 0);
 }
 
+TEST(a_motor_without_a_hold_on_q1_is_cut_in_the_soft_stop_before_it_counts_as_a_stall) {
+  // Swapped coils or another motor's table: the saturated effort moves nothing (q1 stuck) while
+  // the soft stop's reference blends away from it, |e| growing: not a loop braking a swing.
+  Rig r;
+  CHECK(is_ack(r.request(traj(1))));
+  CHECK(is_ack(r.request(pr::Start{})));
+  r.run(7000);  // into RECORD: the soft stop blends the running trajectory to rest
+  r.board.follow = false;
+  r.board.q1_q16 = static_cast<int32_t>(-1.5 * 65536);  // error > 1 rad: TRACKING_LIMIT
+  uint32_t ticks = 0;
+  while (!(r.ctl().faults() & fault::RUNAWAY) && ticks < 6500) {
+    r.run(1);
+    ++ticks;
+  }
+  CHECK(r.ctl().faults() & fault::TRACKING_LIMIT);
+  CHECK(r.ctl().faults() & fault::RUNAWAY);
+  CHECK(ticks < 6500);  // within the 1 s soft stop, long before kStallS
+  CHECK_EQ(r.board.u_q8, 0);
+}
+
+TEST(a_healthy_loop_braking_a_swing_in_the_soft_stop_is_not_cut) {
+  // A motor with inertia that the effort speeds up its way; the wing swings off after a
+  // TRACKING_LIMIT and the soft stop's reference moves too: the loop brakes it, uncut.
+  Rig r;
+  CHECK(is_ack(r.request(traj(1))));
+  CHECK(is_ack(r.request(pr::Start{})));
+  r.run(200);
+  r.board.follow = false;
+  r.board.accel_q8 = 138;  // ~156 rad/s^2 at the 115-count limit
+  r.board.q1_q16 = static_cast<int32_t>(-1.0 * 65536);
+  r.board.v_q32 = static_cast<int64_t>(-12.0 / 6500.0 * 65536.0 * 65536.0);  // 12 rad/s away
+  r.run(13000);
+  CHECK(r.ctl().faults() & fault::TRACKING_LIMIT);
+  CHECK(!(r.ctl().faults() & fault::RUNAWAY));
+  CHECK(r.board.q1_q16 < 6554 && r.board.q1_q16 > -6554);  // back within 0.1 rad of rest
+}
+
 TEST(a_motor_pushing_the_wrong_way_is_cut_by_the_runaway_detector_even_at_rest) {
   Rig r;
   r.board.follow = false;

@@ -63,8 +63,8 @@ class FaultBit(WireEnum):
     LOOP_OVERRUN = 5
     NO_CALIBRATION = 6
     INTERNAL = 7
-    # q1 beyond the hard limit, saturated 0.1 s at rest with |e| growing, or too fast (SPEC 6.4):
-    # cut
+    # q1 beyond the hard limit, saturated 0.1 s at rest with |e| growing and no hold on q1, or too
+    # fast (SPEC 6.4): cut
     RUNAWAY = 8
 
 

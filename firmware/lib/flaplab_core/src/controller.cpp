@@ -26,6 +26,9 @@ Controller::Controller(Board& board, float loop_rate_hz, float q1_hard_limit_rad
   const float window = kRunawayWindowS * loop_rate_hz + 0.5f;
   runaway_window_ticks_ = window < 1.0f ? 1u : static_cast<uint32_t>(window);
   runaway_growth_q16_ = static_cast<int32_t>(kRunawayGrowthRad * 65536.0f + 0.5f);
+  // a * t^2 over the half window t (its ticks / the rate), q16 rad
+  const float half_s = static_cast<float>(runaway_window_ticks_ / 2u) / loop_rate_hz;
+  runaway_speed_up_q16_ = static_cast<int32_t>(kRunawayAccelRadS2 * half_s * half_s * 65536.0f);
   const float stall = kStallS * loop_rate_hz + 0.5f;
   stall_window_ticks_ = stall < 2.0f ? 2u : static_cast<uint32_t>(stall);
 }
@@ -448,10 +451,12 @@ void Controller::check_limits(int32_t y, int32_t error_q16) {
 }
 
 // Level 2 (controller.h): q1 beyond the hard limit; or, with the reference at or blending to
-// rest, the effort saturated for a whole window while |e| grew by the growth limit and grew
-// faster in the window's second half than in its first (q1 accelerates away from where the loop
-// pushes it; a loop braking a swing decelerates it); or saturated for kStallS without a break.
-// Latched (cutting the effort) next tick.
+// rest, the effort saturated at one sign for a whole window while |e| grew by the growth limit
+// and q1 did not speed up the way the loop pushes by kRunawayAccelRadS2 (a motor pushing the
+// wrong way speeds it up the other way, one without a hold on q1 -- swapped coils, another
+// motor's table -- leaves it to gravity; a loop braking a swing speeds it up its way, however
+// the moving reference of a blend to rest makes |e| grow); or saturated for kStallS without a
+// break. Latched (cutting the effort) next tick.
 void Controller::check_runaway(int32_t y, const PidfOut& o) {
   // Without a calibration table the board drives nothing (and q1 is the raw encoder angle): a
   // shaft turned by hand while calibrating the bare motor is no runaway.
@@ -481,20 +486,30 @@ void Controller::check_runaway(int32_t y, const PidfOut& o) {
     stall_ticks_ = 0;
     return;
   }
-  const int32_t abs_e = abs_i32(o.error_q16);
   if (++stall_ticks_ >= stall_window_ticks_) {
     limit_pending_ |= fault::RUNAWAY;
     limit_detail_q16_ = o.error_q16;
     stall_ticks_ = 0;
   }
-  if (saturated_run_ticks_ == 0) saturated_start_error_q16_ = abs_e;
-  ++saturated_run_ticks_;
-  if (saturated_run_ticks_ == runaway_window_ticks_ / 2u) saturated_mid_error_q16_ = abs_e;
-  if (saturated_run_ticks_ < runaway_window_ticks_) return;
-  saturated_run_ticks_ = 0;  // the next window starts
-  const int32_t first = saturated_mid_error_q16_ - saturated_start_error_q16_;
-  const int32_t second = abs_e - saturated_mid_error_q16_;
-  if (first + second >= runaway_growth_q16_ && second > first) {
+  const bool push_up = o.u_q8 > 0;
+  const int32_t abs_e = abs_i32(o.error_q16);
+  if (saturated_run_ticks_ == 0 || push_up != saturated_push_up_) {  // a window begins
+    saturated_push_up_ = push_up;
+    saturated_start_q16_ = y;
+    saturated_start_error_q16_ = abs_e;
+    saturated_run_ticks_ = 0;
+  }
+  // q1's travel the way the loop pushes since the window began (q16 rad)
+  const int32_t along = push_up ? y - saturated_start_q16_ : saturated_start_q16_ - y;
+  const uint32_t half = runaway_window_ticks_ / 2u;
+  if (++saturated_run_ticks_ == half + 1u) saturated_mid_along_q16_ = along;
+  if (saturated_run_ticks_ <= 2u * half) return;
+  // 2 * half ticks since the window's first: two equally long halves, so the second's travel
+  // less the first's is q1's acceleration along the push times (half ticks)^2
+  saturated_run_ticks_ = 0;  // the next window starts on the next saturated tick
+  const int32_t speed_up = along - 2 * saturated_mid_along_q16_;  // second - first
+  if (abs_e - saturated_start_error_q16_ >= runaway_growth_q16_ &&
+      speed_up < runaway_speed_up_q16_) {
     limit_pending_ |= fault::RUNAWAY;
     limit_detail_q16_ = o.error_q16;
   }

@@ -25,13 +25,16 @@
 // kEncoderFaultTicks consecutive bad encoder frames, a loop overrun reported by the board, and
 // RUNAWAY: |q1| beyond the board's hard limit (whenever q1 is controlled), or, while the
 // reference is rest or a blend to rest (IDLE, STOPPING, FAULT: after a level-1 fault too), the
-// effort saturated for kRunawayWindowS without a break while |e| grew by kRunawayGrowthRad or
-// more, faster in the window's second half than in its first (q1 accelerating away from where
-// the loop pushes: another motor's CRC-valid table, reversed coils; a loop braking a fast swing
-// decelerates it and is not cut), or saturated for kStallS without a break (a stall); or, while
-// the reference is exactly rest (IDLE, FAULT after its soft stop: not during a blend, which
-// starts from a running trajectory) and in an open-loop step, q1 travelling faster than
-// config runaway_velocity_rad_s over a kRunawayVelocityWindowS window. While a trajectory runs,
+// effort saturated at one sign for kRunawayWindowS without a break while |e| grew by
+// kRunawayGrowthRad or more and q1 did not speed up the way the loop pushes by
+// kRunawayAccelRadS2 (from its travel in the window's two halves): the push has no hold on q1 --
+// it drives q1 away (reversed drive), or leaves it stuck or to gravity (a swapped-coil stepper,
+// another motor's CRC-valid table). A healthy loop braking a fast swing speeds q1 up its way
+// (it decelerates the swing) and is not cut, also when the moving reference of a blend to rest
+// makes |e| grow faster. Or saturated for kStallS without a break (a stall); or, while the
+// reference is exactly rest (IDLE, FAULT after its soft stop: not during a blend, which starts
+// from a running trajectory) and in an open-loop step, q1 travelling faster than config
+// runaway_velocity_rad_s over a kRunawayVelocityWindowS window. While a trajectory runs,
 // saturation with a growing error is the tracking limit's case (an aggressive trajectory does
 // that legitimately), and a runaway is caught in the soft stop that follows.
 // Open-loop step (open_loop_step, state STEPPING; the doctor's direction check): the PIDF is off
@@ -59,6 +62,10 @@ constexpr int kTelemetryRing = 32;  // samples between tick and loop (power of t
 constexpr uint32_t kEncoderFaultTicks = 3;
 constexpr float kRunawayWindowS = 0.1f;
 constexpr float kRunawayGrowthRad = 0.1f;
+// A healthy loop's saturated effort speeds q1 up its way by far more than this (the placeholder
+// rig: ~156 rad/s^2 at the 115-count limit, less at most ~68 of gravity; the SIL's soft stops
+// after a TRACKING_LIMIT: >= 140), whatever else moves; a motor without a hold on q1 does not.
+constexpr float kRunawayAccelRadS2 = 20.0f;
 constexpr float kStallS = 2.0f;
 
 // The last open-loop step (DIAG): ticks == 0 until the first.
@@ -285,8 +292,9 @@ class Controller {
   int8_t cur_ = -1;
   bool episode_running_ = false;
   bool overrun_pending_ = false;
-  bool acc_zeroed_ = false;    // prepare_start() zeroed acc_ (IDLE): start() need not
-  bool defer_result_ = false;  // stop()/estop(): finish_episode leaves the copy to the loop
+  bool acc_zeroed_ = false;         // prepare_start() zeroed acc_ (IDLE): start() need not
+  bool defer_result_ = false;       // stop()/estop(): finish_episode leaves the copy to the loop
+  bool saturated_push_up_ = false;  // the runaway window's push: the effort > 0
   uint32_t tick_count_ = 0;
   uint32_t last_rx_tick_ = 0;
   uint32_t phase_k_ = 0;  // ticks done in the current BLEND/SETTLE/RECORD phase
@@ -309,8 +317,10 @@ class Controller {
   uint32_t runaway_window_ticks_;          // kRunawayWindowS in ticks (constructor)
   int32_t runaway_growth_q16_;             // kRunawayGrowthRad, q16
   uint32_t stall_window_ticks_;            // kStallS in ticks (constructor)
-  int32_t saturated_start_error_q16_ = 0;  // |e| when the window began
-  int32_t saturated_mid_error_q16_ = 0;    // |e| half-way through it
+  int32_t runaway_speed_up_q16_;           // kRunawayAccelRadS2 over a half window, q16
+  int32_t saturated_start_q16_ = 0;        // q1 when the window began
+  int32_t saturated_start_error_q16_ = 0;  // |e| then
+  int32_t saturated_mid_along_q16_ = 0;    // q1's travel along the push half-way through it
   Source from_;
   TickSnapshot snap_;
   Pidf pid_;
