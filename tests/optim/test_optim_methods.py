@@ -160,6 +160,30 @@ def test_bo_refits_its_hyperparameters_every_refit_every_episodes_and_keeps_them
     assert kept and refitted
 
 
+def test_bo_asks_what_botorchs_own_candidate_generation_asks(monkeypatch):
+    """The ask's shortcuts around BoTorch (no fixed features handed to the L-BFGS-B as None
+    rather than an empty dict) leave every asked point as it was, bit for bit."""
+    from botorch.generation.gen import gen_candidates_scipy  # noqa: PLC0415 (heavy)
+
+    import flaplab.optim.bo as bo  # noqa: PLC0415 (the module whose helper is swapped)
+
+    def asks() -> np.ndarray:
+        opt = BayesOpt(FAST_BO, dim=4, seed=11, budget=30)
+        return drive(opt, noisy(sphere(np.full(4, 0.3)), sd=0.05, seed=11), opt.n_init + 6)
+
+    ours = asks()
+    calls = []
+
+    def botorchs(*args, **kwargs):
+        calls.append(kwargs["fixed_features"])
+        return gen_candidates_scipy(*args, **kwargs)
+
+    monkeypatch.setattr(bo, "_gen_candidates", botorchs)
+    theirs = asks()
+    assert calls == [{}] * 6  # BoTorch's own path: an empty dict, fix_features on every call
+    np.testing.assert_array_equal(ours, theirs)
+
+
 @pytest.mark.parametrize("field", ["refit_every", "fresh_fit_every", "acq_maxiter"])
 def test_bo_refuses_a_schedule_or_budget_below_one(field):
     with pytest.raises(FlaplabError, match=f"{field} must be >= 1"):

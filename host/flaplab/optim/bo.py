@@ -21,7 +21,10 @@ The method, step by step (every step is BoTorch/GPyTorch except the trust-region
   3. Acquisition: qLogNoisyExpectedImprovement (q = 1): expected improvement over the unknown
      noise-free incumbent, integrated over the joint posterior of the observed points, in log
      space so it does not vanish numerically. Optimised by `optimize_acqf` with `raw_samples`
-     Sobol candidates, `num_restarts` L-BFGS-B starts and at most `acq_maxiter` iterations.
+     Sobol candidates, `num_restarts` L-BFGS-B starts and at most `acq_maxiter` iterations
+     (BoTorch's own candidate generation, told "no fixed features" as None: the empty dict
+     optimize_acqf passes makes every evaluation rebuild the candidates column by column, about
+     an eighth of an ask, for the same points).
   4. Trust region (`trust_region=True`, the default; TuRBO-1, Eriksson et al. 2019): the
      acquisition is maximised only inside a box around the incumbent (the observed point with the
      best posterior mean), with side `length` scaled per coordinate by the GP's lengthscales
@@ -71,13 +74,16 @@ import math
 import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 import torch
 
 from ..errors import FlaplabError
 from .base import MAX_AHEAD, Optimiser, OptimiserConfig
+
+if TYPE_CHECKING:
+    from botorch.acquisition import AcquisitionFunction
 
 #: the modules the model-based ask imports where it runs (_fit, the acquisition): warm_up
 #: imports them ahead
@@ -186,6 +192,23 @@ def _one_torch_thread() -> Iterator[None]:
     finally:
         if before != 1:
             torch.set_num_threads(before)
+
+
+def _gen_candidates(
+    initial_conditions: torch.Tensor,
+    acquisition_function: AcquisitionFunction,
+    *args: Any,
+    **kwargs: Any,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """BoTorch's gen_candidates_scipy, told that no feature is fixed. optimize_acqf hands it an
+    empty dict for "none fixed", and for a dict, empty or not, every objective evaluation of
+    the L-BFGS-B rebuilds the candidates column by column (fix_features: 29 slice copies and as
+    many autograd nodes in the backward pass). None skips that; the values and gradients are
+    the same copies, so the asked points are too."""
+    from botorch.generation.gen import gen_candidates_scipy  # noqa: PLC0415 (heavy; loaded only when used)
+
+    kwargs["fixed_features"] = kwargs.get("fixed_features") or None
+    return gen_candidates_scipy(initial_conditions, acquisition_function, *args, **kwargs)
 
 
 class BayesOpt(Optimiser):
@@ -434,6 +457,7 @@ class BayesOpt(Optimiser):
                 raw_samples=self.config.raw_samples,
                 options={"maxiter": self.config.acq_maxiter, "seed": self._seed_for(n, "ic")},
                 retry_on_optimization_warning=False,
+                gen_candidates=_gen_candidates,
             )
         u = cand.detach().numpy().reshape(-1).astype(np.float64)
         if not np.all(np.isfinite(u)):  # never hand out a non-finite action
