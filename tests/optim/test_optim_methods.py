@@ -162,13 +162,17 @@ def test_bo_refits_its_hyperparameters_every_refit_every_episodes_and_keeps_them
 
 def test_bo_asks_what_botorchs_own_candidate_generation_asks(monkeypatch):
     """The ask's shortcuts around BoTorch (no fixed features handed to the L-BFGS-B as None
-    rather than an empty dict) leave every asked point as it was, bit for bit."""
+    rather than an empty dict; the raw samples scored in chunks) leave every asked point as it
+    was, bit for bit."""
     from botorch.generation.gen import gen_candidates_scipy  # noqa: PLC0415 (heavy)
 
-    import flaplab.optim.bo as bo  # noqa: PLC0415 (the module whose helper is swapped)
+    import flaplab.optim.bo as bo  # noqa: PLC0415 (the module whose helpers are swapped)
+
+    # more raw samples than one chunk, and not a multiple of it
+    cfg = dataclasses.replace(FAST_BO, raw_samples=2 * bo._RAW_BATCH + 7)
 
     def asks() -> np.ndarray:
-        opt = BayesOpt(FAST_BO, dim=4, seed=11, budget=30)
+        opt = BayesOpt(cfg, dim=4, seed=11, budget=30)
         return drive(opt, noisy(sphere(np.full(4, 0.3)), sd=0.05, seed=11), opt.n_init + 6)
 
     ours = asks()
@@ -179,6 +183,7 @@ def test_bo_asks_what_botorchs_own_candidate_generation_asks(monkeypatch):
         return gen_candidates_scipy(*args, **kwargs)
 
     monkeypatch.setattr(bo, "_gen_candidates", botorchs)
+    monkeypatch.setattr(bo, "_RAW_BATCH", None)  # BoTorch's default: all raw samples at once
     theirs = asks()
     assert calls == [{}] * 6  # BoTorch's own path: an empty dict, fix_features on every call
     np.testing.assert_array_equal(ours, theirs)

@@ -24,7 +24,8 @@ The method, step by step (every step is BoTorch/GPyTorch except the trust-region
      Sobol candidates, `num_restarts` L-BFGS-B starts and at most `acq_maxiter` iterations
      (BoTorch's own candidate generation, told "no fixed features" as None: the empty dict
      optimize_acqf passes makes every evaluation rebuild the candidates column by column, about
-     an eighth of an ask, for the same points).
+     an eighth of an ask, for the same points; the raw samples are scored `_RAW_BATCH` at a
+     time, the same values without page-faulting fresh memory).
   4. Trust region (`trust_region=True`, the default; TuRBO-1, Eriksson et al. 2019): the
      acquisition is maximised only inside a box around the incumbent (the observed point with the
      best posterior mean), with side `length` scaled per coordinate by the GP's lengthscales
@@ -103,6 +104,13 @@ _MODEL_MODULES = (
 )
 
 _WARPS = ("none", "power", "copula")
+
+#: the raw samples' acquisition values are computed this many candidates at a time (BoTorch's
+#: init_batch_limit): each value depends on its candidate alone, so the values are the same as
+#: all at once, but all 256 at once build tensors of ~12 MB (the training points expanded per
+#: candidate) that the allocator maps fresh and the kernel zero-fills on every pass (8,000
+#: page faults, ~20 ms of system time an ask); 64 at a time stay in reused heap memory
+_RAW_BATCH = 64
 
 
 @dataclass(frozen=True)
@@ -455,7 +463,11 @@ class BayesOpt(Optimiser):
                 q=1,
                 num_restarts=self.config.num_restarts,
                 raw_samples=self.config.raw_samples,
-                options={"maxiter": self.config.acq_maxiter, "seed": self._seed_for(n, "ic")},
+                options={
+                    "maxiter": self.config.acq_maxiter,
+                    "seed": self._seed_for(n, "ic"),
+                    "init_batch_limit": _RAW_BATCH,
+                },
                 retry_on_optimization_warning=False,
                 gen_candidates=_gen_candidates,
             )
