@@ -57,8 +57,10 @@ say what happened.
 Clock: if the port has `clock()` (seconds; the SIL's simulated clock) every timeout and keepalive
 runs on it and `port.timeout` is set in its seconds: such a port advances its clock while a read
 blocks, by up to port.timeout; else `time.monotonic()`. `Link.from_port(port, name, options)`
-does the same as open() over a port object made elsewhere (an in-process transport). The link is not
-thread-safe: one thread owns it (the caller owns the loop).
+does the same as open() over a port object made elsewhere (an in-process transport). A port with
+`read_some(timeout)` (the SIL's: read(1) with that timeout, then read(in_waiting), in one call)
+is read with it instead of those two reads. The link is not thread-safe: one thread owns it (the
+caller owns the loop).
 """
 
 from __future__ import annotations
@@ -199,6 +201,11 @@ class Link:
         self.clock: Callable[[], float] = clock if callable(clock) else time.monotonic
         self._read_slice_s = math.inf if callable(clock) else self.options.read_slice_s
         self._flush: Callable[[], None] | None = getattr(port, "flush", None)
+        # read(1) with a timeout, then read(in_waiting), as one call (the in-process SIL's port)
+        read_some = getattr(port, "read_some", None)
+        self._read_some: Callable[[float], bytes] | None = (
+            read_some if callable(read_some) else None
+        )
         # the port loses no frame (SPEC 6.4: fewer keepalives); a board's port never says so
         self.lossless = getattr(port, "lossless", False) is True
         self._decoder = P.FrameDecoder()
@@ -496,6 +503,15 @@ class Link:
         port = self.port
         opt = self.options
         wait = 0.0 if wait_s <= 0 else max(opt.min_read_s, min(wait_s, self._read_slice_s))
+        read_some = self._read_some
+        if read_some is not None:
+            try:
+                data = read_some(wait)
+            except Exception as exc:  # noqa: BLE001
+                raise LinkError(f"read from {self.name} failed: {exc}") from None
+            if data:
+                self._feed(data)
+            return
         try:
             if wait != self._port_timeout:  # pyserial reconfigures the tty on every set
                 port.timeout = wait
@@ -513,8 +529,11 @@ class Link:
     def _read_available(self) -> bool:
         """Read (without waiting) what has arrived; whether there was anything."""
         try:
-            n = getattr(self.port, "in_waiting", 0)
-            data = self.port.read(n) if n else b""
+            if self._read_some is not None:
+                data = self._read_some(0.0)
+            else:
+                n = getattr(self.port, "in_waiting", 0)
+                data = self.port.read(n) if n else b""
         except Exception as exc:  # noqa: BLE001
             raise LinkError(f"read from {self.name} failed: {exc}") from None
         if data:

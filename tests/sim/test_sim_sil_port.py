@@ -114,6 +114,38 @@ def test_a_batch_read_runs_a_moving_device_to_its_timeout_and_returns_at_once_at
     assert port.read(1) and port.clock() == t1  # the reply is there, the device rests: at once
 
 
+@pytest.mark.parametrize(
+    "url",
+    ["sil://?seed=2&noise=1", "sil://?seed=2&noise=1&deliver=batch", "sil://?seed=2&delay=0.01"],
+)
+def test_read_some_is_a_read_of_one_byte_then_of_what_waits(url):
+    """port.read_some(t) (what flaplab.link reads with) returns the bytes, at the clock, that
+    read(1) with timeout t followed by read(in_waiting) return, through an episode."""
+    ports = [serial.serial_for_url(url), serial.serial_for_url(url)]
+    got: list[list] = [[], []]
+    for k, timeout in enumerate([0.0, 0.01, 0.0, 0.2, 0.05, 0.1] * 20):
+        if k % 3 == 0:  # a command (its reply waits at once), then reads that wait
+            msg = P.Ping(k) if k else trajectory(1, frequency_hz=2.0)
+            for port in ports:
+                port.write(P.encode(msg, k + 1) + (P.encode(P.Start(), 999) if k == 0 else b""))
+        for port, out in zip(ports, got, strict=True):
+            if port is ports[0]:
+                port.timeout = timeout
+                data = port.read(1)
+                if data:
+                    data += port.read(port.in_waiting)
+            else:
+                data = port.read_some(timeout)
+            out.append((data, port.clock(), port.ticks))
+    assert got[0] == got[1]
+    events = P.FrameDecoder().feed(b"".join(d for d, _c, _t in got[1]))
+    telemetry = [e for e in events if e.frame is not None and e.frame.type == P.Telemetry.TYPE]
+    assert len(telemetry) >= 20  # the episode ran and sent telemetry
+    assert any(not d for d, _c, _t in got[1])  # and some reads found nothing in their wait
+    for port in ports:
+        port.close()
+
+
 @pytest.mark.parametrize("deliver", ["first", "batch"])
 def test_the_link_feeds_the_watchdog_every_keepalive_period_whatever_the_delivery(deliver):
     from flaplab.link import Link  # noqa: PLC0415

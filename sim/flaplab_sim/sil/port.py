@@ -575,6 +575,29 @@ class SilPort(SerialBase):
         del self._rx[:size]
         return out
 
+    def read_some(self, timeout: float) -> bytes:
+        """Every byte waiting once at least one has arrived, waiting up to `timeout` simulated
+        seconds for the first (0: no wait): `read(1)` with that timeout followed by
+        `read(in_waiting)`, in one call and without setting the port's timeout (flaplab.link
+        reads this way when the port offers it)."""
+        if not self.is_open:
+            raise PortNotOpenError()
+        self._pull(self._now)
+        rx = self._rx
+        if not rx and timeout:
+            limit = self._now + max(1, int(math.ceil(timeout * self.rate_hz)))
+            if self._batch:
+                self._advance(limit, stop_on_bytes=False, batch=True)
+            while not rx and self._now < limit:
+                self._advance(limit, stop_on_bytes=True)
+            # (a wait ends with what the device sent by then pulled: in_waiting would find no
+            # more before the second read)
+        if not rx:
+            return b""
+        out = bytes(rx)
+        rx.clear()
+        return out
+
     def write(self, data) -> int:
         if not self.is_open:
             raise PortNotOpenError()
