@@ -67,6 +67,8 @@ from __future__ import annotations
 
 import collections
 import math
+import operator
+import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, fields
@@ -78,6 +80,7 @@ import flaplab_sim  # noqa: F401  (registers the SIL's sil:// URL with pyserial;
 
 from . import protocol as P
 from .errors import FlaplabError
+from .protocol.codec import _values_constructor
 from .protocol.schema import CRC_BYTES, HEADER_BYTES
 
 
@@ -177,6 +180,19 @@ _PLAIN_DEVICE = {
     for cls in P.MESSAGE_CLASSES
     if cls.SENDER == "device" and cls._from_values is not None and cls._min_bytes == cls._max_bytes
 }
+
+#: the same for the unsolicited ones (TELEMETRY), a read's worth at a time: wire type -> (frame
+#: bytes, iter_unpack of whole frames giving (header seq, fields...), the object from those)
+_PLAIN_UNSOLICITED = {
+    cls.TYPE: (
+        HEADER_BYTES + cls._max_bytes + CRC_BYTES,
+        struct.Struct(f"<2xH{cls._struct.format.lstrip('<')}{CRC_BYTES}x").iter_unpack,
+        _values_constructor(cls, skip=1),
+    )
+    for cls in P.MESSAGE_CLASSES
+    if cls.TYPE in _PLAIN_DEVICE and _PLAIN_DEVICE[cls.TYPE][3]
+}
+_seq_of = operator.itemgetter(0)
 
 #: keepalive PINGs per watchdog period: the watchdog fires only if this many frames in a row
 #: (KEEPALIVES_PER_WATCHDOG - 1 lost, and the next late) never reach the device.
@@ -544,10 +560,13 @@ class Link:
     def _feed(self, data: bytes) -> None:
         c = self.counters
         c.rx_bytes += len(data)
+        raws = self._decoder.raw_frames(data)
+        if len(raws) > 1 and self._feed_unsolicited(raws):
+            return
         plain_types = _PLAIN_DEVICE
         queue = self._queue
         room = self.options.max_queued
-        for raw in self._decoder.raw_frames(data):
+        for raw in raws:
             if not isinstance(raw, bytes):
                 self._after_error = True
                 if raw is P.FrameStatus.CRC_ERROR:
@@ -580,6 +599,45 @@ class Link:
                     self._message(msg, seq, False)
             else:
                 self._frame(P.frame_of(raw))
+
+    def _feed_unsolicited(self, raws: list) -> bool:
+        """A read's frames when they are all good frames of one unsolicited message of plain
+        scalars (TELEMETRY) of this version, with the device seqs that follow the last one
+        received and room for them all in the queue: decoded and queued together, exactly as
+        _feed's loop does one by one (else nothing is done and False returned)."""
+        first = raws[0]
+        if type(first) is not bytes or first[0] != _VERSION:
+            return False
+        batch = _PLAIN_UNSOLICITED.get(first[1])
+        last = self._last_rx_seq
+        n = len(raws)
+        queue = self._queue
+        if batch is None or last is None or len(queue) + n > self.options.max_queued:
+            return False
+        size = batch[0]
+        try:  # a refused frame among them is a FrameStatus: no len(), no join
+            if set(map(len, raws)) != {size}:
+                return False
+            joined = b"".join(raws)
+        except TypeError:
+            return False
+        # every frame's version and type byte, and the seqs in order from last + 1 (no wrap)
+        if joined[0::size] != first[0:1] * n or joined[1::size] != first[1:2] * n:
+            return False
+        start = last + 1
+        if start + n > 0x10000:
+            return False
+        values = list(batch[1](joined))
+        if list(map(_seq_of, values)) != list(range(start, start + n)):
+            return False
+        c = self.counters
+        c.rx_frames += n
+        if self._after_error:
+            c.resyncs += 1
+            self._after_error = False
+        self._last_rx_seq = start + n - 1
+        queue.extend(map(batch[2], values))
+        return True
 
     def _frame(self, frame: P.Frame) -> None:
         c = self.counters

@@ -167,6 +167,52 @@ def test_wait_for_finds_its_message_while_older_ones_overflow_the_queue():
     assert rest == sorted(rest) and len(rest) == 3
 
 
+def _telemetry_frames(first_seq: int, n: int, version: int = P.PROTOCOL_VERSION) -> list[bytes]:
+    return [
+        P.encode(
+            P.Telemetry(episode_id=3, sample_index=k, q1_rad=0.01 * k, u_counts=-k), seq, version
+        )
+        for k, seq in enumerate(range(first_seq, first_seq + n))
+    ]
+
+
+def test_a_read_of_many_frames_is_decoded_as_frame_by_frame_whatever_is_among_them():
+    """A read's TELEMETRY frames are decoded together (the receive path's shortcut): the same
+    queue and counters as the frames one read at a time, with seq gaps, repeats, damaged,
+    foreign and other frames among them and a queue that overflows."""
+    links = [link_to(FakeDevice(), LinkOptions(max_queued=60)) for _ in range(2)]
+    s = links[0]._last_rx_seq + 1
+    assert links[1]._last_rx_seq + 1 == s
+    pong = P.encode(P.Pong(re_seq=7, token=1, uptime_ms=5), s + 20)
+    bad = bytearray(_telemetry_frames(s + 27, 1)[0])
+    bad[5] ^= 0x40
+    reads = [
+        _telemetry_frames(s, 20),  # in order
+        [pong, *_telemetry_frames(s + 21, 5)],  # with a reply among them
+        [bytes(bad), *_telemetry_frames(s + 28, 4)],  # after a damaged frame
+        _telemetry_frames(s + 40, 6),  # after a gap
+        _telemetry_frames(s + 43, 6),  # repeats some
+        _telemetry_frames(s + 49, 70),  # more than the queue holds
+        [bytes(bad)],  # a damaged frame alone, then good ones in the next read
+        _telemetry_frames(s + 119, 3),
+        _telemetry_frames(s + 122, 3, version=P.PROTOCOL_VERSION + 1),  # another version
+        _telemetry_frames(s + 125, 1) + [b"\x00"],  # one, and an empty frame
+        _telemetry_frames(0xFFFE, 4),  # a jump back, then the seq wraps
+    ]
+    one, two = [], []
+    for chunk in reads:
+        links[0]._feed(b"".join(chunk))
+        for frame in chunk:
+            links[1]._feed(frame)
+        one += [repr(m) for m in links[0].drain()]
+        two += [repr(m) for m in links[1].drain()]
+        assert links[0].counters.as_dict() == links[1].counters.as_dict()
+    assert one == two and len(one) == 20 + 5 + 4 + 6 + 3 + 60 + 3 + 1 + 4
+    c = links[0].counters
+    assert c.dropped and c.duplicates and c.crc_errors and c.rejected and c.seq_resets and c.resyncs
+    assert c.unsolicited_overflow and c.stale_replies
+
+
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_garbage_dropped_and_flipped_bytes_never_deliver_a_wrong_message(seed):
     dev = FakeDevice(episode_samples=200, telemetry_period_s=0.005)

@@ -238,16 +238,17 @@ def bind_messages(schema: Schema, module: Any) -> None:
         cls._min_bytes, cls._max_bytes = spec.fixed_bytes, spec.max_bytes
 
 
-def _values_constructor(cls: type[Message]) -> Any:
+def _values_constructor(cls: type[Message], skip: int = 0) -> Any:
     """A function (values) -> cls object for a message of plain scalars: the values stored in its
     __dict__ in field order by one unpacking assignment, the way dataclasses makes its __init__
     (made from source, for the ~1 us a telemetry frame would spend in a loop over the fields:
-    every received frame goes through it)."""
+    every received frame goes through it). skip: that many values before the fields are not the
+    message's (flaplab.link unpacks a whole frame's header seq with its fields)."""
     names = cls._scalar_names
     assert names is not None and all(n.isidentifier() for n in names)  # schema field names
-    if not names:
+    if not names and not skip:
         return lambda values, new=object.__new__, cls=cls: new(cls)
-    targets = ", ".join(f"d[{n!r}]" for n in names)
+    targets = ", ".join(["_"] * skip + [f"d[{n!r}]" for n in names])
     src = (
         "def from_values(values, new=object.__new__, cls=cls):\n"
         "    obj = new(cls)\n"
