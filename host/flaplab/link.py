@@ -165,6 +165,7 @@ _Hello = P.Hello
 _Pong = P.Pong
 _PING_TYPE = P.Ping.TYPE
 _PING_PAYLOAD = P.Ping._struct.pack  # its one field, token
+_encode_frame = P.FRAMER.encode_frame  # P.encode_frame's, without its wrapper
 _Fault = P.Fault
 _decode_message = P.decode_message
 #: device messages of plain scalars by wire type: (frame bytes, unpack from the frame's bytes,
@@ -438,7 +439,7 @@ class Link:
         self._seq = (seq + 1) & 0xFFFF
         self._seq_of_last = seq
         token = self.counters.keepalives & 0xFFFFFFFF
-        self._write(P.encode_frame(_PING_TYPE, seq, _PING_PAYLOAD(token)))
+        self._write(_encode_frame(_PING_TYPE, seq, _PING_PAYLOAD(token)))
         self.counters.keepalives += 1
 
     # ------------------------------------------------------------------ internals

@@ -19,6 +19,7 @@ from .errors import FrameError
 from .schema import CRC_BYTES, HEADER_BYTES
 
 _cobs_decode = _cobs.decode
+_cobs_encode = _cobs.encode
 _CobsDecodeError = _cobs.DecodeError
 _crc32 = zlib.crc32
 
@@ -103,7 +104,7 @@ class Framer:
             raise ValueError(f"payload of {len(payload)} bytes > max_payload {self.max_payload}")
         v = self.version if version is None else version
         body = _HEADER.pack(v, type_, seq & 0xFFFF) + bytes(payload)
-        return _cobs.encode(body + _CRC.pack(crc32(body))) + b"\x00"
+        return _cobs_encode(body + _CRC.pack(_crc32(body))) + b"\x00"  # crc32: unsigned
 
     def decode_frame(self, encoded: bytes) -> Frame:
         """Decode one frame's encoded bytes (between delimiters); raises FrameError."""

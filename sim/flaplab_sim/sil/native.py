@@ -181,8 +181,9 @@ class SilDevice:
         self._take_restart = self.lib.sil_take_restart
         self._restart_key = (ctypes.c_uint32(), ctypes.c_uint32())
         self._restart_refs = tuple(ctypes.byref(v) for v in self._restart_key)
-        # the device's "SIL_RESTART waiting" byte, read in place (no native call per poll)
-        self._restart_flag = ctypes.c_uint8.from_address(self.lib.sil_restart_flag(self._dev))
+        #: the device's "SIL_RESTART waiting" byte, read in place (no native call per poll):
+        #: nonzero while one waits for take_restart
+        self.restart_flag = ctypes.c_uint8.from_address(self.lib.sil_restart_flag(self._dev))
         self._ticks = int(self.lib.sil_ticks(self._dev))  # mirrored: no ctypes call per query
         # Device bytes appear only in a tick, a poll, a boot or a reset: until one of those ran
         # since the last tx() emptied the device, tx() answers b"" without a native call.
@@ -315,7 +316,7 @@ class SilDevice:
         h = self._dev
         if not h:
             raise SimError("the SIL device is closed")
-        if not self._restart_flag.value:  # the common case: none waits
+        if not self.restart_flag.value:  # the common case: none waits
             return None
         if not self._take_restart(h, *self._restart_refs):
             return None

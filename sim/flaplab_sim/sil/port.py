@@ -463,8 +463,11 @@ class SilPort(SerialBase):
         holds them back), and its loop() runs: commands are answered at once."""
         dev = self.device
         if data and not self._to_device and self.follows_host:  # the common case: none held back
+            assert isinstance(dev, SilDevice)  # follows_host
             k = dev.rx(data)
-            self.poll_device()
+            dev.poll()
+            if dev.restart_flag.value:
+                self._take_restart()
             if k == len(data):
                 return
             if k == 0:
@@ -495,9 +498,11 @@ class SilPort(SerialBase):
         dev = self.device
         if not freeze or not isinstance(dev, SilDevice):  # freeze: only a SilDevice rests
             ran = dev.run(n, threshold)
+            self._take_restart()  # a tick's poll may have accepted one (sil_run stops after it)
         else:
             ran = dev.run_active(n, threshold)  # 0 if it rests now
-        self._take_restart()  # a tick's poll may have accepted one (sil_run stops after it)
+            if dev.restart_flag.value:
+                self._take_restart()
         return ran
 
     def _advance(
