@@ -62,6 +62,14 @@ class SilCalibrator final : public flaplab::Calibrator {
   uint16_t blob_len_ = 0;
 };
 
+// lround(v) for |v| <= 2^31 (the clamped measurement), without the libm call every tick made:
+// v's integer part (exact) and its fraction (exact, |v| < 2^52), rounded half away from zero.
+inline int32_t round_half_away(double v) {
+  const int64_t t = static_cast<int64_t>(v);
+  const double frac = v - static_cast<double>(t);
+  return static_cast<int32_t>(frac >= 0.5 ? t + 1 : frac <= -0.5 ? t - 1 : t);
+}
+
 class SilBoard final : public flaplab::Board {
  public:
   bool read_q1(int32_t* q1_q16) override {
@@ -70,7 +78,7 @@ class SilBoard final : public flaplab::Board {
     if (v > 2.0e9) v = 2.0e9;
     if (v < -2.0e9) v = -2.0e9;
     const bool ok = isfinite(q1_meas_rad);
-    if (ok) last_good_q16 = static_cast<int32_t>(lround(v));
+    if (ok) last_good_q16 = round_half_away(v);
     *q1_q16 = last_good_q16;
     return ok;
   }

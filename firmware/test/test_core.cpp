@@ -1331,6 +1331,48 @@ TEST(diag_reads_the_tick_count_with_the_boards_clock_and_its_encoder_diagnostics
   CHECK_EQ(d.step_ticks, 0);
 }
 
+TEST(the_sil_board_reads_its_measurement_rounded_as_lround_rounds) {
+  // round_half_away replaces the libm lround of every SIL tick; the same value for any clamped
+  // measurement: halves, their neighbours, negatives, the clamp bounds, and a sweep
+  const double edges[] = {0.0,
+                          -0.0,
+                          0.5,
+                          -0.5,
+                          1.5,
+                          -1.5,
+                          2.5,
+                          -2.5,
+                          0.49999999999999994,
+                          -0.49999999999999994,
+                          2.0e9,
+                          -2.0e9,
+                          1999999999.5,
+                          -1999999999.5,
+                          123456.5,
+                          -123456.5};
+  for (double v : edges) CHECK_EQ(flaplab_sil::round_half_away(v), lround(v));
+  uint64_t x = 88172645463325252ull;  // xorshift64: values of every magnitude up to the clamp
+  int differ = 0;
+  for (int i = 0; i < 200000; ++i) {
+    x ^= x << 13;
+    x ^= x >> 7;
+    x ^= x << 17;
+    double v = (static_cast<double>(x >> 11) / 9007199254740992.0 - 0.5) * 4.0e9;
+    if (i % 3 == 1) v = floor(v / 65536.0) + 0.5;  // q16 halves near zero
+    if (i % 3 == 2) v = nextafter(floor(v) + 0.5, (i & 4) ? 3.0e9 : -3.0e9);
+    if (flaplab_sil::round_half_away(v) != lround(v)) ++differ;
+  }
+  CHECK_EQ(differ, 0);
+  flaplab_sil::SilBoard b;
+  int32_t q = 0;
+  b.q1_meas_rad = -1.2345678901 / 65536.0 * 3.5;
+  CHECK(b.read_q1(&q));
+  CHECK_EQ(q, lround(b.q1_meas_rad * 65536.0));
+  b.q1_meas_rad = 1.0e12;  // beyond the clamp
+  CHECK(b.read_q1(&q));
+  CHECK_EQ(q, 2000000000);
+}
+
 int main() {
   int passed = 0, failed = 0;
   for (const TestCase& t : registry()) {
