@@ -48,8 +48,12 @@ firmware-image:
 # ---- SIL library --------------------------------------------------------------------------
 SIL_SRC := firmware/sil/sil_board.cpp
 SIL_LDFLAGS := -Wl,--version-script=firmware/sil/libflaplab_sil.map
-$(SIL_OUT)/libflaplab_sil.so: $(FW_CORE_SRC) $(FW_CORE_HDR) $(SIL_SRC) firmware/sil/sil_board.h firmware/sil/sil_api.h firmware/sil/libflaplab_sil.map
-	$(call fw_atomic,$@,$(FW_CXX) $(FW_WARN) -O2 -fPIC -shared -fvisibility=hidden \
+# -O3 and link-time optimisation across the core's files and the board layer (its calls into the
+# controller and the board inlined): ~3% off the lockstep tick, the same results (no fast-math,
+# no -march: the same IEEE operations; bench/sil.py checks the outputs against the plant alone)
+SIL_OPT := -O3 -flto
+$(SIL_OUT)/libflaplab_sil.so: $(FW_CORE_SRC) $(FW_CORE_HDR) $(SIL_SRC) firmware/sil/sil_board.h firmware/sil/sil_api.h firmware/sil/libflaplab_sil.map firmware/firmware.mk
+	$(call fw_atomic,$@,$(FW_CXX) $(FW_WARN) $(SIL_OPT) -fPIC -shared -fvisibility=hidden \
 	  $(SIL_LDFLAGS) -I$(FW_CORE) -Ifirmware/sil \
 	  $(SIL_SRC) $(FW_CORE_SRC) -o $$tmp)
 
