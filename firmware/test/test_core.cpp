@@ -412,6 +412,111 @@ TEST(stop_in_the_middle_of_a_blend_continues_from_the_blended_reference) {
   CHECK_EQ(r.ctl().state(), state::IDLE);
 }
 
+TEST(a_start_in_the_soft_stop_after_clearing_begins_the_next_episode_from_it_without_a_step) {
+  Rig r;
+  short_blend(r);
+  CHECK(is_ack(r.request(traj(1))));
+  CHECK(is_ack(r.request(pr::Start{})));
+  r.run(1000);  // recording
+  r.board.follow = false;
+  r.board.q1_q16 -= static_cast<int32_t>(1.2 * 65536);  // error > 1 rad: TRACKING_LIMIT
+  r.run(2);
+  CHECK_EQ(r.ctl().state(), state::FAULT);
+  CHECK_EQ(r.ctl().faults(), fault::TRACKING_LIMIT);
+  r.board.q1_q16 = r.ctl().last().q1_ref_q16;  // the loop has the wing back
+  r.board.follow = true;
+  r.run(100);
+  CHECK_EQ(nack_code(r.request(traj(2))), nack::FAULT_ACTIVE);  // nothing is loaded in FAULT
+  pr::ClearFaults cf;
+  cf.mask = 0xFFFFFFFFu;
+  CHECK(is_ack(r.request(cf)));
+  CHECK_EQ(r.ctl().state(), state::STOPPING);  // the soft stop blends on
+  CHECK(is_ack(r.request(traj(2))));           // queued, not started
+  r.run(50);
+  CHECK_EQ(r.ctl().state(), state::STOPPING);
+  CHECK_EQ(r.ctl().queued(), 1);
+  CHECK(r.ctl().last().q1_ref_q16 != 0);  // still blending to rest
+  const int32_t held = r.ctl().last().q1_ref_q16;
+  r.ref_log.clear();
+  r.state_log.clear();
+  CHECK(is_ack(r.request(pr::Start{})));
+  CHECK_EQ(r.ctl().state(), state::BLEND);
+  r.run(1);
+  CHECK_EQ(r.ref_log[0], held);  // from the point the stop blend had reached
+  r.run(3000);
+  int32_t worst = 0;
+  for (size_t i = 1; i < r.ref_log.size(); ++i)
+    worst = std::max(worst, abs(r.ref_log[i] - r.ref_log[i - 1]));
+  CHECK(worst < 200);  // no step
+  CHECK_EQ(count_state(r.state_log, state::BLEND), 650);
+  CHECK_EQ(count_state(r.state_log, state::IDLE), 0);
+  auto res = r.take<pr::EpisodeResult>();
+  CHECK_EQ(res.size(), 2);
+  if (res.size() == 2) {
+    CHECK(res[0].status == pr::ResultStatus::FAULTED);
+    CHECK_EQ(res[0].fault_bits, fault::TRACKING_LIMIT);
+    CHECK(res[1].status == pr::ResultStatus::COMPLETE);
+    CHECK_EQ(res[1].episode_id, 2);
+  }
+}
+
+TEST(an_episode_started_from_the_soft_stop_is_guarded_as_any_blend) {
+  Rig r;
+  short_blend(r);
+  CHECK(is_ack(r.request(traj(1))));
+  CHECK(is_ack(r.request(pr::Start{})));
+  r.run(1000);
+  CHECK(is_ack(r.request(pr::Stop{})));  // a STOP's STOPPING accepts a START too
+  r.run(10);
+  CHECK_EQ(r.ctl().state(), state::STOPPING);
+  CHECK_EQ(nack_code(r.request(pr::Start{})), nack::NOTHING_LOADED);
+  CHECK(is_ack(r.request(traj(2))));
+  CHECK(is_ack(r.request(pr::Start{})));
+  CHECK_EQ(r.ctl().state(), state::BLEND);
+  CHECK_EQ(nack_code(r.request(pr::Start{})), nack::BUSY);  // moving
+  r.run(100);
+  r.board.follow = false;
+  r.board.q1_q16 = static_cast<int32_t>(-1.5 * 65536);  // the tracking limit in its BLEND
+  r.run(2);
+  CHECK_EQ(r.ctl().state(), state::FAULT);
+  CHECK(r.ctl().faults() & fault::TRACKING_LIMIT);
+  CHECK_EQ(nack_code(r.request(pr::Start{})), nack::FAULT_ACTIVE);
+  r.board.follow = true;
+  pr::ClearFaults cf;
+  cf.mask = 0xFFFFFFFFu;
+  r.board.q1_q16 = r.ctl().last().q1_ref_q16;
+  r.run(2);
+  CHECK(is_ack(r.request(cf)));
+  CHECK_EQ(r.ctl().state(), state::STOPPING);
+  CHECK(is_ack(r.request(traj(3, 1.0f))));  // 1.6 s long
+  CHECK(is_ack(r.request(pr::Start{})));
+  r.run(4000, false);  // the host goes silent: the watchdog (500 ms) fires in its episode
+  CHECK(r.ctl().faults() & fault::WATCHDOG);
+  auto res = r.take<pr::EpisodeResult>();
+  CHECK_EQ(res.size(), 3);
+  if (res.size() == 3) {
+    CHECK(res[0].status == pr::ResultStatus::ABORTED);
+    CHECK(res[1].status == pr::ResultStatus::FAULTED);
+    CHECK(res[2].status == pr::ResultStatus::FAULTED);
+    CHECK_EQ(res[2].episode_id, 3);
+  }
+}
+
+TEST(a_load_in_stopping_waits_for_start_and_the_stop_still_ends_in_idle) {
+  Rig r;
+  short_blend(r);
+  CHECK(is_ack(r.request(traj(1))));
+  CHECK(is_ack(r.request(pr::Start{})));
+  r.run(1000);
+  CHECK(is_ack(r.request(pr::Stop{})));
+  CHECK(is_ack(r.request(traj(2))));
+  r.run(700);
+  CHECK_EQ(r.ctl().state(), state::IDLE);  // the stop blend ended, nothing started
+  CHECK_EQ(r.ctl().queued(), 1);
+  CHECK(is_ack(r.request(pr::Start{})));
+  CHECK_EQ(r.ctl().state(), state::BLEND);
+}
+
 // =============================================================================================
 // Integrals and telemetry
 

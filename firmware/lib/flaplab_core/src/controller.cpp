@@ -85,17 +85,17 @@ void Controller::eval_source(const Source& src, int32_t* q1, int32_t* q2) {
       eval_slot(src.a, q1, q2);
       return;
     case kMix: {
-      int32_t a1 = 0, a2 = 0, b1, b2;
+      int32_t a1 = point_q1_q16_, a2 = point_q2_q16_, b1, b2;
       if (src.a >= 0) eval_slot(src.a, &a1, &a2);
       eval_slot(src.b, &b1, &b2);
       *q1 = lerp_q16(a1, b1, src.w_q16);
       *q2 = lerp_q16(a2, b2, src.w_q16);
       return;
     }
-    case kRest:
+    case kPoint:
     default:
-      *q1 = 0;
-      *q2 = 0;
+      *q1 = point_q1_q16_;
+      *q2 = point_q2_q16_;
       return;
   }
 }
@@ -109,7 +109,7 @@ Controller::Source Controller::current_source() const {
   }
   switch (state_) {
     case state::BLEND:
-      s.kind = kMix;  // from (rest: a = -1, or the previous trajectory) -> cur at the last weight
+      s.kind = kMix;  // from (the start point: a = -1, or the previous trajectory) -> cur
       s.a = from_.kind == kTraj ? from_.a : static_cast<int8_t>(-1);
       s.b = cur_;
       s.w_q16 = phase_k_ == 0 ? 0 : blend_weight_q16(phase_k_ - 1);
@@ -629,12 +629,21 @@ CommandReply Controller::start() {
   CommandReply r;
   if (faults_) {
     r.nack = nack::FAULT_ACTIVE;
-  } else if (state_ != state::IDLE) {
+  } else if (state_ != state::IDLE && state_ != state::STOPPING) {
     r.nack = nack::BUSY;
   } else if (loaded_ == started_) {
     r.nack = nack::NOTHING_LOADED;
+  } else if (state_ == state::STOPPING) {
+    // A start from the soft stop: the stop blend ends where its reference is now (the last
+    // tick's), and the episode's BLEND goes from that point to the new trajectory. The loop
+    // keeps running (no PIDF restart: its reference goes on without a step).
+    point_q1_q16_ = snap_.q1_ref_q16;
+    point_q2_q16_ = snap_.q2_ref_q16;
+    start_next(false);
   } else {
     pid_.reset();
+    point_q1_q16_ = 0;  // rest
+    point_q2_q16_ = 0;
     start_next(false);
   }
   return r;

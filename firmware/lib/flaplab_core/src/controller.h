@@ -7,13 +7,18 @@
 //
 // Episode timeline (SPEC §6.3), in ticks:
 //   BLEND  fx.blend_ticks: ref = from + w(s)*(to - from), s = (k+1)/blend_ticks, w quintic
-//          smoothstep; `from` is rest or the running trajectory (which keeps running).
+//          smoothstep; `from` is rest, the running trajectory (which keeps running), or the
+//          point a stop blend's reference had reached (a START in STOPPING, below).
 //   SETTLE trajectory.settle_ticks (unrecorded).
 //   RECORD trajectory.record_ticks: phase 0 on the first RECORD tick; integrals, max tracking
 //          error, saturation count and telemetry (every telemetry_decimation ticks) cover RECORD.
 //   then the result; the next queued trajectory starts at once (chaining), else HOLD (the last
 //   trajectory keeps running unrecorded; a newly loaded one starts at once).
 // STOP: result ABORTED, queue cleared, STOPPING = blend to rest over blend_ticks, then IDLE.
+// In STOPPING (a STOP's, or a soft stop whose faults were cleared) a LOAD queues without
+// starting, and a START begins the first queued episode at once: its BLEND goes from the
+// reference the stop blend has reached (the last tick's, held as a point), the loop running on
+// (no PIDF restart), so the rig need not wait out the stop blend.
 // Faults latch a bit, end the episode (FAULTED), clear the queue and, level 1, soft-stop to rest
 // in state FAULT with the loop still driving (WATCHDOG, POSITION_LIMIT, TRACKING_LIMIT,
 // LOOP_OVERRUN: a healthy loop brings q1 back, gently); level 2 cuts the effort to 0 at once
@@ -147,10 +152,11 @@ class Controller {
 
   // ---- loop context, no lock ----
   // Readies the next episode's accumulator for start() so that start() does not zero it with
-  // interrupts off (issue 11 §3). Only when IDLE: then no episode runs and the tick never starts
-  // one (only start() does), so the tick does not touch the accumulator. Else: does nothing.
+  // interrupts off (issue 11 §3). Only when IDLE or STOPPING: then no episode runs and the tick
+  // never starts one (only start() does), so the tick does not touch the accumulator (a STOP's
+  // deferred result was copied in the STOP's own call). Else: does nothing.
   void prepare_start() {
-    if (state_ != state::IDLE || episode_running_) return;
+    if ((state_ != state::IDLE && state_ != state::STOPPING) || episode_running_) return;
     acc_ = EpisodeResult();
     acc_zeroed_ = true;
   }
@@ -244,9 +250,13 @@ class Controller {
   float loop_rate_hz() const { return rate_hz_; }
 
  private:
-  enum SourceKind : uint8_t { kRest, kTraj, kMix };
+  // What a blend blends from. kPoint: the episode's start point (point_q1/q2_q16_): rest (0,
+  // 0), or the reference a stop blend had reached when a START in STOPPING began the episode
+  // from it; kMix's a < 0 stands for that point too. (8 bytes: a Source is copied with the
+  // board's lock held; the point is the controller's, set by start().)
+  enum SourceKind : uint8_t { kPoint, kTraj, kMix };
   struct Source {
-    SourceKind kind = kRest;
+    SourceKind kind = kPoint;
     int8_t a = -1;
     int8_t b = -1;
     int32_t w_q16 = 0;  // kMix: frozen weight of b
@@ -321,6 +331,8 @@ class Controller {
   int32_t saturated_start_q16_ = 0;        // q1 when the window began
   int32_t saturated_start_error_q16_ = 0;  // |e| then
   int32_t saturated_mid_along_q16_ = 0;    // q1's travel along the push half-way through it
+  int32_t point_q1_q16_ = 0;               // kPoint: where the episode's BLEND starts (start())
+  int32_t point_q2_q16_ = 0;
   Source from_;
   TickSnapshot snap_;
   Pidf pid_;

@@ -374,7 +374,7 @@ void Core::on_load_trajectory(const pr::LoadTrajectory& m) {
     reply_nack(nack::FAULT_ACTIVE);
     return;
   }
-  if (st == state::STOPPING || st == state::CALIBRATING) {
+  if (st == state::CALIBRATING) {
     reply_nack(nack::BUSY);
     return;
   }
