@@ -24,8 +24,9 @@ run_episode(trajectory, timing):
     device executes a command at most once); if the link gives up, the same LOAD is sent again in
     a new frame -- the same episode id makes the device answer "duplicate" instead of queueing it
     twice. So an episode is never run twice, and never silently lost.
-  - START when the device is at rest (in HOLD a new load starts at once, blending from the
-    running trajectory).
+  - START when the device is at rest, or in the soft stop's STOPPING after a fault was cleared
+    (SPEC 6.2: the episode's BLEND begins from the soft stop's reference; in HOLD a new load
+    starts at once, blending from the running trajectory).
   - wait for its EPISODE_RESULT (keepalive PINGs meanwhile, on the link's clock). If it does not
     come in time: GET_RESULT(id) (the device keeps the last 4); if the device does not hold it,
     GET_STATUS tells whether the episode is still running (keep waiting) or gone (error).
@@ -109,10 +110,12 @@ class OutOfBoundsNack(RigError):
 
 
 class HoldFault(RigError):
-    """A fault of the motion latched between episodes, before the next one was loaded: while the
-    device held the last trajectory (HOLD, SPEC §6.3) for a host that was not ready. Nothing of
-    it is recorded (the episode that trajectory belonged to is); an experiment whose faults are
-    part of the search (on_fault "punish") clears it and goes on, any other stops here."""
+    """A fault of the motion latched between episodes, before the next one was loaded or
+    started: while the device held the last trajectory (HOLD, SPEC §6.3) for a host that was not
+    ready, or while a cleared fault's soft stop still blended (its own tracking error again).
+    Nothing of it is recorded (the episode that trajectory belonged to is); an experiment whose
+    faults are part of the search (on_fault "punish") clears it and goes on, any other stops
+    here."""
 
 
 class LinkFault(RigError):
@@ -139,6 +142,18 @@ STILL_WINDOW_S = 0.5
 #: past blend_s after a fault's report: its soft stop has ended (the report comes after the
 #: fault latched, so this only covers the STATUS round trip)
 REST_MARGIN_S = 0.02
+#: the faults that cut the effort at once (SPEC 6.4, level 2): no soft stop to start from, the
+#: wing hangs and may swing
+CUT_EFFORT_BITS = (
+    (1 << int(P.FaultBit.ESTOP)) | (1 << int(P.FaultBit.ENCODER)) | (1 << int(P.FaultBit.RUNAWAY))
+)
+#: while a soft stop still blends, a fault its own tracking error latches again (the wing still
+#: far from the fading reference just after the fault) is cleared again this much later; a
+#: clearing that leaves STOPPING is looked at again this much later before it is done
+SOFT_STOP_RETRY_S = 0.01
+#: states in which a clearing is done: at rest, or the soft stop still blending to rest (a START
+#: there begins the next episode from it, SPEC 6.2)
+CLEARED_STATES = (P.State.IDLE, P.State.STOPPING)
 
 
 def link_fault_only(bits: int) -> bool:
@@ -317,7 +332,8 @@ class RigSession:
             self.link.request(P.Stop())
             status = self._wait_state(AT_REST, timeout_s=self._blend_s() + 5.0)
         if link_fault_only(int(status.faults)):
-            self.clear_faults(int(status.faults))  # a host's silence latched it: not the rig's
+            # a host's silence latched it: not the rig's
+            self.clear_faults(int(status.faults), at_rest=True)
             self.cleared_link_faults += 1
             status = self.link.request(P.GetStatus())
         if status.faults:
@@ -327,7 +343,7 @@ class RigSession:
                     f"the device on {self.name} has latched faults ({names}); inspect the rig, "
                     "then run again with --clear-faults to clear them"
                 )
-            self.clear_faults(status.faults)
+            self.clear_faults(status.faults, at_rest=True)
             status = self.link.request(P.GetStatus())
         if experiment is not None:
             self._configure(experiment)
@@ -393,42 +409,71 @@ class RigSession:
         self.link.config = got
         self._limits_rad = (got.q1_limit_rad, got.q2_limit_rad)
 
-    def clear_faults(self, mask: int | None) -> None:
+    def clear_faults(self, mask: int | None, at_rest: bool = False) -> None:
         """Clear latched faults (deliberately: callers pass what they decided to clear; None =
-        every fault latched now) and wait until the device is at rest (IDLE).
+        every fault latched now) and wait until the device is IDLE or in the soft stop's
+        STOPPING (so the next START begins its episode from the soft stop: SPEC 6.2); at_rest:
+        until it is IDLE (the soft stop ended: e.g. before a SET_CONFIG).
 
-        A fault soft-stops to rest over blend_s from when it latched, so the first CLEAR_FAULTS
-        goes out once that is over: blend_s after the link saw the fault's report (a host busy
-        meanwhile does not wait again), or after this call when it saw none. If a fault latches
-        again (its cause persists: the wing still swings after its current was cut and
-        RUNAWAY's velocity check fires in IDLE, or a soft stop's tracking error), the host lets
-        that soft stop end and waits until q1 is still (GET_DIAG) before it clears again, for up
-        to CLEAR_PATIENCE_S; only then is the cause still present (RigError)."""
+        A level-1 fault (the tracking or position limit, the watchdog, an overrun) soft-stops
+        with the loop driving: its faults are cleared at once, the soft stop blends on in
+        STOPPING, and the rig need not wait it out. While that soft stop still blends, a fault
+        its own tracking error latches again (the wing still far from the fading reference just
+        after the fault) is cleared again SOFT_STOP_RETRY_S later (and a clearing that leaves
+        STOPPING is only done when the state still holds SOFT_STOP_RETRY_S later, so the next
+        episode does not begin with the soft stop's tracking error). A level-2 fault (ESTOP,
+        ENCODER, RUNAWAY: the effort cut, the wing hanging) is cleared once blend_s has passed
+        since the link saw its report (a host busy meanwhile does not wait again), or since this
+        call when it saw none. If a fault latches again otherwise (its cause persists: the wing
+        still swings after its current was cut and RUNAWAY's velocity check fires in IDLE), the
+        host lets any soft stop end and waits until q1 is still (GET_DIAG) before it clears
+        again, for up to CLEAR_PATIENCE_S; only then is the cause still present (RigError)."""
         every = mask is None
         self._moving = False
         self.queue_epoch += 1
         blend = self._blend_s()
-        self._wait_soft_stop(blend)
-        deadline = self.link.clock() + CLEAR_PATIENCE_S
+        now = self.link.clock()
+        seen = getattr(self.link, "fault_seen_at", None)
+        since = seen if seen is not None and self._cleared_at < seen <= now else now
+        soft_stop_end = since + blend + REST_MARGIN_S  # of the fault that latched first
+        deadline = now + CLEAR_PATIENCE_S
+        status = self.link.request(P.GetStatus())
+        if int(status.faults) & CUT_EFFORT_BITS:
+            self._wait_soft_stop(blend)
         while True:
             # every: what is latched now (the fault and any its soft stop added)
-            bits = int(self.link.request(P.GetStatus()).faults) if mask is None else int(mask)
+            bits = int(status.faults) if mask is None else int(mask)
             bits &= 0xFFFFFFFF
             self.link.request(P.ClearFaults(mask=bits))
             self.cleared_faults |= bits
             self._cleared_at = self.link.clock()
-            # STOPPING (the fault's soft stop still blending to rest) -> IDLE; FAULT: latched
-            status = self._wait_state(AT_REST, timeout_s=blend + 5.0)
-            if status.state is P.State.IDLE:
+            status = self.link.request(P.GetStatus())
+            if status.state is P.State.STOPPING and not status.faults:
+                # the soft stop blends on: its own tracking error may latch again on the next
+                # ticks (the wing still far from the fading reference), so look once more
+                self.link.pump(SOFT_STOP_RETRY_S)
+                status = self.link.request(P.GetStatus())
+            if at_rest and status.state is P.State.STOPPING and not status.faults:
+                status = self._wait_state(AT_REST, timeout_s=blend + 5.0)  # IDLE, or latched
+            if status.state in CLEARED_STATES and not status.faults:
                 self.link.drain()  # the FAULT reports of what was just cleared are dealt with
                 return
+            if status.state is not P.State.FAULT:  # (STOPPING with faults left: not ours)
+                status = self._wait_state(AT_REST, timeout_s=blend + 5.0)
+                if status.state is P.State.IDLE:
+                    self.link.drain()
+                    return
             if not every and not status.faults & bits:
                 break  # other faults than the ones we were told to clear
             if self.link.clock() >= deadline:
                 break
-            # the cause persisted: its soft stop ends and the wing comes to rest first
-            self._wait_soft_stop(blend)
-            self._wait_still(deadline)
+            if not int(status.faults) & CUT_EFFORT_BITS and self.link.clock() < soft_stop_end:
+                self.link.pump(SOFT_STOP_RETRY_S)  # the soft stop's own tracking error
+            else:
+                # the cause persisted: its soft stop ends and the wing comes to rest first
+                self._wait_soft_stop(blend)
+                self._wait_still(deadline)
+            status = self.link.request(P.GetStatus())
         raise RigError(
             f"the device on {self.name} still reports {', '.join(fault_names(status.faults))} "
             f"after CLEAR_FAULTS (the cause is still present after {CLEAR_PATIENCE_S:g} s)"
@@ -591,16 +636,19 @@ class RigSession:
                 if code is P.NackCode.FAULT_ACTIVE:
                     status = self.link.request(P.GetStatus())
                     self._stop_quietly()
+                    self.queue_epoch += 1  # the fault cleared the queue: the load never ran
                     if link_fault_only(int(status.faults)):
                         raise LinkFault(
                             f"the device on {self.name} latched "
                             f"{', '.join(fault_names(status.faults))} before episode {eid} started"
                         ) from None
-                    raise RigError(
+                    # between the LOAD and the START: a soft stop's own tracking error latched
+                    # again after its faults were cleared (the rig waited for the host, not
+                    # this episode's motion)
+                    raise HoldFault(
                         f"the device on {self.name} has latched faults "
-                        f"({', '.join(fault_names(status.faults))}); inspect the rig, then "
-                        "continue "
-                        "with --clear-faults"
+                        f"({', '.join(fault_names(status.faults))}); episode {eid} was not "
+                        "started; inspect the rig, then continue with --clear-faults"
                     ) from None
                 if code is P.NackCode.NOTHING_LOADED:  # the load's effect was lost with the link
                     raise LinkFault(
@@ -786,7 +834,7 @@ class RigSession:
             self._request_idempotent(P.Stop())
             status = self._wait_state(AT_REST, timeout_s=self._blend_s() + 5.0)
             if link_fault_only(int(status.faults)):
-                self.clear_faults(int(status.faults))
+                self.clear_faults(int(status.faults), at_rest=True)
                 self.cleared_link_faults += 1
                 status = self._request_idempotent(P.GetStatus())
         except LinkTimeout:

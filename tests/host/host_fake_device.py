@@ -4,7 +4,9 @@ It speaks in flaplab.protocol message objects (no bytes: the codec and link have
 and simulates the device rules the rig relies on (SPEC §5-§6.4): episode ids (duplicate
 ACK, EPISODE_STALE), a 2-slot queue, START only at rest, chaining and HOLD, the episode timeline
 on a simulated clock that moves only while the host waits, the last 4 results for GET_RESULT,
-latched faults and CLEAR_FAULTS, SET_CONFIG only at rest. Its effort is a simple law
+latched faults and CLEAR_FAULTS, a level-1 fault's soft stop (blend_s: CLEAR_FAULTS before
+its end leaves STOPPING, where LOAD queues and START begins the next episode; started_in records
+the state each START came in), SET_CONFIG only at rest. Its effort is a simple law
 u = K * q1_ref(t) so integrals are known in closed form by the tests.
 
 Injections: drop_result_of (ids whose unsolicited result is lost), fault_in (id -> fault bit, the
@@ -13,7 +15,9 @@ episode ends FAULTED), lose_reply_of_load (ids whose LOAD is executed but whose 
 watchdog_in_hold_after (ids after whose result the device, holding, latches WATCHDOG: a host
 busy too long between episodes), dead (every request times out: a link too bad to use),
 swing_until (the wing swings until this time after its current was cut: GET_DIAG's q1 moves,
-and a CLEAR_FAULTS before then latches RUNAWAY again, as RUNAWAY's velocity check does in IDLE).
+and a CLEAR_FAULTS before then latches RUNAWAY again, as RUNAWAY's velocity check does in IDLE),
+latch_before_start (fault bits that latch just before the next START: a soft stop's tracking
+error again after its faults were cleared).
 fault_seen_at is the clock at the last fault report of a clear device, as flaplab.link keeps it;
 clear_times the clock at each CLEAR_FAULTS.
 """
@@ -96,6 +100,9 @@ class FakeLink:
         self.swing_until: float | None = None
         self.fault_seen_at: float | None = None
         self.clear_times: list[float] = []
+        self.soft_stop_until: float | None = None  # the soft stop of a level-1 fault blends
+        self.started_in: list[str] = []
+        self.latch_before_start = 0  # fault bits that latch just before the next START
         self.dead = False
         self.counters = LinkCounters()
         self.closed = False
@@ -190,7 +197,8 @@ class FakeLink:
         self.clear_times.append(self.t)
         self.faults &= ~msg.mask
         if not self.faults and self.state == "FAULT":
-            self.state = "IDLE"
+            soft = self.soft_stop_until is not None and self.t < self.soft_stop_until
+            self.state = "STOPPING" if soft else "IDLE"
             if self.swing_until is not None and self.t < self.swing_until:
                 self._latch(1 << P.FaultBit.RUNAWAY)  # the swing, with the current back
         return self._ack(msg)
@@ -198,6 +206,8 @@ class FakeLink:
     def _latch(self, bits: int) -> None:
         if not self.faults:
             self.fault_seen_at = self.t
+        if bits & (1 << P.FaultBit.RUNAWAY):
+            self.soft_stop_until = None  # level 2: the effort is cut, no soft stop
         self.faults |= bits
         self.out.append(
             P.Fault(new_faults=bits, faults=self.faults, state=P.State.FAULT, detail_value=1.0)
@@ -264,12 +274,18 @@ class FakeLink:
         return self._ack(msg)
 
     def _start(self, msg):
+        if self.latch_before_start:  # (between the LOAD and the START: the queue is cleared)
+            self._latch(self.latch_before_start)
+            self.latch_before_start = 0
+            self.queue.clear()
         if self.faults:
             self._nack(msg, "FAULT_ACTIVE")
-        if self.state != "IDLE":
+        if self.state not in ("IDLE", "STOPPING"):
             self._nack(msg, "BUSY")
         if not self.queue:
             self._nack(msg, "NOTHING_LOADED")
+        self.started_in.append(self.state)
+        self.soft_stop_until = None  # a START in STOPPING ends the soft stop's blend
         self._start_next()
         return self._ack(msg)
 
@@ -289,11 +305,15 @@ class FakeLink:
         self.executed.append(eid)
 
     def _advance(self, t_end):
+        if self.state == "STOPPING" and self.soft_stop_until is not None:
+            if self.soft_stop_until <= t_end:
+                self.state, self.soft_stop_until = "IDLE", None
         while self.running and self.running[2] <= t_end:
             eid, traj, end, rp = self.running
             self.t = end
             self.running = None
             if eid in self.fault_in:
+                self.soft_stop_until = end + self.cfg["blend_s"]
                 self._latch(1 << self.fault_in[eid])
                 self._post_result(eid, "FAULTED", traj)
                 self.queue.clear()

@@ -178,3 +178,51 @@ def test_a_run_asking_ahead_killed_mid_segment_resumes_to_the_uninterrupted_run(
     if exp.optimiser == "random":
         assert any(r["next_asked_ahead"] >= 2 for r in want[:8]), "no ask past one to replay"
     shutil.rmtree(whole)
+
+
+#: an action of ratio_2 that Bayesian optimisation chose (bench/rig.py, seed 1, episode 4): its
+#: trajectory faults TRACKING_LIMIT in SETTLE with the wing swinging 1.8 rad out
+AGGRESSIVE = [-0.596931, 0.216106, 0.074899, 0.780922, -0.886236, 0.872928, 0.981011, 0.533953]
+AGGRESSIVE += [-0.377624, 0.452007, -0.721339, -0.576453, -0.272452, 0.686873, 0.090222]
+AGGRESSIVE += [0.012383, 0.682634, 0.279442]
+
+
+def test_a_faulted_episode_is_recorded_and_the_next_starts_from_its_soft_stop_on_the_sil():
+    """The rig need not wait out a fault's soft stop: its faults are cleared at once (FAULT ->
+    STOPPING), and the next episode's START begins its BLEND from the soft stop (SPEC 6.2)."""
+    from flaplab import protocol as P  # noqa: PLC0415
+    from flaplab.train import open_evaluator  # noqa: PLC0415
+
+    assert RATIO.on_fault == "punish"
+    ev = open_evaluator(RATIO, "sil://?seed=1&noise=1", keyed=False)
+    try:
+        link = ev.rig.link
+        sent: list[tuple[str, float, str | None]] = []  # (command, device clock, state replied)
+        request = link.request
+
+        def spy(msg):
+            reply = request(msg)
+            sent.append((msg.NAME, link.clock(), str(getattr(reply, "state", None))))
+            return reply
+
+        link.request = spy
+        faulted = ev(np.asarray(AGGRESSIVE))
+        assert faulted.record["fault"] == ["TRACKING_LIMIT"]
+        assert faulted.record["result"]["status"] == "FAULTED"
+        assert faulted.reward == RATIO.punishment.fault_reward(
+            faulted.record["fault_progress"], faulted.record["fault_degrees_past"]
+        )
+        t_fault = link.fault_seen_at
+        assert sent[-1][0] == "GET_STATUS" and sent[-1][2] == "STOPPING"  # cleared, blending
+        mild = np.zeros(len(AGGRESSIVE))
+        after = ev(mild)
+        assert after.record["result"]["status"] == "COMPLETE"
+        starts = [t for name, t, _ in sent if name == "START"]
+        assert len(starts) == 2
+        blend_s = ev.rig.config.blend_s
+        assert t_fault < starts[1] < t_fault + blend_s  # before the soft stop would have ended
+        states = [s for name, _, s in sent if name == "GET_STATUS"]
+        assert "IDLE" not in states[states.index("STOPPING") :]
+        assert link.request(P.GetStatus()).faults == 0
+    finally:
+        ev.close()

@@ -13,7 +13,7 @@ from flaplab import protocol as P
 from flaplab.action import ActionSpace, AxisSpec, Trajectory
 from flaplab.experiments import ControllerSettings, EpisodeTiming, load_experiment
 from flaplab.rewards import AMPS_PER_COUNT
-from flaplab.session import EpisodeFaulted, OutOfBoundsNack, RigError, RigSession
+from flaplab.session import EpisodeFaulted, HoldFault, OutOfBoundsNack, RigError, RigSession
 from flaplab.train import resume_run, start_run
 
 EXP = load_experiment("energy_sil").replace(
@@ -116,15 +116,17 @@ def test_a_fault_ends_the_episode_with_its_name_and_the_next_start_is_refused():
     assert rig.run_episode(COS).status == "COMPLETE"
 
 
-def test_faults_are_cleared_once_the_soft_stop_is_over_counted_from_the_faults_report():
+def test_a_soft_stops_faults_are_cleared_at_once_and_the_next_episode_starts_from_it():
     link, rig = attach()
     link.fault_in[1] = 3  # TRACKING_LIMIT: the device soft-stops over blend_s (0.25 s here)
     with pytest.raises(EpisodeFaulted):
         rig.run_episode(COS)
     t_fault = link.fault_seen_at
-    rig.clear_faults(None)  # at once: the soft stop is waited out first
-    assert link.clear_times[-1] >= t_fault + 0.25 and link.state == "IDLE"
-    link.fault_in[2] = 3
+    rig.clear_faults(None)  # at once: the soft stop blends on in STOPPING
+    assert link.clear_times[-1] < t_fault + 0.01 and link.state == "STOPPING"
+    assert rig.run_episode(COS).status == "COMPLETE"
+    assert link.started_in == ["IDLE", "STOPPING"]  # START from the soft stop, no wait
+    link.fault_in[3] = 3
     with pytest.raises(EpisodeFaulted):
         rig.run_episode(COS)
     t_fault = link.fault_seen_at
@@ -133,6 +135,33 @@ def test_faults_are_cleared_once_the_soft_stop_is_over_counted_from_the_faults_r
     rig.clear_faults(None)
     assert t_fault + 2.0 <= link.clear_times[-1] < t_called + 0.01 and link.state == "IDLE"
     assert rig.run_episode(COS).status == "COMPLETE"
+    assert link.started_in[-1] == "IDLE"
+
+
+def test_a_cut_effort_is_cleared_once_blend_s_has_passed_since_its_report():
+    link, rig = attach()
+    link.fault_in[1] = int(P.FaultBit.RUNAWAY)  # level 2: the effort cut, no soft stop
+    with pytest.raises(EpisodeFaulted):
+        rig.run_episode(COS)
+    t_fault = link.fault_seen_at
+    rig.clear_faults(None)
+    assert link.clear_times[-1] >= t_fault + 0.25 and link.state == "IDLE"
+    assert rig.run_episode(COS).status == "COMPLETE"
+
+
+def test_a_fault_the_soft_stop_latches_again_before_the_start_is_cleared_and_the_episode_rerun():
+    link, rig = attach()
+    link.fault_in[1] = 3
+    with pytest.raises(EpisodeFaulted):
+        rig.run_episode(COS)
+    rig.clear_faults(None)
+    assert link.state == "STOPPING"
+    link.latch_before_start = 1 << int(P.FaultBit.TRACKING_LIMIT)  # after the LOAD's ACK
+    with pytest.raises(HoldFault, match="TRACKING_LIMIT.*not started"):
+        rig.run_episode(COS)
+    rig.clear_faults(None)
+    ep = rig.run_episode(COS)
+    assert ep.status == "COMPLETE" and link.executed == [1, ep.episode_id]
 
 
 def test_a_fault_the_swinging_wing_latches_again_is_cleared_once_q1_is_still():
@@ -167,6 +196,16 @@ def test_faults_latched_before_the_session_are_cleared_only_when_told():
     link, rig = attach(FakeLink(faults=1 << 3, state="FAULT"), clear_faults=True)
     assert "CLEAR_FAULTS" in link.commands and link.faults == 0
     assert rig.session_record()["cleared_faults"] == ["TRACKING_LIMIT"]
+
+
+def test_faults_cleared_at_setup_during_their_soft_stop_are_waited_out_before_the_config():
+    for bit in (3, 1):  # TRACKING_LIMIT (told to clear), WATCHDOG (the link's: cleared anyway)
+        link = FakeLink(faults=1 << bit, state="FAULT")
+        link.soft_stop_until = 0.2  # the earlier session's fault still soft-stops
+        link, rig = attach(link, clear_faults=True)
+        assert link.faults == 0 and link.state == "IDLE" and link.clear_times[0] < 0.2
+        assert link.commands.index("SET_CONFIG") > link.commands.index("CLEAR_FAULTS")
+        assert rig.run_episode(COS).status == "COMPLETE"
 
 
 def test_a_watchdog_alone_latched_before_the_session_is_the_links_and_is_cleared():
