@@ -6,9 +6,10 @@ carries what an installed flaplab needs without its checkout,
     flaplab_sim/sil/libflaplab_sil.so    the SIL library, built here by `make sil-lib` (g++)
     flaplab/libflaplab_validator.so      the firmware core's trajectory validator, with which the
                                          host decides out of bounds (`make validator-lib`)
+    flaplab/rl/libflaplab_adam.so        DDPG's one-pass Adam step (`make adam-lib`)
 
-An editable install (`make setup`) builds and reads both from the checkout instead. The wheel is
-platform-specific because of the library."""
+An editable install (`make setup`) builds and reads the libraries from the checkout instead. The
+wheel is platform-specific because of the libraries."""
 
 import shutil
 import subprocess
@@ -25,10 +26,13 @@ class BuildPyWithNative(build_py):
         super().run()
         if getattr(self, "editable_mode", False):
             return
-        subprocess.run(["make", "-s", "-C", str(ROOT), "sil-lib", "validator-lib"], check=True)
+        subprocess.run(
+            ["make", "-s", "-C", str(ROOT), "sil-lib", "validator-lib", "adam-lib"], check=True
+        )
         out = Path(self.build_lib)
         shutil.copy2(ROOT / "build" / "sil" / "libflaplab_sil.so", out / "flaplab_sim" / "sil")
         shutil.copy2(ROOT / "build" / "host" / "libflaplab_validator.so", out / "flaplab")
+        shutil.copy2(ROOT / "build" / "host" / "libflaplab_adam.so", out / "flaplab" / "rl")
         shutil.copy2(ROOT / "protocol" / "messages.toml", out / "flaplab" / "protocol")
 
 

@@ -79,7 +79,7 @@ BENCH_TARGETS += ddpg-bench
 
 .PHONY: ddpg-bench
 
-ddpg-bench: setup
+ddpg-bench: setup adam-lib
 	nice -n 10 $(PY) bench/ddpg.py --out $(BUILD)/bench.json
 
 # [rig] make bench (BENCH_TARGETS) rig-bench: bench/rig.py -> build/bench.json rig_utilisation
@@ -91,3 +91,16 @@ BENCH_TARGETS += rig-bench
 
 rig-bench: setup sil-lib
 	$(PY) bench/rig.py --out $(BUILD)/bench.json
+
+# [rl] make adam-lib: build/host/libflaplab_adam.so, torch's foreach Adam step and the soft
+# target update in one pass per tensor (host/flaplab/rl/fused_adam.c; flaplab.rl.fused_adam
+# builds it through make when a process first needs it and checks it against torch). No
+# contraction of multiply-adds but the kernel's own fmaf: its roundings are torch's.
+ADAM_LIB := $(BUILD)/host/libflaplab_adam.so
+.PHONY: adam-lib
+adam-lib: $(ADAM_LIB)
+$(ADAM_LIB): host/flaplab/rl/fused_adam.c
+	@mkdir -p $(dir $@)
+	@set -e; tmp=$@.tmp.$$$$; \
+	$(CC) -std=c11 -O3 -ffp-contract=off -fno-math-errno -Wall -Wextra -Werror -fPIC -shared \
+	  -fvisibility=hidden $< -lm -o $$tmp; mv -f $$tmp $@
