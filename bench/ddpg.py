@@ -19,11 +19,15 @@ actor passes, both Adam steps, the soft target updates, the learning-rate bookke
 callbacks and logging).
 
 ddpg_limit_steps_per_s = 1e6 / networks_us, the rate if nothing but the networks' own work of a
-DDPG step cost anything: in plain torch with SB3's shapes and the agent's Adam (ADAM_KWARGS),
-the actor's forward for the action (batch 1), the target actor and target critic forward on a
-batch of 64, the critic's forward, backward and Adam step, the actor's loss through the critic
-(only the gradient with respect to the action flows back through it), backward and Adam step,
-and the two soft target updates (tau 0.001). Its parts are in ddpg_bench_detail.networks_parts_us.
+DDPG step cost anything: in plain torch with SB3's shapes and the agent's own optimiser
+(ADAM_CLASS, ADAM_KWARGS: FusedAdam, torch's foreach Adam in one pass per tensor with the soft
+target update folded in), the actor's forward for the action (batch 1), the target actor and
+target critic forward on a batch of 64, the critic's forward, backward and Adam step with its
+soft target update (tau 0.001), the actor's loss through the critic (only the gradient with
+respect to the action flows back through it), backward and Adam step with its soft target
+update. Its parts are in ddpg_bench_detail.networks_parts_us (critic_adam and actor_adam
+include the soft updates); ddpg_bench_detail.adam says which Adam ran (FusedAdam.fused_status:
+"fused", or why it was torch's foreach Adam).
 Only this script's keys in bench.json are updated.
 """
 
@@ -40,13 +44,13 @@ import torch as th
 from torch import nn
 
 from benchjson import merge_json
-from flaplab.rl.ddpg import ADAM_KWARGS, DDPGConfig, make_agent
+from flaplab.rl.ddpg import ADAM_CLASS, ADAM_KWARGS, DDPGConfig, make_agent
 from flaplab.rl.env import FlapPendulumEnv
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def bench_learn(steps: int, seed: int) -> tuple[float, dict[str, float]]:
+def bench_learn(steps: int, seed: int) -> tuple[float, dict[str, float], str]:
     """CPU seconds per learning step of the real agent (after a warm-up of one batch + 200), and
     the CPU seconds per step of its parts (see the module docstring)."""
     config = DDPGConfig(seed=seed, total_steps=steps)
@@ -81,7 +85,8 @@ def bench_learn(steps: int, seed: int) -> tuple[float, dict[str, float]]:
         "update": spent["train"] - spent["sample"],
     }
     parts["other"] = total - sum(parts.values())
-    return total / steps, {k: v / steps for k, v in parts.items()}
+    status = {agent.actor.optimizer.fused_status(), agent.critic.optimizer.fused_status()}
+    return total / steps, {k: v / steps for k, v in parts.items()}, " / ".join(sorted(status))
 
 
 def bench_env(steps: int, seed: int) -> float:
@@ -108,9 +113,9 @@ def mlp(n_in: int, layers: tuple[int, ...], out_tanh: bool) -> nn.Sequential:
     return nn.Sequential(*mods)
 
 
-def bench_networks(steps: int, seed: int) -> tuple[float, dict[str, float]]:
-    """CPU seconds of the networks' own work of one DDPG step (see the module docstring), and
-    of its parts."""
+def bench_networks(steps: int, seed: int) -> tuple[float, dict[str, float], str]:
+    """CPU seconds of the networks' own work of one DDPG step (see the module docstring), of its
+    parts, and which Adam ran."""
     config = DDPGConfig()
     th.manual_seed(seed)
     obs_dim, batch, tau, gamma = 2, config.batch_size, config.tau, config.gamma
@@ -124,17 +129,14 @@ def bench_networks(steps: int, seed: int) -> tuple[float, dict[str, float]]:
     )
     actor_t.load_state_dict(actor.state_dict())
     critic_t.load_state_dict(critic.state_dict())
-    opt_a = th.optim.Adam(actor.parameters(), lr=config.actor_learning_rate, **ADAM_KWARGS)
-    opt_c = th.optim.Adam(critic.parameters(), lr=config.critic_learning_rate, **ADAM_KWARGS)
+    opt_a = ADAM_CLASS(actor.parameters(), lr=config.actor_learning_rate, **ADAM_KWARGS)
+    opt_c = ADAM_CLASS(critic.parameters(), lr=config.critic_learning_rate, **ADAM_KWARGS)
     critic_params = list(critic.parameters())
-    pairs = [
-        (list(actor.parameters()), list(actor_t.parameters())),
-        (critic_params, list(critic_t.parameters())),
-    ]
+    actor_targets, critic_targets = list(actor_t.parameters()), list(critic_t.parameters())
     obs1 = th.randn(1, obs_dim)
     o, a = th.randn(batch, obs_dim), th.rand(batch, 1) * 2 - 1
     r, o2, d = th.randn(batch, 1), th.randn(batch, obs_dim), th.zeros(batch, 1)
-    names = ("act", "targets", "critic_pass", "critic_adam", "actor_pass", "actor_adam", "polyak")
+    names = ("act", "targets", "critic_pass", "critic_adam", "actor_pass", "actor_adam")
     spent = dict.fromkeys(names, 0.0)
     clock = time.process_time
 
@@ -151,7 +153,7 @@ def bench_networks(steps: int, seed: int) -> tuple[float, dict[str, float]]:
         opt_c.zero_grad()
         loss_c.backward()
         t3 = clock()
-        opt_c.step()
+        opt_c.step_and_update_targets(critic_targets, tau)
         t4 = clock()
         for p in critic_params:
             p.requires_grad_(False)
@@ -161,14 +163,9 @@ def bench_networks(steps: int, seed: int) -> tuple[float, dict[str, float]]:
         for p in critic_params:
             p.requires_grad_(True)
         t5 = clock()
-        opt_a.step()
+        opt_a.step_and_update_targets(actor_targets, tau)
         t6 = clock()
-        with th.no_grad():
-            for params, targets in pairs:
-                th._foreach_mul_(targets, 1 - tau)
-                th._foreach_add_(targets, params, alpha=tau)
-        t7 = clock()
-        dts = (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5, t7 - t6)
+        dts = (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)
         for name, dt in zip(names, dts, strict=True):
             spent[name] += dt
 
@@ -180,7 +177,8 @@ def bench_networks(steps: int, seed: int) -> tuple[float, dict[str, float]]:
     for _ in range(steps):
         step()
     total = clock() - t0
-    return total / steps, {k: v / steps for k, v in spent.items()}
+    status = {opt_a.fused_status(), opt_c.fused_status()}
+    return total / steps, {k: v / steps for k, v in spent.items()}, " / ".join(sorted(status))
 
 
 def main(argv=None) -> int:
@@ -192,11 +190,11 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     th.set_num_threads(1)
     load0 = os.getloadavg()[0]
-    learn_s, learn_parts = min(
+    learn_s, learn_parts, adam_agent = min(
         (bench_learn(args.steps, args.seed) for _ in range(args.repeats)), key=lambda x: x[0]
     )
     env_s = min(bench_env(5 * args.steps, args.seed) for _ in range(args.repeats))
-    net_s, net_parts = min(
+    net_s, net_parts, adam = min(
         (bench_networks(args.steps, args.seed) for _ in range(args.repeats)), key=lambda x: x[0]
     )
     load1 = os.getloadavg()[0]
@@ -211,6 +209,8 @@ def main(argv=None) -> int:
             "networks_parts_us": us(net_parts),
             "step_over_networks": round(learn_s / net_s, 3),
             "env_alone_us": round(env_s * 1e6, 1),
+            "adam": adam,
+            "adam_agent": adam_agent,
             "steps": args.steps,
             "repeats": args.repeats,
             "clock": "process_time (CPU)",
@@ -225,11 +225,12 @@ def main(argv=None) -> int:
     nparts = ", ".join(f"{k} {v}" for k, v in d["networks_parts_us"].items())
     print(
         f"ddpg_steps_per_s {out['ddpg_steps_per_s']}  (CPU, one thread: {d['step_us']} us a step "
-        f"= {parts}; {d['step_over_networks']}x the networks alone)"
+        f"= {parts}; {d['step_over_networks']}x the networks alone; Adam: {adam_agent})"
     )
     print(
         f"ddpg_limit_steps_per_s {out['ddpg_limit_steps_per_s']}  (the table-4.1 networks' own "
-        f"passes alone, {d['networks_us']} us = {nparts}; load average {load0:.2f} -> "
+        f"passes alone, {d['networks_us']} us = {nparts}; Adam: {adam}, with the soft target "
+        f"updates; load average {load0:.2f} -> "
         f"{load1:.2f} on {os.cpu_count()} cores)"
     )
     return 0

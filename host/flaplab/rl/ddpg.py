@@ -33,11 +33,13 @@ the work whose results SB3 throws away or that leaves a value as it is: the crit
 gradients of the actor's loss (the critic's optimiser clears them before it next steps), the
 target noise (drawn, clipped to 0 and added), the min over one critic's Q, SB3's preprocessing
 of a float Box observation (``obs.float()``, a flatten: the same tensor) around the actor's and
-critic's layers; the soft target updates are one foreach multiply-add per network instead of a
-pair of ops per tensor (the same kernels per element). Adam is torch's foreach implementation
-(`ADAM_KWARGS`: the for-loop one's kernels, in the same order). `DDPGPolicy.predict` runs the
-actor's layers on the VecEnv's float32 batch and SB3's unscale_action; `LeanReplayBuffer` and
-`LeanDummyVecEnv` are SB3's without copies of fresh arrays and dicts. `DDPGPolicy` switches
+critic's layers. Adam is torch's foreach implementation (the for-loop one's kernels, in the
+same order) as `FusedAdam` runs it (`ADAM_CLASS`, flaplab.rl.fused_adam): each step in one pass
+per tensor, bit for bit, with the network's soft target update folded into the same pass (the
+critic's right after its step: nothing changes the critic or reads its target before the next
+update). `DDPGPolicy.predict` runs the actor's layers on the VecEnv's float32 batch and SB3's
+unscale_action; `LeanReplayBuffer` and `LeanDummyVecEnv` are SB3's without copies of fresh
+arrays and dicts. `DDPGPolicy` switches
 train/eval mode by setting the flags (its networks hold no layer whose behaviour depends on the
 mode). A seed's run is the same, bit for bit, as SB3's own DDPG gives (tests/rl/test_rl_ddpg.py
 compares weights, targets and Adam's moments against SB3's update, predict, buffer, VecEnv and
@@ -47,7 +49,9 @@ for-loop Adam).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -69,6 +73,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from .env import FlapPendulumConfig
+from .fused_adam import FusedAdam
 
 
 @dataclass(frozen=True)
@@ -141,11 +146,12 @@ class DDPGConfig:
 
 
 #: the agent's Adam, and the one bench/ddpg.py's limit steps: torch's multi-tensor ("foreach")
-#: implementation. On the CPU its _foreach ops run the same per-tensor kernels as the default
-#: for-loop Adam in the same order, so every step is the same bit for bit
-#: (tests/rl/test_rl_ddpg.py), with one Python call per operation for all of a network's tensors
-#: instead of one per tensor. (fused=True is ~3x faster but rounds its step differently, by an
-#: ulp, and that is not float noise here: a seed's run learns differently within ~2,000 steps.)
+#: Adam, each step in one pass per tensor with the soft target update folded in (`FusedAdam`,
+#: flaplab.rl.fused_adam: the same bits as torch's foreach Adam, which on the CPU runs the same
+#: per-tensor kernels as the default for-loop Adam in the same order; tests/rl/test_rl_ddpg.py).
+#: (fused=True is faster too but rounds its step differently, by an ulp, and that is not float
+#: noise here: a seed's run learns differently within ~2,000 steps.)
+ADAM_CLASS = FusedAdam
 ADAM_KWARGS: dict[str, Any] = {"foreach": True}
 
 #: layers whose forward does not depend on train/eval mode (SB3's MLP actor and critic)
@@ -335,6 +341,25 @@ class SplitRateDDPG(DDPG):
             (self.critic_batch_norm_stats, self.critic_batch_norm_stats_target),
             (self.actor_batch_norm_stats, self.actor_batch_norm_stats_target),
         )
+        # a FusedAdam over exactly a network's parameters folds that network's soft target update
+        # into its step (after the critic's step nothing changes the critic or reads its target
+        # until the next update: the same values as the update after the actor's step)
+        steppers: list[Callable[[], Any]] = []
+        unfolded = []  # SB3's order: the networks', then the batch norm statistics (tau 1)
+        for net, (params, targets) in zip((critic, actor), pairs, strict=False):
+            opt = net.optimizer
+            group_params = opt.param_groups[0]["params"] if len(opt.param_groups) == 1 else []
+            if (
+                isinstance(opt, FusedAdam)
+                and len(group_params) == len(params)
+                and all(a is b for a, b in zip(group_params, params, strict=True))
+            ):
+                steppers.append(partial(opt.step_and_update_targets, targets, self.tau))
+            else:
+                steppers.append(opt.step)
+                unfolded.append(((params, targets), self.tau))
+        unfolded += [(pair, 1.0) for pair in pairs[2:] if pair[0]]
+        critic_step, actor_step = steppers
         actor_losses, critic_losses = [], []
         for _ in range(gradient_steps):
             self._n_updates += 1
@@ -353,7 +378,7 @@ class SplitRateDDPG(DDPG):
             critic_losses.append(critic_loss.item())
             critic.optimizer.zero_grad()
             critic_loss.backward()
-            critic.optimizer.step()
+            critic_step()
             # the actor's loss through a critic whose weights need no gradient: only the
             # gradient with respect to the action flows back (SB3 computes the critic's too;
             # its optimiser clears them before its next step)
@@ -367,14 +392,11 @@ class SplitRateDDPG(DDPG):
             finally:
                 for p in critic_params:
                     p.requires_grad_(True)
-            actor.optimizer.step()
+            actor_step()
             with th.no_grad():
-                for (params, targets), tau in zip(
-                    pairs, (self.tau, self.tau, 1.0, 1.0), strict=True
-                ):
-                    if params:  # polyak_update's mul_(1 - tau) then add(alpha=tau)
-                        th._foreach_mul_(targets, 1 - tau)
-                        th._foreach_add_(targets, params, alpha=tau)
+                for (params, targets), tau in unfolded:  # polyak_update's mul_, add(alpha=tau)
+                    th._foreach_mul_(targets, 1 - tau)
+                    th._foreach_add_(targets, params, alpha=tau)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         if len(actor_losses) > 0:
             self.logger.record("train/actor_loss", np.mean(actor_losses))
@@ -415,6 +437,7 @@ def make_agent(config: DDPGConfig, env, verbose: int = 0) -> SplitRateDDPG:
         replay_buffer_class=LeanReplayBuffer,
         policy_kwargs={
             "net_arch": {"pi": list(config.actor_layers), "qf": list(config.critic_layers)},
+            "optimizer_class": ADAM_CLASS,
             "optimizer_kwargs": dict(ADAM_KWARGS),
         },
         seed=config.seed,
