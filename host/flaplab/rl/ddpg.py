@@ -49,6 +49,7 @@ for-loop Adam).
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
@@ -71,6 +72,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
 from torch.nn import functional as F
+from torch.nn.modules import module as _module
 
 from .env import FlapPendulumConfig
 from .fused_adam import FusedAdam
@@ -157,6 +159,57 @@ ADAM_KWARGS: dict[str, Any] = {"foreach": True}
 #: layers whose forward does not depend on train/eval mode (SB3's MLP actor and critic)
 _MODE_FREE = (nn.Linear, nn.ReLU, nn.Tanh, nn.Flatten, nn.Identity, nn.Sequential, nn.ModuleList)
 
+#: nn.Module's global hooks (any of them makes `direct` call the modules)
+_GLOBAL_HOOKS = (
+    _module._global_forward_hooks,
+    _module._global_forward_pre_hooks,
+    _module._global_backward_hooks,
+    _module._global_backward_pre_hooks,
+)
+
+
+#: per MLP: its layers when last seen, whether `run` may call them directly, their hook dicts
+_DIRECT: weakref.WeakKeyDictionary[nn.Module, tuple[tuple, bool, list]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
+def run(seq: nn.Module, x: th.Tensor) -> th.Tensor:
+    """``seq(x)`` for an MLP of SB3's (Linear, ReLU and Tanh layers) as the torch functions its
+    layers' forwards call, in order (F.linear, torch.relu, torch.tanh: the same kernels and
+    autograd graph), without nn.Module's per-call machinery; ``seq(x)`` itself for other layers
+    and whenever it or a layer has a hook, or a global module hook is set."""
+    mods: tuple[Any, ...] = tuple(seq._modules.values())
+    entry = _DIRECT.get(seq)
+    if entry is None or entry[0] != mods:
+        ok = (
+            type(seq) is nn.Sequential
+            and all(type(m) in (nn.Linear, nn.ReLU, nn.Tanh) for m in mods)
+            and not any(type(m) is nn.ReLU and m.inplace for m in mods)
+        )
+        hooks = [
+            d
+            for m in (seq, *mods)
+            for d in (
+                m._forward_hooks,
+                m._forward_pre_hooks,
+                m._backward_hooks,
+                m._backward_pre_hooks,
+            )
+        ]
+        entry = _DIRECT[seq] = (mods, ok, hooks)
+    if not entry[1] or any(entry[2]) or any(_GLOBAL_HOOKS):
+        return seq(x)
+    for m in mods:
+        kind = type(m)
+        if kind is nn.Linear:
+            x = F.linear(x, m.weight, m.bias)
+        elif kind is nn.ReLU:
+            x = th.relu(x)
+        else:
+            x = th.tanh(x)
+    return x
+
 
 class DDPGPolicy(TD3Policy):
     """SB3's DDPG policy (TD3Policy, the "MlpPolicy" of DDPG) whose set_training_mode sets the
@@ -216,7 +269,7 @@ class DDPGPolicy(TD3Policy):
         ):
             self.set_training_mode(False)
             with th.no_grad():
-                actions = self.actor.mu(th.from_numpy(observation)).numpy()
+                actions = run(self.actor.mu, th.from_numpy(observation)).numpy()
             return self.unscale_action(actions), state
         return super().predict(observation, state, episode_start, deterministic)
 
@@ -345,6 +398,7 @@ class SplitRateDDPG(DDPG):
         # into its step (after the critic's step nothing changes the critic or reads its target
         # until the next update: the same values as the update after the actor's step)
         steppers: list[Callable[[], Any]] = []
+        zeroers: list[Callable[[], Any]] = []
         unfolded = []  # SB3's order: the networks', then the batch norm statistics (tau 1)
         for net, (params, targets) in zip((critic, actor), pairs, strict=False):
             opt = net.optimizer
@@ -355,11 +409,14 @@ class SplitRateDDPG(DDPG):
                 and all(a is b for a, b in zip(group_params, params, strict=True))
             ):
                 steppers.append(partial(opt.step_and_update_targets, targets, self.tau))
+                zeroers.append(partial(_clear_grads, params))  # zero_grad(): set to None
             else:
+                zeroers.append(opt.zero_grad)
                 steppers.append(opt.step)
                 unfolded.append(((params, targets), self.tau))
         unfolded += [(pair, 1.0) for pair in pairs[2:] if pair[0]]
         critic_step, actor_step = steppers
+        critic_zero, actor_zero = zeroers
         actor_losses, critic_losses = [], []
         for _ in range(gradient_steps):
             self._n_updates += 1
@@ -370,13 +427,13 @@ class SplitRateDDPG(DDPG):
                 # TD3's target smoothing noise is 0 in DDPG: SB3 draws N(0, 0), clips it to
                 # [-0, 0] and adds it, which leaves the target action as it is; not drawn here
                 # (torch's stream serves nothing else once the networks are initialised)
-                next_actions = mu_target(next_obs).clamp(-1, 1)
+                next_actions = run(mu_target, next_obs).clamp(-1, 1)
                 # one critic: SB3's min over th.cat of one Q is that Q
-                next_q = qf_target(th.cat([next_obs, next_actions], dim=1))
+                next_q = run(qf_target, th.cat([next_obs, next_actions], dim=1))
                 target_q = data.rewards + (1 - data.dones) * discounts * next_q
-            critic_loss = F.mse_loss(qf(th.cat([obs, data.actions], dim=1)), target_q)
+            critic_loss = F.mse_loss(run(qf, th.cat([obs, data.actions], dim=1)), target_q)
             critic_losses.append(critic_loss.item())
-            critic.optimizer.zero_grad()
+            critic_zero()
             critic_loss.backward()
             critic_step()
             # the actor's loss through a critic whose weights need no gradient: only the
@@ -385,9 +442,9 @@ class SplitRateDDPG(DDPG):
             for p in critic_params:
                 p.requires_grad_(False)
             try:
-                actor_loss = -qf(th.cat([obs, mu(obs)], dim=1)).mean()
+                actor_loss = -run(qf, th.cat([obs, run(mu, obs)], dim=1)).mean()
                 actor_losses.append(actor_loss.item())
-                actor.optimizer.zero_grad()
+                actor_zero()
                 actor_loss.backward()
             finally:
                 for p in critic_params:
@@ -401,6 +458,13 @@ class SplitRateDDPG(DDPG):
         if len(actor_losses) > 0:
             self.logger.record("train/actor_loss", np.mean(actor_losses))
         self.logger.record("train/critic_loss", np.mean(critic_losses))
+
+
+def _clear_grads(params: list[th.Tensor]) -> None:
+    """What Optimizer.zero_grad() does to its parameters (set_to_none), without its profiler
+    record and loops over the parameter groups."""
+    for p in params:
+        p.grad = None
 
 
 def ou_noise(config: DDPGConfig) -> OrnsteinUhlenbeckActionNoise:

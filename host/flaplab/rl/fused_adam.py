@@ -42,6 +42,7 @@ from typing import Any
 
 import numpy as np
 import torch as th
+import torch.optim.optimizer as _torch_optimizer
 
 from ..paths import PACKAGE_DIR, checkout_root
 
@@ -175,8 +176,14 @@ class FusedAdam(th.optim.Adam):
         params = [p for g in self.param_groups for p in g["params"]]
         if len(targets) != len(params):
             raise ValueError("step_and_update_targets needs one target per parameter")
-        if not self._fused(targets, tau):
-            super().step()
+        hooked = (
+            self._optimizer_step_pre_hooks
+            or self._optimizer_step_post_hooks
+            or _torch_optimizer._global_optimizer_pre_hooks
+            or _torch_optimizer._global_optimizer_post_hooks
+        )
+        if hooked or not self._fused(targets, tau):  # (step() runs the step hooks)
+            self.step()
             with th.no_grad():
                 th._foreach_mul_(list(targets), 1 - tau)
                 th._foreach_add_(list(targets), params, alpha=tau)
