@@ -47,6 +47,7 @@ def test_run_leaves_other_modules_to_themselves():
 
 
 def test_the_step_hooks_run_when_the_kernel_could_have_stepped():
+    th.optim.Adam([nn.Parameter(th.zeros(1))])  # torch now wraps Adam.step with the hooks too
     p = nn.Parameter(th.randn(40))
     target = [p.detach().clone()]
     opt = FusedAdam([p], lr=1e-3)

@@ -166,7 +166,7 @@ class FusedAdam(th.optim.Adam):
 
     def step(self, closure: Any = None) -> Any:  # type: ignore[override]
         if closure is not None or not self._fused(None, 0.0):
-            return super().step(closure)
+            return _adam_step(self, closure)
         return None
 
     def step_and_update_targets(self, targets: Sequence[th.Tensor], tau: float) -> None:
@@ -283,6 +283,16 @@ _PLAN_SETTINGS = (
     "fused",
     "decoupled_weight_decay",
 )
+
+
+def _adam_step(opt: FusedAdam, closure: Any = None) -> Any:
+    """torch's Adam.step itself, without the step hooks: torch wraps an optimiser class's step
+    with its hooks when it makes the first instance of the class, so through super() a
+    FusedAdam's hooks (already run by FusedAdam.step's own wrapper) would run twice."""
+    step = th.optim.Adam.step
+    if getattr(step, "hooked", False):
+        step = step.__wrapped__  # type: ignore[attr-defined]
+    return step(opt, closure)
 
 
 def _fusable(fixed: list[th.Tensor], n: int) -> bool:
