@@ -59,7 +59,11 @@ the stored warm-start hyperparameters; state_dict() carries the data, the trust-
 those hyperparameters, and a restored optimiser asks exactly what the original would have.
 Threads: every ask and recommendation runs torch on one thread, whatever the caller set (the
 matrices are small: a second thread only adds synchronisation, ten times the CPU on a loaded
-2-core machine, and thread counts would change the float results).
+2-core machine, and thread counts would change the float results). Memory: from the first
+model-based ask on, glibc's malloc keeps freed heap memory (up to 64 MB) instead of handing it
+back to the kernel at nearly every free (_keep_freed_heap): otherwise an ask page-faults ~10,000
+fresh zero-filled pages, ~10 % of its CPU time. The process then holds up to that much more
+memory than it uses; the numbers are the same.
 
 Asking ahead (flaplab.optim.base): the outstanding point is passed to qLogNEI as a pending point
 (X_pending: the candidate's improvement is judged jointly with it), so the next point is chosen
@@ -70,8 +74,10 @@ differs from the serial one by design.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import importlib
 import math
+import os
 import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -189,9 +195,42 @@ class BOConfig(OptimiserConfig):
             raise FlaplabError(f"tr_failure_tol must be >= 1 or None, got {self.tr_failure_tol!r}")
 
 
+#: glibc's mallopt parameters (malloc.h) and the values _keep_freed_heap sets
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+_TRIM_THRESHOLD, _MMAP_THRESHOLD = 64 << 20, 16 << 20
+_heap_kept = False
+
+
+def _keep_freed_heap() -> None:
+    """Once per process: glibc's malloc keeps up to _TRIM_THRESHOLD of freed memory at the top
+    of its heap and serves allocations up to _MMAP_THRESHOLD from the heap. By default it hands
+    the heap's free top back to the kernel at nearly every free and maps blocks above ~128 kB
+    (a dynamic threshold of a few MB after the first frees) afresh, so an ask, whose tensors of
+    a few MB are allocated and freed hundreds of times, page-faults ~10,000 times (zero-filled
+    pages: ~30 ms of system time of a ~250 ms ask). Allocations above _MMAP_THRESHOLD are still
+    mapped and returned when freed. Only where the process's C library has mallopt (glibc;
+    elsewhere nothing changes); the numbers computed are the same."""
+    global _heap_kept  # noqa: PLW0603 - one setting per process
+    if _heap_kept:
+        return
+    _heap_kept = True
+    try:
+        glibc = os.confstr("CS_GNU_LIBC_VERSION")  # absent elsewhere (musl, macOS, Windows)
+        mallopt = ctypes.CDLL(None).mallopt if glibc else None
+    except (AttributeError, OSError, ValueError):
+        mallopt = None
+    if mallopt is None:
+        return
+    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+    mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD)
+    mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD)
+
+
 @contextlib.contextmanager
 def _one_torch_thread() -> Iterator[None]:
-    """torch on one thread inside the block, the caller's count restored after."""
+    """torch on one thread inside the block, the caller's count restored after (and the heap
+    kept, _keep_freed_heap: every model computation runs inside this block)."""
+    _keep_freed_heap()
     before = torch.get_num_threads()
     if before != 1:
         torch.set_num_threads(1)
