@@ -213,7 +213,8 @@ class Link:
         self.options = options or LinkOptions()
         self.counters = LinkCounters()
         self.info: P.Message | None = None
-        self.config: P.Config | None = None
+        self._config: P.Config | None = None
+        self._watchdog_keepalive_s: float | None = None  # keepalive_s from watchdog_ms (cached)
         clock = getattr(port, "clock", None)
         self.clock: Callable[[], float] = clock if callable(clock) else time.monotonic
         self._read_slice_s = math.inf if callable(clock) else self.options.read_slice_s
@@ -373,6 +374,7 @@ class Link:
             )
         if isinstance(msg, P.SetConfig):
             self._watchdog_ms = msg.watchdog_ms
+            self._watchdog_keepalive_s = None
         return reply
 
     # ------------------------------------------------------------------ unsolicited messages
@@ -444,13 +446,29 @@ class Link:
 
     # ------------------------------------------------------------------ internals
     @property
+    def config(self) -> P.Config | None:
+        """The device's CONFIG as the link last learnt it (at open; a session sets it anew)."""
+        return self._config
+
+    @config.setter
+    def config(self, value: P.Config | None) -> None:
+        self._config = value
+        self._watchdog_keepalive_s = None
+
+    @property
     def keepalive_s(self) -> float:
         """The longest gap between two frames to the device while the link waits: watchdog_ms / 8
         (/ 2 over a lossless port), or LinkOptions.keepalive_s."""
         if self.options.keepalive_s is not None:
             return self.options.keepalive_s
-        per = KEEPALIVES_PER_WATCHDOG_LOSSLESS if self.lossless else KEEPALIVES_PER_WATCHDOG
-        return self._watchdog_s() / per
+        return self._watchdog_keepalive()
+
+    def _watchdog_keepalive(self) -> float:
+        ka = self._watchdog_keepalive_s
+        if ka is None:  # worked out again after the watchdog_ms it comes from changed
+            per = KEEPALIVES_PER_WATCHDOG_LOSSLESS if self.lossless else KEEPALIVES_PER_WATCHDOG
+            ka = self._watchdog_keepalive_s = self._watchdog_s() / per
+        return ka
 
     @property
     def retry_s(self) -> float:
@@ -469,7 +487,10 @@ class Link:
     def _keepalive_due(self) -> float:
         if self.device_faster and self._ka_answered:
             return self._last_tx + _FAST_KEEPALIVE_S
-        return self._last_tx + self.keepalive_s
+        ka = self.options.keepalive_s
+        if ka is None:
+            ka = self._watchdog_keepalive_s or self._watchdog_keepalive()
+        return self._last_tx + ka
 
     def _pong(self, msg: P.Pong, duplicate: bool) -> None:
         """A keepalive's PONG: does the device's clock run faster than ours (SPEC §8.1)?"""

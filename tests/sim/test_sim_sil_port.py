@@ -185,6 +185,27 @@ def test_only_a_port_that_cannot_lose_a_frame_gets_a_keepalive_every_half_watchd
     link.close()
 
 
+def test_the_keepalive_period_follows_the_watchdog_the_link_last_learnt():
+    import dataclasses  # noqa: PLC0415
+
+    from flaplab.link import Link  # noqa: PLC0415
+
+    link = Link.open("sil://?seed=3&deliver=batch")
+    assert link.keepalive_s == pytest.approx(0.25)  # watchdog_ms 500 / 2 (lossless)
+    link.config = dataclasses.replace(link.config, watchdog_ms=1000)  # as a session sets it
+    assert link.keepalive_s == pytest.approx(0.5)
+    values = {k: getattr(link.config, k) for k in P.SetConfig.__dataclass_fields__}
+    link.request(P.SetConfig(**dict(values, watchdog_ms=800)))
+    assert link.keepalive_s == pytest.approx(0.4)
+    sent: list[float] = []
+    write = link.port.write
+    link.port.write = lambda data: (sent.append(link.port.clock()), write(data))[1]
+    link.pump(2.0)
+    gaps = [b - a for a, b in zip(sent, sent[1:], strict=False)]
+    assert len(gaps) >= 3 and all(0.4 <= g <= 0.4 + 2 / 6500 for g in gaps)
+    link.close()
+
+
 def test_over_a_lossless_port_the_watchdog_still_fires_when_the_host_stops_talking():
     from flaplab.link import Link  # noqa: PLC0415
 
