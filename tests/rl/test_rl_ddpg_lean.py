@@ -66,3 +66,26 @@ def test_step_and_update_needs_one_target_per_parameter(bad):
     p.grad = th.randn(3)
     with pytest.raises(ValueError):
         FusedAdam([p], lr=1e-3).step_and_update_targets(bad, 0.1)
+
+
+def test_the_update_plan_follows_a_replaced_optimiser():
+    import dataclasses  # noqa: PLC0415
+
+    from flaplab.rl.ddpg import DDPGConfig, make_agent  # noqa: PLC0415
+    from flaplab.rl.env import FlapPendulumEnv  # noqa: PLC0415
+
+    config = dataclasses.replace(DDPGConfig(seed=1), learning_starts=64)
+    agent = make_agent(config, FlapPendulumEnv(config.env))
+    agent.learn(64 + 2)
+    _, critic_step, _, _, _, unfolded = agent._plan()
+    assert critic_step.func == agent.critic.optimizer.step_and_update_targets and not unfolded
+    plain = th.optim.Adam(agent.critic.parameters(), lr=1e-3)
+    plain.load_state_dict(agent.critic.optimizer.state_dict())
+    agent.critic.optimizer = plain
+    _, critic_step, _, _, _, unfolded = agent._plan()
+    assert critic_step == plain.step and len(unfolded) == 1  # the critic's soft update, apart
+    target = [p.detach().clone() for p in agent.critic_target.parameters()]
+    agent.learn(2, reset_num_timesteps=False)
+    assert not all(
+        th.equal(a, b) for a, b in zip(target, agent.critic_target.parameters(), strict=True)
+    )

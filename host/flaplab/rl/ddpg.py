@@ -168,6 +168,9 @@ _GLOBAL_HOOKS = (
 )
 
 
+#: per agent: what its lean update steps with (SplitRateDDPG._plan) and the objects it was made for
+_PLANS: weakref.WeakKeyDictionary[Any, tuple[tuple, tuple, tuple]] = weakref.WeakKeyDictionary()
+
 #: per MLP: its layers when last seen, whether `run` may call them directly, their hook dicts
 _DIRECT: weakref.WeakKeyDictionary[nn.Module, tuple[tuple, bool, list]] = (
     weakref.WeakKeyDictionary()
@@ -375,33 +378,37 @@ class SplitRateDDPG(DDPG):
             and (self.target_policy_noise == 0 or self.target_noise_clip == 0)
         )
 
-    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
-        """SB3's TD3.train for DDPG, step for step (see the module docstring, "Speed"); SB3's own
-        unless `lean_update`."""
-        if not self.lean_update():
-            super().train(gradient_steps, batch_size)
-            return
-        policy = self.policy
-        policy.set_training_mode(True)
-        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
-        actor, critic = self.actor, self.critic
-        mu, mu_target = actor.mu, self.actor_target.mu
-        qf, qf_target = critic.q_networks[0], self.critic_target.q_networks[0]
+    def _plan(self) -> tuple:
+        """What the lean update steps with: the critic's parameters, each network's optimiser
+        step and gradient clearing, and the soft updates not folded into a step. A FusedAdam over
+        exactly a network's parameters folds that network's soft target update into its step
+        (after the critic's step nothing changes the critic or reads its target until the next
+        update: the same values as the update after the actor's step). Made again whenever a
+        network, target, optimiser, its parameter list or tau is another object or value than
+        the last time (the lists of parameters are kept: walking four module trees cost ~50 us
+        an update; like an optimiser, which holds its parameters, it does not look for
+        parameters registered in place of others)."""
+        nets = (self.critic, self.actor, self.critic_target, self.actor_target)
+        opts = (self.critic.optimizer, self.actor.optimizer)
+        groups = [o.param_groups for o in opts]
+        objects = (*nets, *opts, *(g[0]["params"] for g in groups))
+        values = (self.tau, *(len(g) for g in groups), *(len(g[0]["params"]) for g in groups))
+        plan = _PLANS.get(self)
+        if plan is not None and plan[1] == values:
+            if all(a is b for a, b in zip(plan[0], objects, strict=True)):
+                return plan[2]
+        critic, actor, critic_target, actor_target = nets
         critic_params: list[th.Tensor] = list(critic.parameters())
         pairs: tuple[tuple[list[th.Tensor], list[th.Tensor]], ...] = (
-            (critic_params, [*self.critic_target.parameters()]),
-            ([*actor.parameters()], [*self.actor_target.parameters()]),
+            (critic_params, [*critic_target.parameters()]),
+            ([*actor.parameters()], [*actor_target.parameters()]),
             (self.critic_batch_norm_stats, self.critic_batch_norm_stats_target),
             (self.actor_batch_norm_stats, self.actor_batch_norm_stats_target),
         )
-        # a FusedAdam over exactly a network's parameters folds that network's soft target update
-        # into its step (after the critic's step nothing changes the critic or reads its target
-        # until the next update: the same values as the update after the actor's step)
         steppers: list[Callable[[], Any]] = []
         zeroers: list[Callable[[], Any]] = []
         unfolded = []  # SB3's order: the networks', then the batch norm statistics (tau 1)
-        for net, (params, targets) in zip((critic, actor), pairs, strict=False):
-            opt = net.optimizer
+        for opt, (params, targets) in zip(opts, pairs, strict=False):
             group_params = opt.param_groups[0]["params"] if len(opt.param_groups) == 1 else []
             if (
                 isinstance(opt, FusedAdam)
@@ -415,8 +422,23 @@ class SplitRateDDPG(DDPG):
                 steppers.append(opt.step)
                 unfolded.append(((params, targets), self.tau))
         unfolded += [(pair, 1.0) for pair in pairs[2:] if pair[0]]
-        critic_step, actor_step = steppers
-        critic_zero, actor_zero = zeroers
+        made = (critic_params, *steppers, *zeroers, unfolded)
+        _PLANS[self] = (objects, values, made)
+        return made
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        """SB3's TD3.train for DDPG, step for step (see the module docstring, "Speed"); SB3's own
+        unless `lean_update`."""
+        if not self.lean_update():
+            super().train(gradient_steps, batch_size)
+            return
+        policy = self.policy
+        policy.set_training_mode(True)
+        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        actor, critic = self.actor, self.critic
+        mu, mu_target = actor.mu, self.actor_target.mu
+        qf, qf_target = critic.q_networks[0], self.critic_target.q_networks[0]
+        critic_params, critic_step, actor_step, critic_zero, actor_zero, unfolded = self._plan()
         actor_losses, critic_losses = [], []
         for _ in range(gradient_steps):
             self._n_updates += 1
@@ -456,8 +478,13 @@ class SplitRateDDPG(DDPG):
                     th._foreach_add_(targets, params, alpha=tau)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         if len(actor_losses) > 0:
-            self.logger.record("train/actor_loss", np.mean(actor_losses))
-        self.logger.record("train/critic_loss", np.mean(critic_losses))
+            self.logger.record("train/actor_loss", _mean(actor_losses))
+        self.logger.record("train/critic_loss", _mean(critic_losses))
+
+
+def _mean(values: list[float]) -> Any:
+    """np.mean(values); of one value, that value as np.float64 (what np.mean gives) directly."""
+    return np.float64(values[0]) if len(values) == 1 else np.mean(values)
 
 
 def _clear_grads(params: list[th.Tensor]) -> None:
