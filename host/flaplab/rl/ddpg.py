@@ -37,13 +37,17 @@ critic's layers. Adam is torch's foreach implementation (the for-loop one's kern
 same order) as `FusedAdam` runs it (`ADAM_CLASS`, flaplab.rl.fused_adam): each step in one pass
 per tensor, bit for bit, with the network's soft target update folded into the same pass (the
 critic's right after its step: nothing changes the critic or reads its target before the next
-update). `DDPGPolicy.predict` runs the actor's layers on the VecEnv's float32 batch and SB3's
-unscale_action; `LeanReplayBuffer` and `LeanDummyVecEnv` are SB3's without copies of fresh
-arrays and dicts. `DDPGPolicy` switches
-train/eval mode by setting the flags (its networks hold no layer whose behaviour depends on the
-mode). A seed's run is the same, bit for bit, as SB3's own DDPG gives (tests/rl/test_rl_ddpg.py
-compares weights, targets and Adam's moments against SB3's update, predict, buffer, VecEnv and
-for-loop Adam).
+update). The MLPs are called as the torch functions their layers' forwards call (`run`:
+F.linear, relu, tanh, without nn.Module's per-call machinery unless a hook is set), gradients
+are cleared as zero_grad() clears them, and what an update steps with (parameter lists, steps,
+clearing) is kept from one update to the next while the networks and optimisers are the same
+(`SplitRateDDPG._plan`). `DDPGPolicy.predict` runs the actor's layers on the VecEnv's float32
+batch and SB3's unscale_action; `LeanReplayBuffer` and `LeanDummyVecEnv` are SB3's without
+copies of fresh arrays and dicts. `DDPGPolicy` switches train/eval mode by setting the flags
+(its networks hold no layer whose behaviour depends on the mode). A seed's run is the same, bit
+for bit, as SB3's own DDPG gives (tests/rl/test_rl_ddpg.py compares weights, targets and Adam's
+moments against SB3's update, predict, buffer, VecEnv and for-loop Adam; the README has the
+figures).
 """
 
 from __future__ import annotations
