@@ -17,13 +17,15 @@ its trajectory and checks it (its record's timing.started_unix: after the sessio
 run directory and the first ask) and ends when the outcome of the episode that ends last is
 known (max of timing.started_unix + timing.wall_s: its result collected). HOLD between
 episodes (the rig waiting for the host), out-of-bounds actions (which never reach the rig), the
-soft stop after a fault and the clearing of faults all count as idle. What comes before the
-window (the link's HELLO, the session's setup, the run directory) is not in the figure and is
-reported beside it: `timeline.before_window` (from the bench's call of start_run to the window
-and to the first motion). ratio_2's exploration faults often (TRACKING_LIMIT, then RUNAWAY in
-its soft stop); a run that a lasting fault stops is resumed with clear_faults, as an operator would
-(counted: resumed_after_a_fault); a run that stops anyway (the link too bad: the watchdog again
-and again on a loaded machine) is measured over what it ran, with `stopped` saying why.
+soft stop after a fault (until the next START, which may come in it: SPEC 6.2) and the clearing
+of faults all count as idle. What comes before the window (the link's HELLO, the session's
+setup, the run directory) is not in the figure and is reported beside it:
+`timeline.before_window` (from the bench's call of start_run to the window and to the first
+motion). ratio_2's exploration faults often (TRACKING_LIMIT: the host clears it at once and
+starts the next episode from the soft stop); a run that a lasting fault stops is resumed with
+clear_faults, as an operator would (counted: resumed_after_a_fault); a run that stops anyway
+(the link too bad: the watchdog again and again on a loaded machine) is measured over what it
+ran, with `stopped` saying why.
 
 Where the idle goes: the SIL writes its timeline (`flaplab sil --timeline`: every change of the
 device's state or faults, on the wall clock) and the bench records the host's events (HostTrace:
