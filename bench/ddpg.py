@@ -25,9 +25,11 @@ target update folded in), the actor's forward for the action (batch 1), the targ
 target critic forward on a batch of 64, the critic's forward, backward and Adam step with its
 soft target update (tau 0.001), the actor's loss through the critic (only the gradient with
 respect to the action flows back through it), backward and Adam step with its soft target
-update. Its parts are in ddpg_bench_detail.networks_parts_us (critic_adam and actor_adam
-include the soft updates); ddpg_bench_detail.adam says which Adam ran (FusedAdam.fused_status:
-"fused", or why it was torch's foreach Adam).
+update; the layers called as the agent calls them (flaplab.rl.ddpg.run: F.linear, relu, tanh)
+and the gradients cleared as zero_grad() does. Its parts are in
+ddpg_bench_detail.networks_parts_us (critic_adam and actor_adam include the soft updates);
+ddpg_bench_detail.adam says which Adam ran (FusedAdam.fused_status: "fused", or why it was
+torch's foreach Adam).
 Only this script's keys in bench.json are updated.
 """
 
@@ -44,7 +46,7 @@ import torch as th
 from torch import nn
 
 from benchjson import merge_json
-from flaplab.rl.ddpg import ADAM_CLASS, ADAM_KWARGS, DDPGConfig, make_agent
+from flaplab.rl.ddpg import ADAM_CLASS, ADAM_KWARGS, DDPGConfig, make_agent, run
 from flaplab.rl.env import FlapPendulumEnv
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -131,7 +133,7 @@ def bench_networks(steps: int, seed: int) -> tuple[float, dict[str, float], str]
     critic_t.load_state_dict(critic.state_dict())
     opt_a = ADAM_CLASS(actor.parameters(), lr=config.actor_learning_rate, **ADAM_KWARGS)
     opt_c = ADAM_CLASS(critic.parameters(), lr=config.critic_learning_rate, **ADAM_KWARGS)
-    critic_params = list(critic.parameters())
+    critic_params, actor_params = list(critic.parameters()), list(actor.parameters())
     actor_targets, critic_targets = list(actor_t.parameters()), list(critic_t.parameters())
     obs1 = th.randn(1, obs_dim)
     o, a = th.randn(batch, obs_dim), th.rand(batch, 1) * 2 - 1
@@ -143,22 +145,24 @@ def bench_networks(steps: int, seed: int) -> tuple[float, dict[str, float], str]
     def step() -> None:
         t0 = clock()
         with th.no_grad():
-            actor(obs1)
+            run(actor, obs1)
         t1 = clock()
         with th.no_grad():
-            q_next = critic_t(th.cat([o2, actor_t(o2)], dim=1))
+            q_next = run(critic_t, th.cat([o2, run(actor_t, o2)], dim=1))
             target = r + (1 - d) * gamma * q_next
         t2 = clock()
-        loss_c = nn.functional.mse_loss(critic(th.cat([o, a], dim=1)), target)
-        opt_c.zero_grad()
+        loss_c = nn.functional.mse_loss(run(critic, th.cat([o, a], dim=1)), target)
+        for p in critic_params:  # zero_grad()
+            p.grad = None
         loss_c.backward()
         t3 = clock()
         opt_c.step_and_update_targets(critic_targets, tau)
         t4 = clock()
         for p in critic_params:
             p.requires_grad_(False)
-        loss_a = -critic(th.cat([o, actor(o)], dim=1)).mean()
-        opt_a.zero_grad()
+        loss_a = -run(critic, th.cat([o, run(actor, o)], dim=1)).mean()
+        for p in actor_params:  # zero_grad()
+            p.grad = None
         loss_a.backward()
         for p in critic_params:
             p.requires_grad_(True)
