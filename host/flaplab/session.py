@@ -432,11 +432,8 @@ class RigSession:
         self._moving = False
         self.queue_epoch += 1
         blend = self._blend_s()
-        now = self.link.clock()
-        seen = getattr(self.link, "fault_seen_at", None)
-        since = seen if seen is not None and self._cleared_at < seen <= now else now
-        soft_stop_end = since + blend + REST_MARGIN_S  # of the fault that latched first
-        deadline = now + CLEAR_PATIENCE_S
+        soft_stop_end = self._soft_stop_end(blend)  # of the fault that latched first
+        deadline = self.link.clock() + CLEAR_PATIENCE_S
         status = self.link.request(P.GetStatus())
         if int(status.faults) & CUT_EFFORT_BITS:
             self._wait_soft_stop(blend)
@@ -479,13 +476,18 @@ class RigSession:
             f"after CLEAR_FAULTS (the cause is still present after {CLEAR_PATIENCE_S:g} s)"
         )
 
-    def _wait_soft_stop(self, blend_s: float) -> None:
-        """Until blend_s (+ REST_MARGIN_S) after the link saw the report of the latched fault
-        (one reported after the last clearing), else after now: its soft stop has ended."""
+    def _soft_stop_end(self, blend_s: float) -> float:
+        """When the latched fault's soft stop ends, on the link's clock: blend_s (+
+        REST_MARGIN_S) after the link saw its report (one reported after the last clearing),
+        else after now."""
         now = self.link.clock()
         seen = getattr(self.link, "fault_seen_at", None)
         since = seen if seen is not None and self._cleared_at < seen <= now else now
-        wait = since + blend_s + REST_MARGIN_S - now
+        return since + blend_s + REST_MARGIN_S
+
+    def _wait_soft_stop(self, blend_s: float) -> None:
+        """Until the latched fault's soft stop has ended (_soft_stop_end)."""
+        wait = self._soft_stop_end(blend_s) - self.link.clock()
         if wait > 0:
             self.link.pump(wait)
 
