@@ -126,8 +126,9 @@ class FusedAdam(th.optim.Adam):
 
     def fused_status(self) -> str:
         """'fused' when the next step runs the kernel, else why it is torch's foreach Adam."""
-        if self._why_not():
-            return f"torch's foreach Adam: {self._why_not()}"
+        why = self._why_not()
+        if why:
+            return f"torch's foreach Adam: {why}"
         group = self.param_groups[0]
         if not self._matches(group, 0.0):
             return "torch's foreach Adam: the kernel does not give torch's bits here"
